@@ -1,0 +1,1 @@
+//! The tokio orchestration of capture, recognition and speech.

@@ -1,0 +1,1 @@
+//! Evaluation protocols, metrics, tables and plots.

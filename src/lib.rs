@@ -1,0 +1,16 @@
+//! roomsense: tells a blind person which room they are in.
+//!
+//! The pipeline, in the order a frame travels: [`capture`] yields
+//! [`frame::Frame`]s, [`features`] turns one into a descriptor,
+//! [`recognizer`] matches it against the enrolled landmarks and decides over
+//! time, [`speech`] says the result, and [`daemon`] wires the stages together.
+//! [`eval`] measures the recognition on labelled data.
+
+pub mod capture;
+pub mod daemon;
+pub mod dataset;
+pub mod eval;
+pub mod features;
+pub mod frame;
+pub mod recognizer;
+pub mod speech;

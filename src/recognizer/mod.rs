@@ -1,0 +1,2 @@
+//! From descriptors to a place: the landmark store, correlation matching and
+//! the temporal decision.

@@ -1,0 +1,1 @@
+//! Everything that says things: espeak-ng synthesis, audio output, recordings.
