@@ -7,6 +7,7 @@
 //! [`eval`] measures the recognition on labelled data.
 
 pub mod capture;
+pub mod config;
 pub mod daemon;
 pub mod dataset;
 pub mod eval;
