@@ -5,4 +5,5 @@
 //! function fails once its spec has been validated. Scratch memory is reused
 //! through `&mut` workspaces so the per-frame path does not allocate.
 
+pub mod codebook;
 pub mod dsift;
