@@ -191,7 +191,8 @@ impl Codebook {
             }
             report.iterations = iteration;
             report.objective = distance.iter().map(|&d| f64::from(d)).sum();
-            report.reseeded += update_centroids(samples, dim, &assignment, &distance, &mut centroids);
+            report.reseeded +=
+                update_centroids(samples, dim, &assignment, &distance, &mut centroids);
             if (changed as f64) <= spec.convergence * n as f64 {
                 break;
             }
@@ -253,7 +254,12 @@ pub fn squared_distance(a: &[f32], b: &[f32]) -> f32 {
         acc[l] += d * d;
     }
     // Pairwise combine: fixed tree, the same on every target.
-    let s4 = [acc[0] + acc[4], acc[1] + acc[5], acc[2] + acc[6], acc[3] + acc[7]];
+    let s4 = [
+        acc[0] + acc[4],
+        acc[1] + acc[5],
+        acc[2] + acc[6],
+        acc[3] + acc[7],
+    ];
     (s4[0] + s4[2]) + (s4[1] + s4[3])
 }
 
@@ -327,7 +333,10 @@ fn update_centroids(
     let mut counts = vec![0usize; k];
     for (i, &j) in assignment.iter().enumerate() {
         counts[j] += 1;
-        for (s, &v) in sums[j * dim..(j + 1) * dim].iter_mut().zip(row(samples, dim, i)) {
+        for (s, &v) in sums[j * dim..(j + 1) * dim]
+            .iter_mut()
+            .zip(row(samples, dim, i))
+        {
             *s += f64::from(v);
         }
     }
@@ -436,7 +445,12 @@ mod tests {
         // qemu, which is what "the same codebook on every machine" means.
         let data = blobs(3, 30, 16, &[0.0, 0.5, 1.0, 1.5]);
         let (cb, _) = Codebook::train(&data, 16, &spec(5, 99)).unwrap();
-        assert_eq!(cb.fingerprint(), PINNED_FINGERPRINT, "{:#x}", cb.fingerprint());
+        assert_eq!(
+            cb.fingerprint(),
+            PINNED_FINGERPRINT,
+            "{:#x}",
+            cb.fingerprint()
+        );
     }
     const PINNED_FINGERPRINT: u64 = 0x0fd4_36e3_91f6_f942;
 

@@ -1,0 +1,292 @@
+//! Correlation matching: Pearson's coefficient (Eq. 7) of a query descriptor
+//! with every stored descriptor, ranked, and the k-nearest-neighbour vote.
+//!
+//! Each stored descriptor is standardised once (mean removed, unit L2 norm),
+//! so Eq. 7 for a query is one dot product per landmark.
+//!
+//! Architecture invariant: no I/O, no threads, nothing fails after the
+//! gallery is built. Correlations are in [-1, 1]; a descriptor with zero
+//! variance correlates 0 with everything (it carries no evidence).
+
+use std::cmp::Ordering;
+
+/// Pearson correlation of two equally long vectors (Eq. 7), in [-1, 1].
+pub fn pearson(a: &[f32], b: &[f32]) -> f32 {
+    let mut sa = Vec::new();
+    let mut sb = Vec::new();
+    if !standardize(a, &mut sa) || !standardize(b, &mut sb) {
+        return 0.0;
+    }
+    dot(&sa, &sb).clamp(-1.0, 1.0)
+}
+
+/// Centre `v` and scale it to unit L2 norm, into `out`; false (and zeros)
+/// when `v` has no variance. The dot product of two standardised vectors is
+/// their Pearson correlation.
+pub fn standardize(v: &[f32], out: &mut Vec<f32>) -> bool {
+    out.clear();
+    if v.is_empty() {
+        return false;
+    }
+    let mean = (v.iter().map(|&x| f64::from(x)).sum::<f64>() / v.len() as f64) as f32;
+    out.extend(v.iter().map(|&x| x - mean));
+    let norm = out
+        .iter()
+        .map(|&x| f64::from(x) * f64::from(x))
+        .sum::<f64>()
+        .sqrt();
+    if !(norm > 1e-12 && norm.is_finite()) {
+        out.iter_mut().for_each(|x| *x = 0.0);
+        return false;
+    }
+    let inv = (1.0 / norm) as f32;
+    out.iter_mut().for_each(|x| *x *= inv);
+    true
+}
+
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// A stored descriptor's rank for one query.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Match {
+    /// Index of the stored descriptor.
+    pub index: usize,
+    /// Its class (place) index.
+    pub class: u32,
+    /// Pearson correlation with the query.
+    pub score: f32,
+}
+
+/// Standardised stored descriptors with their class indices.
+#[derive(Debug, Clone, Default)]
+pub struct Gallery {
+    dim: usize,
+    rows: Vec<f32>,
+    classes: Vec<u32>,
+}
+
+impl Gallery {
+    pub fn new(dim: usize) -> Gallery {
+        Gallery {
+            dim,
+            rows: Vec::new(),
+            classes: Vec::new(),
+        }
+    }
+
+    /// Add a descriptor of `class` (`descriptor.len()` must be the gallery's dim).
+    pub fn push(&mut self, descriptor: &[f32], class: u32) {
+        debug_assert_eq!(descriptor.len(), self.dim);
+        let mut s = Vec::with_capacity(self.dim);
+        standardize(descriptor, &mut s);
+        s.resize(self.dim, 0.0);
+        self.rows.extend_from_slice(&s);
+        self.classes.push(class);
+    }
+
+    pub fn len(&self) -> usize {
+        self.classes.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.classes.is_empty()
+    }
+
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    pub fn classes(&self) -> &[u32] {
+        &self.classes
+    }
+
+    /// The standardised row `i`.
+    pub fn row(&self, i: usize) -> &[f32] {
+        &self.rows[i * self.dim..(i + 1) * self.dim]
+    }
+
+    /// Correlation of `query` with every stored descriptor, in gallery order.
+    pub fn correlations(&self, query: &[f32], scratch: &mut Vec<f32>, out: &mut Vec<f32>) {
+        out.clear();
+        if !standardize(query, scratch) {
+            out.resize(self.len(), 0.0);
+            return;
+        }
+        out.extend(
+            self.rows
+                .chunks_exact(self.dim)
+                .map(|r| dot(r, scratch).clamp(-1.0, 1.0)),
+        );
+    }
+
+    /// All stored descriptors ranked by correlation with `query`, best first
+    /// (ties: lower index first, so the order is deterministic).
+    pub fn rank(&self, query: &[f32]) -> Vec<Match> {
+        let mut scratch = Vec::new();
+        let mut scores = Vec::new();
+        self.correlations(query, &mut scratch, &mut scores);
+        rank_scores(&scores, &self.classes)
+    }
+}
+
+/// Sort scores (one per stored descriptor) into matches, best first.
+pub fn rank_scores(scores: &[f32], classes: &[u32]) -> Vec<Match> {
+    let mut ranked: Vec<Match> = scores
+        .iter()
+        .zip(classes)
+        .enumerate()
+        .map(|(index, (&score, &class))| Match {
+            index,
+            class,
+            score,
+        })
+        .collect();
+    ranked.sort_by(by_score_then_index);
+    ranked
+}
+
+fn by_score_then_index(a: &Match, b: &Match) -> Ordering {
+    b.score.total_cmp(&a.score).then(a.index.cmp(&b.index))
+}
+
+/// The outcome of a k-NN vote.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Vote {
+    pub class: u32,
+    /// Neighbours (of k) that voted for `class`.
+    pub votes: usize,
+    /// Best correlation of a neighbour of `class`.
+    pub score: f32,
+}
+
+/// Majority vote of the `k` best matches; a tie between classes goes to the
+/// class whose best neighbour correlates most (the earliest in the ranking).
+/// `None` only for an empty ranking or `k == 0`.
+pub fn knn_vote(ranked: &[Match], k: usize) -> Option<Vote> {
+    let neighbours = &ranked[..k.min(ranked.len())];
+    let mut tally: Vec<Vote> = Vec::new();
+    for m in neighbours {
+        match tally.iter_mut().find(|v| v.class == m.class) {
+            Some(v) => v.votes += 1,
+            // Ranked best first, so the first neighbour seen of a class is its best.
+            None => tally.push(Vote {
+                class: m.class,
+                votes: 1,
+                score: m.score,
+            }),
+        }
+    }
+    // `tally` is in order of first appearance: max_by_key would take the
+    // last maximum, so scan for the first.
+    let mut best: Option<Vote> = None;
+    for v in tally {
+        if best.is_none_or(|b| v.votes > b.votes) {
+            best = Some(v);
+        }
+    }
+    best
+}
+
+/// Best correlation per class (`n_classes` long; -1 for a class without
+/// stored descriptors).
+pub fn class_scores(scores: &[f32], classes: &[u32], n_classes: usize, out: &mut Vec<f32>) {
+    out.clear();
+    out.resize(n_classes, -1.0);
+    for (&s, &c) in scores.iter().zip(classes) {
+        let slot = &mut out[c as usize];
+        if s > *slot {
+            *slot = s;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn m(index: usize, class: u32, score: f32) -> Match {
+        Match {
+            index,
+            class,
+            score,
+        }
+    }
+
+    #[test]
+    fn pearson_of_known_vectors() {
+        assert!((pearson(&[1.0, 2.0, 3.0], &[2.0, 4.0, 6.0]) - 1.0).abs() < 1e-6);
+        assert!((pearson(&[1.0, 2.0, 3.0], &[3.0, 2.0, 1.0]) + 1.0).abs() < 1e-6);
+        assert_eq!(pearson(&[1.0, 1.0, 1.0], &[1.0, 2.0, 3.0]), 0.0);
+    }
+
+    #[test]
+    fn vote_majority_wins() {
+        let r = [m(0, 1, 0.9), m(1, 2, 0.8), m(2, 2, 0.7)];
+        assert_eq!(knn_vote(&r, 3).unwrap().class, 2);
+        assert_eq!(knn_vote(&r, 1).unwrap().class, 1);
+    }
+
+    #[test]
+    fn vote_tie_goes_to_best_correlation() {
+        let r = [m(0, 5, 0.9), m(1, 3, 0.8), m(2, 3, 0.7), m(3, 5, 0.6)];
+        let v = knn_vote(&r, 4).unwrap();
+        assert_eq!((v.class, v.votes, v.score), (5, 2, 0.9));
+    }
+
+    #[test]
+    fn empty_vote_is_none() {
+        assert_eq!(knn_vote(&[], 3), None);
+        assert_eq!(knn_vote(&[m(0, 0, 0.1)], 0), None);
+    }
+
+    #[test]
+    fn gallery_ranks_the_twin_first() {
+        let mut g = Gallery::new(4);
+        g.push(&[1.0, 0.0, 0.0, 0.0], 0);
+        g.push(&[0.0, 1.0, 0.0, 1.0], 1);
+        g.push(&[5.0, 1.0, 1.0, 1.0], 2);
+        let ranked = g.rank(&[0.0, 2.0, 0.0, 2.0]);
+        assert_eq!(ranked[0].class, 1);
+        assert!((ranked[0].score - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn class_scores_take_the_best_per_class() {
+        let mut out = Vec::new();
+        class_scores(&[0.1, 0.5, 0.3], &[0, 0, 2], 3, &mut out);
+        assert_eq!(out, vec![0.5, -1.0, 0.3]);
+    }
+
+    proptest! {
+        #[test]
+        fn correlation_is_bounded_and_symmetric(
+            a in proptest::collection::vec(-100.0f32..100.0, 8),
+            b in proptest::collection::vec(-100.0f32..100.0, 8),
+        ) {
+            let r = pearson(&a, &b);
+            prop_assert!((-1.0..=1.0).contains(&r));
+            prop_assert!((r - pearson(&b, &a)).abs() < 1e-6);
+        }
+
+        #[test]
+        fn correlation_ignores_offset_and_positive_scale(
+            a in proptest::collection::vec(-1.0f32..1.0, 8),
+            b in proptest::collection::vec(-1.0f32..1.0, 8),
+            scale in 0.1f32..10.0,
+            offset in -5.0f32..5.0,
+        ) {
+            let a2: Vec<f32> = a.iter().map(|x| x * scale + offset).collect();
+            prop_assert!((pearson(&a, &b) - pearson(&a2, &b)).abs() < 1e-3);
+        }
+
+        #[test]
+        fn ranking_is_sorted(scores in proptest::collection::vec(-1.0f32..1.0, 1..30)) {
+            let classes: Vec<u32> = (0..scores.len() as u32).map(|i| i % 3).collect();
+            let r = rank_scores(&scores, &classes);
+            prop_assert!(r.windows(2).all(|w| w[0].score >= w[1].score));
+        }
+    }
+}
