@@ -1,1 +1,327 @@
-//! Everything that says things: espeak-ng synthesis, audio output, recordings.
+//! Everything that says things: espeak-ng synthesis, ALSA playback, WAV
+//! recordings, and the `speech` thread that owns them.
+//!
+//! # Layout
+//! - [`options`]: `SpeechOptions` (the `[speech]` config section) validated
+//!   into a [`SpeechSpec`], including the message [`Templates`].
+//! - [`espeak`]: a safe wrapper around libespeak-ng, loaded at run time.
+//! - [`alsa`]: playback through ALSA's libasound, loaded at run time.
+//! - [`recording`]: each announcement as a RIFF WAV file, written atomically.
+//! - [`sink`]: the [`SpeechSink`] trait and the [`BACKENDS`] name table
+//!   (`espeak`, `log`, `print`), plus the "also record" wrapper.
+//! - [`speaker`]: the [`Speaker`] handle and its dedicated `speech` thread.
+//!
+//! # Invariants
+//! - Only [`espeak`] calls libespeak-ng. Its state is process-global and not
+//!   thread-safe, so at most one [`Espeak`] exists at a time (enforced at
+//!   run time) and every call goes through `&mut Espeak`: the thread that
+//!   owns it is the only one that touches the engine.
+//! - Both C libraries are loaded with `libloading` when first needed: a
+//!   missing library is a [`SpeechError`] naming the file and the Debian
+//!   package, never a failure to start the process.
+//! - Having no audio device is not an error: the announcement is still
+//!   synthesised, recorded and reported, and a warning is logged once per
+//!   outage.
+//! - [`Speaker::say`] never blocks the caller: one pending slot, the newest
+//!   utterance wins, stale ones are dropped and counted.
+
+pub mod alsa;
+pub mod espeak;
+pub mod options;
+pub mod recording;
+pub mod sink;
+pub mod speaker;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+pub use alsa::{AlsaOutput, AudioOutput};
+pub use espeak::{Espeak, Voice, VoiceSettings};
+pub use options::{SpeechOptions, SpeechSpec, Template, Templates};
+pub use recording::{WavRecorder, read_wav, wav_bytes, write_wav_atomic};
+pub use sink::{BACKENDS, Backend, Delivery, Rendered, SpeechSink, open_sink};
+pub use speaker::{Speaker, SpeakerStats, SpeechOutcome, SpeechReport};
+
+/// Mono 16-bit PCM audio, as espeak-ng produces it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Pcm {
+    /// Samples per second (espeak-ng's voices use 22050 Hz).
+    pub sample_rate: u32,
+    /// Signed 16-bit samples, one channel.
+    pub samples: Vec<i16>,
+}
+
+impl Pcm {
+    /// How long the audio lasts when played at its sample rate.
+    pub fn duration(&self) -> Duration {
+        if self.sample_rate == 0 {
+            return Duration::ZERO;
+        }
+        Duration::from_secs_f64(self.samples.len() as f64 / f64::from(self.sample_rate))
+    }
+
+    /// Root-mean-square amplitude over all samples (0 for silence or no samples).
+    pub fn rms(&self) -> f64 {
+        if self.samples.is_empty() {
+            return 0.0;
+        }
+        let sum: f64 = self.samples.iter().map(|&s| f64::from(s).powi(2)).sum();
+        (sum / self.samples.len() as f64).sqrt()
+    }
+}
+
+/// Why the daemon says something; picks the template and names the recording.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum UtteranceKind {
+    /// The recogniser is confident: "You are in the kitchen".
+    Place,
+    /// Only the coarse answer is known: "You are on the second floor".
+    Floor,
+    /// Nothing is confident enough: "I am not sure where you are".
+    Unsure,
+    /// The camera stopped delivering frames.
+    CameraLost,
+    /// The camera delivers frames again.
+    CameraBack,
+    /// The last place again, on the user's request.
+    Repeat,
+}
+
+impl UtteranceKind {
+    /// Stable lower-case name, used in file names and log fields.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            UtteranceKind::Place => "place",
+            UtteranceKind::Floor => "floor",
+            UtteranceKind::Unsure => "unsure",
+            UtteranceKind::CameraLost => "camera-lost",
+            UtteranceKind::CameraBack => "camera-back",
+            UtteranceKind::Repeat => "repeat",
+        }
+    }
+}
+
+impl std::fmt::Display for UtteranceKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// One thing to say, with where it came from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Utterance {
+    /// The exact text handed to the synthesiser.
+    pub text: String,
+    /// The place (or floor) it is about, if any; names the recording.
+    pub place: Option<String>,
+    /// The frame whose recognition triggered it, if any.
+    pub frame: Option<u64>,
+    /// When it was decided; the speaker drops it once it is too old.
+    pub created_at: Instant,
+    /// Why it is said.
+    pub kind: UtteranceKind,
+}
+
+impl Utterance {
+    /// An utterance created now, about no place and no frame.
+    pub fn new(kind: UtteranceKind, text: impl Into<String>) -> Self {
+        Utterance {
+            text: text.into(),
+            place: None,
+            frame: None,
+            created_at: Instant::now(),
+            kind,
+        }
+    }
+
+    /// The same utterance, about `place`.
+    pub fn with_place(mut self, place: impl Into<String>) -> Self {
+        self.place = Some(place.into());
+        self
+    }
+
+    /// The same utterance, triggered by frame `frame`.
+    pub fn with_frame(mut self, frame: Option<u64>) -> Self {
+        self.frame = frame;
+        self
+    }
+}
+
+/// Everything that can go wrong while saying something.
+///
+/// Each variant's doc says whether retrying helps; [`SpeechError::retry_helps`]
+/// answers it in code.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum SpeechError {
+    /// A C library could not be loaded. Retrying does not help: install the package.
+    #[error(
+        "cannot load {library}: {cause}; install the Debian package {package} (`apt-get install {install}`)"
+    )]
+    LibraryMissing {
+        library: &'static str,
+        package: &'static str,
+        install: &'static str,
+        cause: String,
+    },
+    /// The library loaded but lacks a function. Retrying does not help: the
+    /// installed version is too old.
+    #[error("{library} has no function {symbol}: {cause} (is the installed version too old?)")]
+    MissingSymbol {
+        library: &'static str,
+        symbol: &'static str,
+        cause: String,
+    },
+    /// `espeak_Initialize` failed. Retrying does not help.
+    #[error("espeak-ng failed to initialise: espeak_Initialize returned {code}")]
+    InitFailed { code: i32 },
+    /// espeak-ng's data directory has no phoneme data. Retrying does not help.
+    #[error(
+        "espeak-ng data not found in {}: install the Debian package espeak-ng-data",
+        path.display()
+    )]
+    DataMissing { path: PathBuf },
+    /// No installed voice has this name. Retrying does not help: fix `voice`.
+    #[error(
+        "unknown espeak-ng voice {voice:?}{suggestions}; `espeak-ng --voices` lists the installed voices (use a name from its Language column, e.g. \"en\", \"en-us\", \"es\")"
+    )]
+    UnknownVoice {
+        voice: String,
+        /// Either empty or `" (did you mean ...?)"`.
+        suggestions: String,
+    },
+    /// Another [`Espeak`] is alive in this process. Retrying helps once it is dropped.
+    #[error(
+        "espeak-ng is already in use in this process: its state is global, so only one Espeak may exist at a time"
+    )]
+    EngineBusy,
+    /// A parameter was refused by espeak-ng. Retrying does not help.
+    #[error("espeak-ng refused {parameter} = {value} (espeak error code {code})")]
+    ParameterRefused {
+        parameter: &'static str,
+        value: i64,
+        code: i32,
+    },
+    /// The text cannot be passed to C. Retrying does not help.
+    #[error("cannot synthesise {text:?}: it contains a NUL byte")]
+    InvalidText { text: String },
+    /// espeak-ng gave up on the text. Retrying is unlikely to help.
+    #[error("espeak-ng failed to synthesise {text:?}: espeak_Synth returned {code}")]
+    SynthFailed { text: String, code: i32 },
+    /// The text would produce more audio than an announcement may last.
+    /// Retrying does not help: shorten the template or the place name.
+    #[error("{text:?} is longer than {max_seconds} s of speech; synthesis aborted")]
+    TooLong { text: String, max_seconds: u32 },
+    /// The ALSA device could not be opened or configured. Retrying helps when
+    /// the device comes back (headphones plugged in, sound server restarted).
+    #[error("cannot open ALSA device {device:?}: {call} failed: {reason} (error {code})")]
+    AudioOpen {
+        device: String,
+        call: &'static str,
+        reason: String,
+        code: i32,
+    },
+    /// Playback failed after the device opened. Retrying usually helps.
+    #[error("ALSA playback on {device:?} failed: {call}: {reason} (error {code})")]
+    AudioWrite {
+        device: String,
+        call: &'static str,
+        reason: String,
+        code: i32,
+    },
+    /// A file could not be written or read. Retrying helps if the cause
+    /// (a full disk, a missing directory) goes away.
+    #[error("cannot {action} {}: {source}", path.display())]
+    Io {
+        action: &'static str,
+        path: PathBuf,
+        #[source]
+        source: Arc<std::io::Error>,
+    },
+    /// A WAV file is not the format this module writes. Retrying does not help.
+    #[error("{} is not a 16-bit mono PCM WAV file: {problem}", path.display())]
+    BadWav { path: PathBuf, problem: String },
+    /// A backend name not in [`BACKENDS`]. Retrying does not help.
+    #[error("unknown speech backend {name:?}; known backends: {known}")]
+    UnknownBackend { name: String, known: String },
+    /// Text output (the `print` backend) failed. Retrying may help.
+    #[error("cannot print the utterance: {0}")]
+    Print(Arc<std::io::Error>),
+    /// The `speech` thread could not be started. Retrying may help (resource limits).
+    #[error("cannot start the speech thread: {0}")]
+    Thread(Arc<std::io::Error>),
+}
+
+impl SpeechError {
+    /// Whether trying the same thing again later can succeed without a change
+    /// of configuration or installed packages.
+    pub fn retry_helps(&self) -> bool {
+        match self {
+            SpeechError::EngineBusy
+            | SpeechError::AudioOpen { .. }
+            | SpeechError::AudioWrite { .. }
+            | SpeechError::Io { .. }
+            | SpeechError::Print(_)
+            | SpeechError::Thread(_) => true,
+            SpeechError::LibraryMissing { .. }
+            | SpeechError::MissingSymbol { .. }
+            | SpeechError::InitFailed { .. }
+            | SpeechError::DataMissing { .. }
+            | SpeechError::UnknownVoice { .. }
+            | SpeechError::ParameterRefused { .. }
+            | SpeechError::InvalidText { .. }
+            | SpeechError::SynthFailed { .. }
+            | SpeechError::TooLong { .. }
+            | SpeechError::BadWav { .. }
+            | SpeechError::UnknownBackend { .. } => false,
+        }
+    }
+
+    pub(crate) fn io(
+        action: &'static str,
+        path: impl Into<PathBuf>,
+        source: std::io::Error,
+    ) -> Self {
+        SpeechError::Io {
+            action,
+            path: path.into(),
+            source: Arc::new(source),
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pcm_duration_and_rms() {
+        let pcm = Pcm {
+            sample_rate: 10,
+            samples: vec![3, -3, 3, -3, 3],
+        };
+        assert_eq!(pcm.duration(), Duration::from_millis(500));
+        assert!((pcm.rms() - 3.0).abs() < 1e-9);
+        let empty = Pcm {
+            sample_rate: 0,
+            samples: vec![],
+        };
+        assert_eq!(empty.duration(), Duration::ZERO);
+        assert_eq!(empty.rms(), 0.0);
+    }
+
+    #[test]
+    fn library_missing_names_the_package() {
+        let e = SpeechError::LibraryMissing {
+            library: "libespeak-ng.so.1",
+            package: "libespeak-ng1",
+            install: "espeak-ng",
+            cause: "not found".into(),
+        };
+        let msg = e.to_string();
+        assert!(msg.contains("libespeak-ng.so.1"), "{msg}");
+        assert!(msg.contains("apt-get install espeak-ng"), "{msg}");
+        assert!(!e.retry_helps());
+    }
+}

@@ -1,0 +1,646 @@
+//! The `[speech]` config section: [`SpeechOptions`] as serde reads it, and
+//! [`SpeechSpec`], the validated form the speech stage trusts.
+//!
+//! Validation is pure (no library is loaded, no file is touched): a voice
+//! name is checked against the installed voices only when the `espeak`
+//! backend opens, because only libespeak-ng knows them.
+//!
+//! Templates are plain text with `{placeholder}`s; `{{` and `}}` stand for
+//! literal braces. Each template accepts only its own placeholders, and the
+//! place and floor templates must use theirs, so a typo is a config error
+//! rather than an announcement that says "{plac}" to a blind user.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use super::espeak::VoiceSettings;
+use super::sink::{BACKENDS, find_backend};
+use super::{Utterance, UtteranceKind};
+use crate::config::InvalidValue;
+
+/// espeak-ng's speaking-rate limits in words per minute (`espeakRATE_MINIMUM`
+/// and `espeakRATE_MAXIMUM` in `speak_lib.h`).
+pub const RATE_RANGE: std::ops::RangeInclusive<i64> = 80..=450;
+/// Amplitude: espeak-ng documents 0-200, 100 being normal. 0 is silence, which
+/// for this user is a broken device, not a setting: use `backend = "log"`.
+pub const VOLUME_RANGE: std::ops::RangeInclusive<i64> = 1..=200;
+/// Base pitch, espeak-ng's 0-100 scale, 50 being normal.
+pub const PITCH_RANGE: std::ops::RangeInclusive<i64> = 0..=100;
+/// How old an utterance may be when its turn comes, in milliseconds. Below
+/// 100 ms nearly everything would be dropped; above a minute the answer
+/// describes a room the user has long left.
+pub const MAX_AGE_MS_RANGE: std::ops::RangeInclusive<i64> = 100..=60_000;
+
+/// The `[speech]` section as written in the config file. Every key is
+/// optional; [`Default`] holds the documented defaults.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SpeechOptions {
+    /// Output backend, a name from [`BACKENDS`]. Default `"espeak"`: the
+    /// device exists to talk.
+    pub backend: String,
+    /// espeak-ng voice or language name (`espeak-ng --voices`, Language
+    /// column). Default `"en"`: the design card's language.
+    pub voice: String,
+    /// Words per minute, 80-450. Default 160: the value chosen on the design
+    /// card, a little slower than espeak-ng's own 175 (`espeakRATE_NORMAL`)
+    /// for a first-time listener. Experienced screen-reader users often
+    /// prefer 250 and more: raise it.
+    pub rate: i64,
+    /// Amplitude, 1-200. Default 100: espeak-ng's normal; above ~150 espeak-ng
+    /// compresses and may distort.
+    pub volume: i64,
+    /// Base pitch, 0-100. Default 50: espeak-ng's normal.
+    pub pitch: i64,
+    /// ALSA PCM name. Default `"default"`: whatever the system routes to
+    /// (dmix, PipeWire or PulseAudio). Prefer `plughw:CARD` over `hw:CARD`,
+    /// which may refuse espeak-ng's 22050 Hz mono. `"null"` discards the
+    /// sound (synthesise and record only).
+    pub audio_device: String,
+    /// Also write each announcement as a WAV file here. Default: none.
+    pub record_dir: Option<PathBuf>,
+    /// Drop an utterance older than this when its turn comes, in ms. Default
+    /// 3000: walking speed is ~1.4 m/s, so after 3 s the user may be in the
+    /// next room and an old answer misleads more than silence.
+    pub max_age_ms: i64,
+    /// What to say for a recognised place; must contain `{place}`.
+    /// Default `"You are in {place}"`.
+    pub template: String,
+    /// What to say when only the floor is known; must contain `{floor}`.
+    /// Default `"You are on {floor}"`.
+    pub floor_template: String,
+    /// What to say when nothing is confident. Default `"I am not sure where you are"`.
+    pub unsure_template: String,
+    /// What to say when the camera stops delivering frames.
+    /// Default `"Camera lost"`: says why the device went quiet.
+    pub camera_lost_template: String,
+    /// What to say when frames come back. Default `"Camera back"`.
+    pub camera_back_template: String,
+}
+
+impl Default for SpeechOptions {
+    fn default() -> Self {
+        SpeechOptions {
+            backend: "espeak".into(),
+            voice: "en".into(),
+            rate: 160,
+            volume: 100,
+            pitch: 50,
+            audio_device: "default".into(),
+            record_dir: None,
+            max_age_ms: 3000,
+            template: "You are in {place}".into(),
+            floor_template: "You are on {floor}".into(),
+            unsure_template: "I am not sure where you are".into(),
+            camera_lost_template: "Camera lost".into(),
+            camera_back_template: "Camera back".into(),
+        }
+    }
+}
+
+/// The validated `[speech]` section.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SpeechSpec {
+    /// A name from [`BACKENDS`].
+    pub backend: &'static str,
+    /// Voice, rate, volume and pitch for espeak-ng.
+    pub voice: VoiceSettings,
+    /// ALSA PCM name, free of NUL bytes.
+    pub audio_device: String,
+    /// Where to record WAV files, if anywhere.
+    pub record_dir: Option<PathBuf>,
+    /// Older utterances are dropped when their turn comes.
+    pub max_age: Duration,
+    /// The messages, parsed.
+    pub templates: Templates,
+}
+
+impl Default for SpeechSpec {
+    fn default() -> Self {
+        // The defaults are tested to be valid (`defaults_are_valid`); a
+        // failure here is a bug in this file, so fall back to text output
+        // rather than panic.
+        match SpeechOptions::default().validate() {
+            Ok(spec) => spec,
+            Err(_) => SpeechSpec {
+                backend: "log",
+                voice: VoiceSettings::default(),
+                audio_device: "default".into(),
+                record_dir: None,
+                max_age: Duration::from_secs(3),
+                templates: Templates::fallback(),
+            },
+        }
+    }
+}
+
+impl SpeechOptions {
+    /// Check every key; errors name the key relative to `[speech]`.
+    pub fn validate(&self) -> Result<SpeechSpec, InvalidValue> {
+        let backend = match find_backend(&self.backend) {
+            Some(b) => b.name,
+            None => {
+                let known: Vec<_> = BACKENDS.iter().map(|b| format!("{:?}", b.name)).collect();
+                return Err(InvalidValue::new(
+                    "backend",
+                    format!(
+                        "is {:?}; known backends: {}",
+                        self.backend,
+                        known.join(", ")
+                    ),
+                ));
+            }
+        };
+        let voice = self.voice.trim();
+        if voice.is_empty() {
+            return Err(InvalidValue::new(
+                "voice",
+                "is empty; use an espeak-ng voice such as \"en\", \"en-us\" or \"es\" (`espeak-ng --voices` lists them)",
+            ));
+        }
+        if voice.contains('\0') {
+            return Err(InvalidValue::new(
+                "voice",
+                format!("is {:?}, which contains a NUL byte", self.voice),
+            ));
+        }
+        let rate = in_range("rate", self.rate, &RATE_RANGE, "words per minute")?;
+        let volume = in_range(
+            "volume",
+            self.volume,
+            &VOLUME_RANGE,
+            "(espeak-ng amplitude)",
+        )?;
+        let pitch = in_range("pitch", self.pitch, &PITCH_RANGE, "(espeak-ng base pitch)")?;
+        let max_age_ms = in_range("max_age_ms", self.max_age_ms, &MAX_AGE_MS_RANGE, "ms")?;
+        if self.audio_device.is_empty() {
+            return Err(InvalidValue::new(
+                "audio_device",
+                "is empty; use \"default\" or an ALSA PCM name from `aplay -L`",
+            ));
+        }
+        if self.audio_device.contains('\0') {
+            return Err(InvalidValue::new(
+                "audio_device",
+                format!("is {:?}, which contains a NUL byte", self.audio_device),
+            ));
+        }
+        if let Some(dir) = &self.record_dir
+            && dir.as_os_str().is_empty()
+        {
+            return Err(InvalidValue::new(
+                "record_dir",
+                "is empty; remove the key to record nothing",
+            ));
+        }
+        let templates = Templates {
+            place: Template::parse("template", &self.template, &[Placeholder::Place])?,
+            floor: Template::parse(
+                "floor_template",
+                &self.floor_template,
+                &[Placeholder::Floor],
+            )?,
+            unsure: Template::parse("unsure_template", &self.unsure_template, &[])?,
+            camera_lost: Template::parse("camera_lost_template", &self.camera_lost_template, &[])?,
+            camera_back: Template::parse("camera_back_template", &self.camera_back_template, &[])?,
+        };
+        Ok(SpeechSpec {
+            backend,
+            voice: VoiceSettings {
+                voice: voice.to_owned(),
+                rate,
+                volume,
+                pitch,
+            },
+            audio_device: self.audio_device.clone(),
+            record_dir: self.record_dir.clone(),
+            max_age: Duration::from_millis(u64::from(max_age_ms)),
+            templates,
+        })
+    }
+}
+
+fn in_range(
+    key: &str,
+    value: i64,
+    range: &std::ops::RangeInclusive<i64>,
+    unit: &str,
+) -> Result<u32, InvalidValue> {
+    if range.contains(&value) {
+        // The ranges above lie within u32; `try_from` cannot fail for them.
+        if let Ok(v) = u32::try_from(value) {
+            return Ok(v);
+        }
+    }
+    Err(InvalidValue::new(
+        key,
+        format!(
+            "is {value}, outside the allowed {}..={} {unit}",
+            range.start(),
+            range.end()
+        ),
+    ))
+}
+
+/// A placeholder a template may contain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Placeholder {
+    /// `{place}`: the spoken name of the recognised place.
+    Place,
+    /// `{floor}`: the spoken name of the floor.
+    Floor,
+}
+
+impl Placeholder {
+    const ALL: [Placeholder; 2] = [Placeholder::Place, Placeholder::Floor];
+
+    fn name(self) -> &'static str {
+        match self {
+            Placeholder::Place => "place",
+            Placeholder::Floor => "floor",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Piece {
+    Text(String),
+    Slot(Placeholder),
+}
+
+/// A parsed message template.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Template {
+    source: String,
+    pieces: Vec<Piece>,
+}
+
+impl Template {
+    /// Parse `source` for the config key `key`. Every placeholder in
+    /// `allowed` must appear at least once and no other may appear.
+    pub fn parse(key: &str, source: &str, allowed: &[Placeholder]) -> Result<Self, InvalidValue> {
+        let invalid = |problem: String| InvalidValue::new(key, format!("is {source:?}: {problem}"));
+        let allowed_list = || -> String {
+            if allowed.is_empty() {
+                "this message takes no placeholders".into()
+            } else {
+                let names: Vec<_> = allowed
+                    .iter()
+                    .map(|p| format!("{{{}}}", p.name()))
+                    .collect();
+                format!("allowed: {}", names.join(", "))
+            }
+        };
+        if source.trim().is_empty() {
+            return Err(invalid("it is empty, so nothing would be said".into()));
+        }
+        let mut pieces = Vec::new();
+        let mut text = String::new();
+        let mut chars = source.char_indices().peekable();
+        while let Some((at, c)) = chars.next() {
+            match c {
+                '{' if chars.peek().map(|&(_, n)| n) == Some('{') => {
+                    chars.next();
+                    text.push('{');
+                }
+                '}' if chars.peek().map(|&(_, n)| n) == Some('}') => {
+                    chars.next();
+                    text.push('}');
+                }
+                '{' => {
+                    let rest = &source[at + 1..];
+                    let Some(end) = rest.find('}') else {
+                        return Err(invalid(format!(
+                            "`{{` at byte {at} is never closed (write `{{{{` for a literal brace)"
+                        )));
+                    };
+                    let name = &rest[..end];
+                    let Some(ph) = Placeholder::ALL.into_iter().find(|p| p.name() == name) else {
+                        return Err(invalid(format!(
+                            "unknown placeholder {{{name}}}; {}",
+                            allowed_list()
+                        )));
+                    };
+                    if !allowed.contains(&ph) {
+                        return Err(invalid(format!(
+                            "placeholder {{{name}}} is not available here; {}",
+                            allowed_list()
+                        )));
+                    }
+                    if !text.is_empty() {
+                        pieces.push(Piece::Text(std::mem::take(&mut text)));
+                    }
+                    pieces.push(Piece::Slot(ph));
+                    // Skip the name and the closing brace.
+                    for _ in 0..name.chars().count() + 1 {
+                        chars.next();
+                    }
+                }
+                '}' => {
+                    return Err(invalid(format!(
+                        "unmatched `}}` at byte {at} (write `}}}}` for a literal brace)"
+                    )));
+                }
+                c => text.push(c),
+            }
+        }
+        if !text.is_empty() {
+            pieces.push(Piece::Text(text));
+        }
+        for required in allowed {
+            if !pieces.contains(&Piece::Slot(*required)) {
+                return Err(invalid(format!("it must contain {{{}}}", required.name())));
+            }
+        }
+        Ok(Template {
+            source: source.to_owned(),
+            pieces,
+        })
+    }
+
+    /// The template as written in the config.
+    pub fn source(&self) -> &str {
+        &self.source
+    }
+
+    /// Fill the placeholders; `value` is used for every one of them (each
+    /// template accepts at most one kind).
+    pub fn render(&self, value: &str) -> String {
+        let mut out = String::new();
+        for piece in &self.pieces {
+            match piece {
+                Piece::Text(t) => out.push_str(t),
+                Piece::Slot(_) => out.push_str(value),
+            }
+        }
+        out
+    }
+}
+
+/// Every message the daemon says, parsed and checked.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Templates {
+    pub place: Template,
+    pub floor: Template,
+    pub unsure: Template,
+    pub camera_lost: Template,
+    pub camera_back: Template,
+}
+
+impl Templates {
+    /// Literal templates that need no parsing, for [`SpeechSpec::default`]'s
+    /// unreachable fallback.
+    fn fallback() -> Self {
+        let fixed = |s: &str, slot: Option<Placeholder>| {
+            let mut pieces = vec![Piece::Text(s.to_owned())];
+            pieces.extend(slot.map(Piece::Slot));
+            Template {
+                source: s.to_owned(),
+                pieces,
+            }
+        };
+        Templates {
+            place: fixed("You are in ", Some(Placeholder::Place)),
+            floor: fixed("You are on ", Some(Placeholder::Floor)),
+            unsure: fixed("I am not sure where you are", None),
+            camera_lost: fixed("Camera lost", None),
+            camera_back: fixed("Camera back", None),
+        }
+    }
+
+    /// "You are in {place}", triggered by `frame`.
+    pub fn place(&self, place: &str, frame: Option<u64>) -> Utterance {
+        Utterance::new(UtteranceKind::Place, self.place.render(place))
+            .with_place(place)
+            .with_frame(frame)
+    }
+
+    /// The place again, on request: same text, kind [`UtteranceKind::Repeat`].
+    pub fn repeat(&self, place: &str, frame: Option<u64>) -> Utterance {
+        Utterance::new(UtteranceKind::Repeat, self.place.render(place))
+            .with_place(place)
+            .with_frame(frame)
+    }
+
+    /// "You are on {floor}": the coarse answer.
+    pub fn floor(&self, floor: &str, frame: Option<u64>) -> Utterance {
+        Utterance::new(UtteranceKind::Floor, self.floor.render(floor))
+            .with_place(floor)
+            .with_frame(frame)
+    }
+
+    /// "I am not sure where you are".
+    pub fn unsure(&self, frame: Option<u64>) -> Utterance {
+        Utterance::new(UtteranceKind::Unsure, self.unsure.render("")).with_frame(frame)
+    }
+
+    /// The camera stopped delivering frames.
+    pub fn camera_lost(&self) -> Utterance {
+        Utterance::new(UtteranceKind::CameraLost, self.camera_lost.render(""))
+    }
+
+    /// The camera is back.
+    pub fn camera_back(&self) -> Utterance {
+        Utterance::new(UtteranceKind::CameraBack, self.camera_back.render(""))
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    fn options(toml_text: &str) -> SpeechOptions {
+        toml::from_str(toml_text).unwrap()
+    }
+
+    /// Validate `toml_text`; `expected` is `Ok(())` or the error's Display.
+    fn check(toml_text: &str, expected: Result<(), &str>) {
+        let got = options(toml_text)
+            .validate()
+            .map(|_| ())
+            .map_err(|e| e.to_string());
+        match (&got, expected) {
+            (Ok(()), Ok(())) => {}
+            (Err(msg), Err(want)) => assert!(msg.contains(want), "{msg:?} lacks {want:?}"),
+            _ => panic!("{toml_text:?}: got {got:?}, expected {expected:?}"),
+        }
+    }
+
+    #[test]
+    fn defaults_are_valid() {
+        let spec = SpeechOptions::default().validate().unwrap();
+        assert_eq!(spec.backend, "espeak");
+        assert_eq!(spec.voice.voice, "en");
+        assert_eq!(spec.voice.rate, 160);
+        assert_eq!(spec.voice.volume, 100);
+        assert_eq!(spec.voice.pitch, 50);
+        assert_eq!(spec.audio_device, "default");
+        assert_eq!(spec.max_age, Duration::from_secs(3));
+        assert_eq!(spec.record_dir, None);
+        assert_eq!(SpeechSpec::default(), spec);
+        assert_eq!(options(""), SpeechOptions::default());
+    }
+
+    #[test]
+    fn ranges_name_key_value_and_range() {
+        check(
+            "rate = 79",
+            Err("`rate` is 79, outside the allowed 80..=450 words per minute"),
+        );
+        check("rate = 451", Err("`rate` is 451"));
+        check("rate = 80", Ok(()));
+        check("rate = 450", Ok(()));
+        check(
+            "volume = 0",
+            Err("`volume` is 0, outside the allowed 1..=200"),
+        );
+        check("volume = 201", Err("`volume` is 201"));
+        check(
+            "pitch = -1",
+            Err("`pitch` is -1, outside the allowed 0..=100"),
+        );
+        check("pitch = 100", Ok(()));
+        check(
+            "max_age_ms = 50",
+            Err("`max_age_ms` is 50, outside the allowed 100..=60000 ms"),
+        );
+    }
+
+    #[test]
+    fn names_are_checked() {
+        check(
+            "backend = \"festival\"",
+            Err("`backend` is \"festival\"; known backends: \"espeak\", \"log\", \"print\""),
+        );
+        check("backend = \"log\"", Ok(()));
+        check("voice = \"\"", Err("`voice` is empty"));
+        check("voice = \"es\"", Ok(()));
+        check("audio_device = \"\"", Err("`audio_device` is empty"));
+        check("record_dir = \"\"", Err("`record_dir` is empty"));
+        check("record_dir = \"/var/lib/roomsense/utterances\"", Ok(()));
+    }
+
+    #[test]
+    fn unknown_keys_are_errors() {
+        let err = toml::from_str::<SpeechOptions>("speed = 200").unwrap_err();
+        assert!(err.to_string().contains("unknown field `speed`"), "{err}");
+    }
+
+    #[test]
+    fn templates_are_checked() {
+        check("template = \"Here: {place}\"", Ok(()));
+        check(
+            "template = \"You are in {plac}\"",
+            Err(
+                "`template` is \"You are in {plac}\": unknown placeholder {plac}; allowed: {place}",
+            ),
+        );
+        check(
+            "template = \"You are somewhere\"",
+            Err("it must contain {place}"),
+        );
+        check(
+            "template = \"{place} on {floor}\"",
+            Err("placeholder {floor} is not available here"),
+        );
+        check("template = \"You are in {place\"", Err("is never closed"));
+        check("template = \"You are in place}\"", Err("unmatched `}`"));
+        check("template = \"   \"", Err("it is empty"));
+        check("floor_template = \"Floor {floor}\"", Ok(()));
+        check(
+            "floor_template = \"Floor\"",
+            Err("`floor_template` is \"Floor\": it must contain {floor}"),
+        );
+        check(
+            "unsure_template = \"No idea about {place}\"",
+            Err(
+                "`unsure_template` is \"No idea about {place}\": placeholder {place} is not available here; this message takes no placeholders",
+            ),
+        );
+        check(
+            "camera_lost_template = \"\"",
+            Err("`camera_lost_template` is \"\": it is empty"),
+        );
+    }
+
+    #[test]
+    fn template_rendering() {
+        let render = |src: &str, value: &str| {
+            Template::parse("t", src, &[Placeholder::Place])
+                .unwrap()
+                .render(value)
+        };
+        assert_eq!(
+            render("You are in {place}", "the kitchen"),
+            "You are in the kitchen"
+        );
+        assert_eq!(render("{place}", "hall"), "hall");
+        assert_eq!(render("{place}, {place}!", "hall"), "hall, hall!");
+        assert_eq!(render("{{{place}}} ok", "x"), "{x} ok");
+        assert_eq!(
+            render("Estás en {place}", "la cocina"),
+            "Estás en la cocina"
+        );
+        // The value is inserted verbatim: braces in a place name are not placeholders.
+        assert_eq!(render("In {place}", "{floor}"), "In {floor}");
+    }
+
+    #[test]
+    fn utterances_from_templates() {
+        let spec = SpeechSpec::default();
+        let u = spec.templates.place("the kitchen", Some(120));
+        assert_eq!(u.text, "You are in the kitchen");
+        assert_eq!(u.kind, UtteranceKind::Place);
+        assert_eq!(u.place.as_deref(), Some("the kitchen"));
+        assert_eq!(u.frame, Some(120));
+        assert_eq!(
+            spec.templates.floor("the second floor", None).text,
+            "You are on the second floor"
+        );
+        assert_eq!(
+            spec.templates.unsure(Some(3)).text,
+            "I am not sure where you are"
+        );
+        assert_eq!(spec.templates.camera_lost().kind, UtteranceKind::CameraLost);
+        assert_eq!(spec.templates.camera_back().text, "Camera back");
+        assert_eq!(
+            spec.templates.repeat("the hall", None).kind,
+            UtteranceKind::Repeat
+        );
+    }
+
+    #[test]
+    fn fallback_templates_render_like_the_defaults() {
+        let parsed = SpeechSpec::default().templates;
+        let fallback = Templates::fallback();
+        assert_eq!(
+            fallback.place.render("the hall"),
+            parsed.place.render("the hall")
+        );
+        assert_eq!(
+            fallback.floor.render("floor 2"),
+            parsed.floor.render("floor 2")
+        );
+        assert_eq!(fallback.unsure.render(""), parsed.unsure.render(""));
+    }
+
+    proptest::proptest! {
+        /// Any text without braces is a valid no-placeholder template that
+        /// renders to itself.
+        #[test]
+        fn brace_free_text_renders_verbatim(s in "[^{}]{1,40}") {
+            proptest::prop_assume!(!s.trim().is_empty());
+            let t = Template::parse("t", &s, &[]).unwrap();
+            proptest::prop_assert_eq!(t.render("ignored"), s);
+        }
+
+        /// Parsing never panics, whatever the input.
+        #[test]
+        fn parse_never_panics(s in ".{0,40}") {
+            let _ = Template::parse("t", &s, &[Placeholder::Place]);
+        }
+    }
+}
