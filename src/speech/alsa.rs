@@ -13,7 +13,7 @@
 //! # Invariants
 //! - libasound is loaded once and never unloaded (a `static`), so the copied
 //!   function pointers stay valid. A `snd_pcm_t` never leaves [`play`](AlsaOutput::play):
-//!   it is closed on every path by [`PcmHandle`]'s `Drop`.
+//!   it is closed on every path by `PcmHandle`'s `Drop`.
 //! - While `play` runs, alsa-lib's error messages on this thread go to a
 //!   quiet handler (they would otherwise be printed to stderr, eight lines
 //!   per attempt without a sound card); the error code we get back is what
@@ -83,7 +83,7 @@ unsafe fn symbol<T: Copy>(lib: &Library, name: &'static str) -> Result<T, Speech
     let sym = unsafe { lib.get::<T>(name) }.map_err(|e| SpeechError::MissingSymbol {
         library: LIBRARY,
         symbol: name,
-        cause: e.to_string(),
+        cause: SpeechError::chain(&e),
     })?;
     Ok(*sym)
 }
@@ -94,7 +94,7 @@ fn load() -> Result<AlsaLib, SpeechError> {
         library: LIBRARY,
         package: "libasound2",
         install: "libasound2",
-        cause: e.to_string(),
+        cause: SpeechError::chain(&e),
     })?;
     // SAFETY: each type is transcribed from alsa/pcm.h and alsa/error.h
     // (snd_pcm_uframes_t = unsigned long, snd_pcm_sframes_t = long).

@@ -142,7 +142,7 @@ unsafe fn symbol<T: Copy>(lib: &Library, name: &'static str) -> Result<T, Speech
     let sym = unsafe { lib.get::<T>(name) }.map_err(|e| SpeechError::MissingSymbol {
         library: LIBRARY,
         symbol: name,
-        cause: e.to_string(),
+        cause: SpeechError::chain(&e),
     })?;
     Ok(*sym)
 }
@@ -156,7 +156,7 @@ fn load_library(library: &str) -> Result<EspeakLib, SpeechError> {
         library: LIBRARY,
         package: PACKAGE,
         install: INSTALL,
-        cause: e.to_string(),
+        cause: SpeechError::chain(&e),
     })?;
     // SAFETY: each type below is transcribed from speak_lib.h.
     unsafe {
@@ -610,6 +610,58 @@ mod tests {
         assert_eq!(suggest("en-xx", &voices), " (did you mean en, en-us?)");
         assert_eq!(suggest("ES_ar", &voices), " (did you mean es?)");
         assert_eq!(suggest("klingon", &voices), " (2 voices installed)");
+    }
+
+    fn event(user_data: *mut c_void) -> EspeakEvent {
+        EspeakEvent {
+            kind: 0,
+            unique_identifier: 0,
+            text_position: 0,
+            length: 0,
+            audio_position: 0,
+            sample: 0,
+            user_data,
+            id: EventId { number: 0 },
+        }
+    }
+
+    #[test]
+    fn the_callback_collects_stops_at_the_limit_and_rejects_foreign_calls() {
+        let mut c = Collector {
+            samples: Vec::new(),
+            max_samples: 5,
+            too_long: false,
+        };
+        let mut ev = event((&raw mut c).cast());
+        let mut wav = [1i16, 2, 3];
+        let ev_ptr = &raw mut ev;
+        assert_eq!(
+            synth_callback(wav.as_mut_ptr(), 3, ev_ptr),
+            CALLBACK_CONTINUE
+        );
+        // Zero samples and the NULL end-of-synthesis buffer change nothing.
+        assert_eq!(
+            synth_callback(wav.as_mut_ptr(), 0, ev_ptr),
+            CALLBACK_CONTINUE
+        );
+        assert_eq!(
+            synth_callback(std::ptr::null_mut(), 0, ev_ptr),
+            CALLBACK_CONTINUE
+        );
+        // 3 + 3 > 5: abort, flag, keep what fitted.
+        assert_eq!(synth_callback(wav.as_mut_ptr(), 3, ev_ptr), CALLBACK_ABORT);
+        assert!(c.too_long);
+        assert_eq!(c.samples, vec![1, 2, 3]);
+        // No events or no user_data: not our synthesis, stop it.
+        assert_eq!(
+            synth_callback(wav.as_mut_ptr(), 3, std::ptr::null_mut()),
+            CALLBACK_ABORT
+        );
+        let mut foreign = event(std::ptr::null_mut());
+        assert_eq!(
+            synth_callback(wav.as_mut_ptr(), 3, &raw mut foreign),
+            CALLBACK_ABORT
+        );
     }
 
     #[test]

@@ -24,6 +24,18 @@
 //!   outage.
 //! - [`Speaker::say`] never blocks the caller: one pending slot, the newest
 //!   utterance wins, stale ones are dropped and counted.
+//!
+//! # Packages (Debian)
+//! - Build: none. Both libraries are opened with `dlopen`, so no headers,
+//!   `pkg-config`, libclang or link-time library is needed, and the aarch64
+//!   cross-build needs no target sysroot for them. The headers
+//!   (`libespeak-ng-dev`: `espeak-ng/speak_lib.h`; `libasound2-dev`:
+//!   `alsa/pcm.h`, `alsa/error.h`) are the reference the FFI declarations
+//!   were transcribed from.
+//! - Run and test: `espeak-ng` (pulls `libespeak-ng1`, `espeak-ng-data`,
+//!   and through `libpcaudio0` also `libasound2`). A sound card is not
+//!   needed: tests play to alsa-lib's `null` device. `alsa-utils`
+//!   (`aplay -l`, `aplay -L`) helps diagnose a device, nothing uses it.
 
 pub mod alsa;
 pub mod espeak;
@@ -40,7 +52,10 @@ pub use alsa::{AlsaOutput, AudioOutput};
 pub use espeak::{Espeak, Voice, VoiceSettings};
 pub use options::{SpeechOptions, SpeechSpec, Template, Templates};
 pub use recording::{WavRecorder, read_wav, wav_bytes, write_wav_atomic};
-pub use sink::{BACKENDS, Backend, Delivery, Rendered, SpeechSink, open_sink};
+pub use sink::{
+    BACKENDS, Backend, Delivery, EspeakSink, LogSink, PrintSink, Recording, Rendered, SpeechSink,
+    find_backend, open_sink,
+};
 pub use speaker::{Speaker, SpeakerStats, SpeechOutcome, SpeechReport};
 
 /// Mono 16-bit PCM audio, as espeak-ng produces it.
@@ -275,6 +290,19 @@ impl SpeechError {
             | SpeechError::BadWav { .. }
             | SpeechError::UnknownBackend { .. } => false,
         }
+    }
+
+    /// `err` and its sources, joined by ": " (libloading puts dlerror's
+    /// text, the useful part, in the source).
+    pub(crate) fn chain(err: &dyn std::error::Error) -> String {
+        let mut out = err.to_string();
+        let mut next = err.source();
+        while let Some(e) = next {
+            out.push_str(": ");
+            out.push_str(&e.to_string());
+            next = e.source();
+        }
+        out
     }
 
     pub(crate) fn io(
