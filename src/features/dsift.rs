@@ -105,8 +105,10 @@ const ATAN_C1: f32 = 0.9675;
 const ATAN_C3: f32 = 0.1821;
 /// `numBinT / (2 * VL_PI)`: VLFeat computes the bin position in double.
 const BINS_PER_RADIAN: f64 = NUM_ORIENTATIONS as f64 / (2.0 * std::f64::consts::PI);
-/// Below this squared value `vl_fast_sqrt_f` returns exactly 0.
-const SQRT_FLOOR: f64 = 1e-8;
+/// `vl_fast_sqrt_f` returns exactly 0 for `x < 1e-8`, compared in double.
+/// The f32 nearest 1e-8 lies just below it, so for every f32 `x` that test
+/// is `x <= SQRT_FLOOR` in f32 (which vectorises; unit-tested).
+const SQRT_FLOOR: f32 = 1e-8;
 /// `vl_fast_resqrt_f`'s initial-guess constant.
 const RSQRT_MAGIC: i32 = 0x5f37_59df;
 
@@ -296,15 +298,16 @@ pub struct DsiftWorkspace {
     /// Per pixel: the lower orientation bin and the magnitude it gets, and
     /// the magnitude of the next bin (the two non-zero planes of VLFeat's
     /// `grads[bint]`).
-    lower_bin: Vec<u8>,
+    lower_bin: Vec<u32>,
     lower_mag: Vec<f32>,
     upper_mag: Vec<f32>,
     /// x and y derivative of one image row.
     dx: Vec<f32>,
     dy: Vec<f32>,
-    /// Running sums of the column pass, `(height + bin) * width`.
+    /// Running sums of the column pass over one strip, `(height + bin) * STRIP`.
     column_sums: Vec<f32>,
-    /// Column pass output at the bin-centre rows, transposed: `width * rows`.
+    /// Column pass output at the bin-centre rows, transposed per plane:
+    /// `[orientation][x][row]`, `8 * width * rows`.
     columns_done: Vec<f32>,
     /// Running sums of the row pass, `(width + bin) * rows`.
     row_sums: Vec<f32>,
@@ -315,6 +318,12 @@ pub struct DsiftWorkspace {
     /// `compute_gray`'s image in `[0, 1]`.
     gray: Vec<f32>,
 }
+
+/// Columns filtered together in the column pass. A strip's running sums and
+/// orientation data (about 740 KB for a 360-pixel-high frame) stay in L2
+/// across the 8 planes; measured on 640x360 this is 10% faster than whole
+/// rows, and 64 or 256 are no better.
+const STRIP: usize = 128;
 
 /// Which rows and columns are bin centres, for one image size and spec.
 #[derive(Debug, Default, PartialEq)]
@@ -344,14 +353,15 @@ impl DsiftWorkspace {
         let (rows, frame_rows) = bin_centres(h, ny as usize, step, bin);
         let (cols, frame_cols) = bin_centres(w, nx as usize, step, bin);
         let bin = spec.bin_size as usize;
-        let lanes = w.max(rows.len());
+        let lanes = w.min(STRIP).max(rows.len());
         self.lower_bin.resize(w * h, 0);
         self.lower_mag.resize(w * h, 0.0);
         self.upper_mag.resize(w * h, 0.0);
         self.dx.resize(w, 0.0);
         self.dy.resize(w, 0.0);
-        self.column_sums.resize((h + bin) * w, 0.0);
-        self.columns_done.resize(w * rows.len(), 0.0);
+        self.column_sums.resize((h + bin) * w.min(STRIP), 0.0);
+        self.columns_done
+            .resize(NUM_ORIENTATIONS * w * rows.len(), 0.0);
         self.row_sums.resize((w + bin) * rows.len(), 0.0);
         self.scratch.resize(3 * lanes, 0.0);
         self.centres
@@ -432,47 +442,49 @@ pub fn compute(
     let bin = spec.bin_size as usize;
     let layout = &ws.layout;
     let (n_rows, n_cols) = (layout.rows.len(), layout.cols.len());
+    // First `vl_imconvcoltri_f`: down the columns, which are independent, so
+    // in strips of STRIP columns (the lanes) that keep a strip's orientation
+    // data and running sums in cache across the 8 planes.
+    let planes_done = &mut ws.columns_done;
+    for x0 in (0..w).step_by(STRIP) {
+        let strip = STRIP.min(w - x0);
+        for t in 0..NUM_ORIENTATIONS {
+            // Plane t holds the lower share where t is the lower bin and the
+            // upper share where t is the next one (VLFeat's `grads[t]`).
+            let below = ((t + NUM_ORIENTATIONS - 1) % NUM_ORIENTATIONS) as u32;
+            let (lower_bin, lower_mag, upper_mag) = (&ws.lower_bin, &ws.lower_mag, &ws.upper_mag);
+            let load_plane_row = |y: usize, dst: &mut [f32]| {
+                let span = y * w + x0..y * w + x0 + strip;
+                plane_row(
+                    dst,
+                    &lower_bin[span.clone()],
+                    &lower_mag[span.clone()],
+                    &upper_mag[span],
+                    t as u32,
+                    below,
+                );
+            };
+            // Output transposed, `[t][x][row]`, for the second pass's lanes.
+            let plane = &mut planes_done[t * w * n_rows..(t + 1) * w * n_rows];
+            triangle_filter(
+                h,
+                strip,
+                bin,
+                &mut ws.column_sums,
+                &mut ws.scratch,
+                load_plane_row,
+                &layout.rows,
+                |k, values| {
+                    for (x, &v) in values.iter().enumerate() {
+                        plane[(x0 + x) * n_rows + k] = v;
+                    }
+                },
+            );
+        }
+    }
+    // Second: along the rows, only those that are bin centres (the lanes).
     for t in 0..NUM_ORIENTATIONS {
-        // Plane t holds the lower share where t is the lower bin and the
-        // upper share where t is the next one (VLFeat's `grads[t]`).
-        let below = ((t + NUM_ORIENTATIONS - 1) % NUM_ORIENTATIONS) as u8;
-        let t8 = t as u8;
-        let (lower_bin, lower_mag, upper_mag) = (&ws.lower_bin, &ws.lower_mag, &ws.upper_mag);
-        let plane_row = |y: usize, dst: &mut [f32]| {
-            let span = y * w..(y + 1) * w;
-            for (((d, &b), &lo), &hi) in dst
-                .iter_mut()
-                .zip(&lower_bin[span.clone()])
-                .zip(&lower_mag[span.clone()])
-                .zip(&upper_mag[span])
-            {
-                *d = if b == t8 {
-                    lo
-                } else if b == below {
-                    hi
-                } else {
-                    0.0
-                };
-            }
-        };
-        // First `vl_imconvcoltri_f`: down the columns (lanes = pixels of a row).
-        let columns_done = &mut ws.columns_done;
-        triangle_filter(
-            h,
-            w,
-            bin,
-            &mut ws.column_sums,
-            &mut ws.scratch,
-            plane_row,
-            &layout.rows,
-            |k, values| {
-                for (x, &v) in values.iter().enumerate() {
-                    columns_done[x * n_rows + k] = v;
-                }
-            },
-        );
-        // Second: along the rows, only those that are bin centres (lanes).
-        let columns_done = &ws.columns_done;
+        let plane = &ws.columns_done[t * w * n_rows..(t + 1) * w * n_rows];
         let centres = &mut ws.centres;
         triangle_filter(
             w,
@@ -480,7 +492,7 @@ pub fn compute(
             bin,
             &mut ws.row_sums,
             &mut ws.scratch,
-            |x, dst| dst.copy_from_slice(&columns_done[x * n_rows..(x + 1) * n_rows]),
+            |x, dst| dst.copy_from_slice(&plane[x * n_rows..(x + 1) * n_rows]),
             &layout.cols,
             |k, values| {
                 for (r, &v) in values.iter().enumerate() {
@@ -516,7 +528,7 @@ fn orientations(
     h: usize,
     dx: &mut [f32],
     dy: &mut [f32],
-    lower_bin: &mut [u8],
+    lower_bin: &mut [u32],
     lower_mag: &mut [f32],
     upper_mag: &mut [f32],
 ) {
@@ -541,39 +553,54 @@ fn orientations(
         dx[w - 1] = cur[w - 1] - cur[w - 2];
 
         let span = y * w..(y + 1) * w;
-        for ((((&gx, &gy), b), lo), hi) in dx
-            .iter()
-            .zip(dy.iter())
-            .zip(&mut lower_bin[span.clone()])
-            .zip(&mut lower_mag[span.clone()])
-            .zip(&mut upper_mag[span])
-        {
-            (*b, *lo, *hi) = bin_gradient(gx, gy);
-        }
+        bin_row(
+            dx,
+            dy,
+            &mut lower_bin[span.clone()],
+            &mut lower_mag[span.clone()],
+            &mut upper_mag[span],
+        );
+    }
+}
+
+/// [`bin_gradient`] over one row (separate slices, so it vectorises).
+#[inline]
+fn bin_row(dx: &[f32], dy: &[f32], bins: &mut [u32], lower: &mut [f32], upper: &mut [f32]) {
+    let n = bins.len();
+    let (dx, dy, lower, upper) = (&dx[..n], &dy[..n], &mut lower[..n], &mut upper[..n]);
+    for i in 0..n {
+        let (b, lo, hi) = bin_gradient(dx[i], dy[i]);
+        bins[i] = b;
+        lower[i] = lo;
+        upper[i] = hi;
     }
 }
 
 /// Magnitude and orientation of one gradient, split between the two nearest
 /// of the 8 orientation bins: `(lower bin, its share, share of the next bin)`.
 #[inline(always)]
-fn bin_gradient(gx: f32, gy: f32) -> (u8, f32, f32) {
+fn bin_gradient(gx: f32, gy: f32) -> (u32, f32, f32) {
     let magnitude = fast_sqrt(gx * gx + gy * gy);
     let angle = mod_two_pi(fast_atan2(gy, gx));
     // VLFeat multiplies the f32 angle by a double and rounds back to f32.
     let position = (f64::from(angle) * BINS_PER_RADIAN) as f32;
-    // `vl_floor_f` on a non-negative value is truncation (NaN gives 0 here).
-    let lower = position as i32;
+    // `vl_floor_f`, for `position` in [0, 8] (its whole range): counting the
+    // bin boundaries it has passed vectorises, where a saturating float to
+    // int conversion does not. NaN passes none, like Rust's `as`.
+    let mut lower = 0i32;
+    for k in 1..=NUM_ORIENTATIONS {
+        lower += i32::from(position >= k as f32);
+    }
     let frac = position - lower as f32;
     // `position` can round up to 8.0: the modulo puts it back on bin 0.
-    let bin = (lower as u32 % NUM_ORIENTATIONS as u32) as u8;
+    let bin = lower as u32 % NUM_ORIENTATIONS as u32;
     (bin, (1.0 - frac) * magnitude, frac * magnitude)
 }
 
-/// `vl_fast_sqrt_f`: `x * vl_fast_resqrt_f(x)`, and exactly 0 below 1e-8
-/// (compared in double, as C promotes `x < 1e-8`).
+/// `vl_fast_sqrt_f`: `x * vl_fast_resqrt_f(x)`, and exactly 0 below 1e-8.
 #[inline(always)]
 fn fast_sqrt(x: f32) -> f32 {
-    if f64::from(x) < SQRT_FLOOR {
+    if x <= SQRT_FLOOR {
         0.0
     } else {
         x * fast_rsqrt(x)
@@ -653,17 +680,12 @@ fn triangle_filter(
             load(i - size, sample);
         } // else: continuity padding, `sample` still holds s[0].
         let (head, tail) = sums.split_at_mut((i + 1) * lanes);
-        for ((b, &next), &s) in head[i * lanes..]
-            .iter_mut()
-            .zip(&tail[..lanes])
-            .zip(&*sample)
-        {
-            *b = next + s;
-        }
+        add(&mut head[i * lanes..], &tail[..lanes], sample);
     }
 
     // Box forward, then integrate forward, fused per position: D[p] reads
-    // B[p] and B[p + size], neither overwritten yet when going up.
+    // B[p] and B[p + size], neither overwritten yet when going up. The
+    // fused expression rounds after each operation, as VLFeat's two loops.
     last.copy_from_slice(&sums[at(n - 1 + size)]);
     let scale = (1.0 / (size as f64 * size as f64)) as f32;
     let mut next_wanted = wanted.iter().copied().enumerate().peekable();
@@ -671,32 +693,98 @@ fn triangle_filter(
         let p = i as isize - size as isize;
         let (head, tail) = sums.split_at_mut(i * lanes);
         let (cur, ahead) = tail.split_at_mut(lanes);
-        if p + (size as isize) < n as isize {
-            for (c, &b) in cur.iter_mut().zip(&ahead[(size - 1) * lanes..size * lanes]) {
-                *c -= b;
-            }
+        // C[-size] = D[-size]: VLFeat's forward integration starts one later.
+        // Adding +0.0 instead is exact: D is a difference of ordered sums of
+        // non-negative values, so it is never -0.0 (NaN stays NaN).
+        let prev = if i > 0 {
+            &head[(i - 1) * lanes..]
         } else {
-            // Past the end the last sample repeats (n - size - p) <= 0 times
-            // in VLFeat's formula.
+            &*zeros_like(out)
+        };
+        if p + (size as isize) < n as isize {
+            box_and_integrate(cur, &ahead[(size - 1) * lanes..size * lanes], prev);
+        } else {
+            // Past the end the last sample repeats; VLFeat writes it as
+            // B[p] - B[n-1] * (n - size - p), a non-positive count.
             let f = (n as isize - size as isize - p) as f32;
-            for (c, &b) in cur.iter_mut().zip(&*last) {
-                *c -= b * f;
-            }
-        }
-        if i > 0 {
-            for (c, &prev) in cur.iter_mut().zip(&head[(i - 1) * lanes..]) {
-                *c += prev;
-            }
+            box_end_and_integrate(cur, last, f, prev);
         }
         if let Some(&(k, q)) = next_wanted.peek()
             && p == q as isize
         {
-            for ((o, &c), &back) in out.iter_mut().zip(&*cur).zip(&head[(i - size) * lanes..]) {
-                *o = scale * (c - back);
-            }
+            scaled_difference(out, cur, &head[(i - size) * lanes..], scale);
             emit(k, out);
             next_wanted.next();
         }
+    }
+}
+
+/// Fill `row` with zeros and return it (the "previous" row of the first step).
+fn zeros_like(row: &mut [f32]) -> &mut [f32] {
+    row.fill(0.0);
+    row
+}
+
+// Row kernels of `triangle_filter`. Each takes its rows as separate slice
+// arguments (so the compiler knows they do not overlap and vectorises) and
+// rounds after every operation, in VLFeat's order.
+
+/// `dst = a + b`.
+#[inline]
+fn add(dst: &mut [f32], a: &[f32], b: &[f32]) {
+    let n = dst.len();
+    let (a, b) = (&a[..n], &b[..n]);
+    for i in 0..n {
+        dst[i] = a[i] + b[i];
+    }
+}
+
+/// `cur = (cur - ahead) + prev`: D[p] = B[p] - B[p + size], C[p] = D[p] + C[p-1].
+#[inline]
+fn box_and_integrate(cur: &mut [f32], ahead: &[f32], prev: &[f32]) {
+    let n = cur.len();
+    let (ahead, prev) = (&ahead[..n], &prev[..n]);
+    for i in 0..n {
+        cur[i] = (cur[i] - ahead[i]) + prev[i];
+    }
+}
+
+/// `cur = (cur - last * f) + prev`, the box near the end of the signal.
+#[inline]
+fn box_end_and_integrate(cur: &mut [f32], last: &[f32], f: f32, prev: &[f32]) {
+    let n = cur.len();
+    let (last, prev) = (&last[..n], &prev[..n]);
+    for i in 0..n {
+        cur[i] = (cur[i] - last[i] * f) + prev[i];
+    }
+}
+
+/// `out = scale * (a - b)`: the second box, normalised.
+#[inline]
+fn scaled_difference(out: &mut [f32], a: &[f32], b: &[f32], scale: f32) {
+    let n = out.len();
+    let (a, b) = (&a[..n], &b[..n]);
+    for i in 0..n {
+        out[i] = scale * (a[i] - b[i]);
+    }
+}
+
+/// One row of orientation plane `t`: the lower share where `t` is the lower
+/// bin, the upper share where `t` is the bin above `below`, else 0.
+#[inline]
+fn plane_row(dst: &mut [f32], bins: &[u32], lower: &[f32], upper: &[f32], t: u32, below: u32) {
+    let n = dst.len();
+    let (bins, lower, upper) = (&bins[..n], &lower[..n], &upper[..n]);
+    for i in 0..n {
+        // Both loads unconditional: a pure select, which vectorises.
+        let (b, lo, hi) = (bins[i], lower[i], upper[i]);
+        dst[i] = if b == t {
+            lo
+        } else if b == below {
+            hi
+        } else {
+            0.0
+        };
     }
 }
 
@@ -742,25 +830,73 @@ fn assemble(
                 }
             }
         }
-        // Sequential f32 sums, as VLFeat: the order is part of the result.
+    }
+
+    // Mass, normalise, clamp, normalise. Every sum runs over one descriptor
+    // in index order, as VLFeat's loops do: the order is part of the result.
+    // GROUP descriptors go side by side so that their sums, each sequential,
+    // overlap in the pipeline instead of waiting on one another.
+    let mut groups = out.values.chunks_exact_mut(GROUP * DESCRIPTOR_LEN);
+    for g in &mut groups {
+        let masses = interleaved_sums(g, |v| v);
+        out.norms.extend(masses.iter().map(|&m| m / area));
+        normalise_group(g);
+        clamp(g);
+        normalise_group(g);
+    }
+    for d in groups.into_remainder().chunks_exact_mut(DESCRIPTOR_LEN) {
         let mass = d.iter().fold(0.0f32, |acc, &v| acc + v);
         out.norms.push(mass / area);
         normalise(d);
-        for v in d.iter_mut() {
-            if *v > CLAMP {
-                *v = CLAMP;
-            }
-        }
+        clamp(d);
         normalise(d);
+    }
+}
+
+/// Descriptors normalised side by side in [`assemble`].
+const GROUP: usize = 8;
+
+/// For each of the GROUP descriptors in `g`, the sequential f32 sum of
+/// `f(v)` over its 128 values.
+#[inline]
+fn interleaved_sums(g: &[f32], f: impl Fn(f32) -> f32) -> [f32; GROUP] {
+    let g = &g[..GROUP * DESCRIPTOR_LEN];
+    let mut acc = [0.0f32; GROUP];
+    for k in 0..DESCRIPTOR_LEN {
+        for (j, a) in acc.iter_mut().enumerate() {
+            *a += f(g[j * DESCRIPTOR_LEN + k]);
+        }
+    }
+    acc
+}
+
+/// [`normalise`] for GROUP descriptors at once (same operations).
+fn normalise_group(g: &mut [f32]) {
+    let sums = interleaved_sums(g, |v| v * v);
+    for (d, sq) in g.chunks_exact_mut(DESCRIPTOR_LEN).zip(sums) {
+        divide(d, fast_sqrt(sq) + EPSILON);
     }
 }
 
 /// `_vl_dsift_normalize_histogram`: divide by `fast_sqrt(sum v^2) + eps`.
 fn normalise(d: &mut [f32]) {
     let sq = d.iter().fold(0.0f32, |acc, &v| acc + v * v);
-    let norm = fast_sqrt(sq) + EPSILON;
+    divide(d, fast_sqrt(sq) + EPSILON);
+}
+
+/// Divide (not multiply by the reciprocal: VLFeat divides).
+fn divide(d: &mut [f32], norm: f32) {
     for v in d.iter_mut() {
         *v /= norm;
+    }
+}
+
+/// Lowe's clamp at 0.2.
+fn clamp(d: &mut [f32]) {
+    for v in d.iter_mut() {
+        if *v > CLAMP {
+            *v = CLAMP;
+        }
     }
 }
 
@@ -947,6 +1083,12 @@ mod tests {
             assert!(rel < 1e-5, "sqrt({x}) rel err {rel}");
         }
         assert_eq!(fast_sqrt(9e-9), 0.0);
+        // VLFeat's `x < 1e-8` in double, as an f32 test, around the edge.
+        let mut x = f32::from_bits(SQRT_FLOOR.to_bits() - 3);
+        for _ in 0..7 {
+            assert_eq!(fast_sqrt(x) == 0.0, f64::from(x) < 1e-8, "{x:e}");
+            x = f32::from_bits(x.to_bits() + 1);
+        }
         assert_eq!(fast_sqrt(0.0), 0.0);
     }
 
@@ -960,7 +1102,7 @@ mod tests {
             (-1.0, -1e-9),
         ] {
             let (b, lo, hi) = bin_gradient(gx, gy);
-            assert!(usize::from(b) < NUM_ORIENTATIONS);
+            assert!((b as usize) < NUM_ORIENTATIONS);
             assert!(lo >= 0.0 && hi >= 0.0);
             let m = (gx * gx + gy * gy).sqrt();
             assert!((lo + hi - m).abs() < 1e-5 * m.max(1.0));
