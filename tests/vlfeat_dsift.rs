@@ -461,6 +461,11 @@ fn low_contrast_patches() {
         }
     }
     check_all("block", &img, 120, 80);
+    // One gradient just above the 1e-8 floor, on the rim of a frame's
+    // support: VLFeat's first normalisation divides by FLT_EPSILON alone.
+    let mut img = vec![0.5f32; 40 * 40];
+    img[5 * 40 + 4] += 2.2e-4;
+    check_all("one faint gradient", &img, 40, 40);
 }
 
 #[test]

@@ -59,9 +59,10 @@
 //! 7. **Normalisation.** Divide by `fast_sqrt(sum v^2) + FLT_EPSILON`, clamp
 //!    at 0.2 (Lowe), divide again. A patch without gradient stays all zero
 //!    (and its norm is 0). A patch whose squared sum is below 1e-8 but not
-//!    zero is divided by `FLT_EPSILON` alone, so most of its values hit the
-//!    clamp and it comes out a near-binary unit vector: VLFeat's behaviour,
-//!    kept; the norm tells such patches apart.
+//!    zero (a few faint gradients at the rim of its support) is divided by
+//!    `FLT_EPSILON` alone, its values saturate at the clamp, and it comes out
+//!    a unit vector as strong as a textured patch's: VLFeat's behaviour,
+//!    kept; only the norm tells such patches apart.
 //!
 //! # Invariants
 //!
@@ -345,14 +346,14 @@ impl DsiftWorkspace {
 
     fn prepare(&mut self, spec: &DsiftSpec, w: usize, h: usize) {
         let key = (w, h, spec.step, spec.bin_size);
-        if self.layout.key == key && !self.layout.rows.is_empty() {
+        // (The default key has step 0, which no spec has.)
+        if self.layout.key == key {
             return;
         }
         let (nx, ny) = spec.grid(w as u32, h as u32);
         let (step, bin) = (spec.step as usize, spec.bin_size as usize);
         let (rows, frame_rows) = bin_centres(h, ny as usize, step, bin);
         let (cols, frame_cols) = bin_centres(w, nx as usize, step, bin);
-        let bin = spec.bin_size as usize;
         let lanes = w.min(STRIP).max(rows.len());
         self.lower_bin.resize(w * h, 0);
         self.lower_mag.resize(w * h, 0.0);
@@ -380,21 +381,19 @@ impl DsiftWorkspace {
 /// keypoints, and for each (keypoint, spatial bin) the index of its centre
 /// among them.
 fn bin_centres(len: usize, frames: usize, step: usize, bin: usize) -> (Vec<u32>, Vec<u32>) {
-    let mut index = vec![u32::MAX; len];
-    for f in 0..frames {
-        for b in 0..NUM_SPATIAL_BINS {
-            index[f * step + b * bin] = 0;
-        }
+    let centre = |k: usize| (k / NUM_SPATIAL_BINS) * step + (k % NUM_SPATIAL_BINS) * bin;
+    let mut is_centre = vec![false; len];
+    for k in 0..frames * NUM_SPATIAL_BINS {
+        is_centre[centre(k)] = true;
     }
+    let mut index = vec![u32::MAX; len];
     let mut centres = Vec::new();
-    for (p, slot) in index.iter_mut().enumerate() {
-        if *slot == 0 {
-            *slot = centres.len() as u32;
-            centres.push(p as u32);
-        }
+    for (p, _) in is_centre.iter().enumerate().filter(|(_, c)| **c) {
+        index[p] = centres.len() as u32;
+        centres.push(p as u32);
     }
     let lookup = (0..frames * NUM_SPATIAL_BINS)
-        .map(|k| index[(k / NUM_SPATIAL_BINS) * step + (k % NUM_SPATIAL_BINS) * bin])
+        .map(|k| index[centre(k)])
         .collect();
     (centres, lookup)
 }
@@ -1042,6 +1041,34 @@ mod tests {
         assert_eq!(out.len(), s.keypoint_count(64, 48));
         assert!(out.values.iter().all(|&v| v == 0.0));
         assert!(out.norms.iter().all(|&v| v == 0.0));
+    }
+
+    /// Flat 40x40 image where only pixel (5, 5) has a gradient, of
+    /// magnitude 1.1e-4 (just above VLFeat's floor), pointing along -x.
+    fn one_faint_gradient() -> Vec<f32> {
+        let mut img = vec![0.5f32; 40 * 40];
+        img[5 * 40 + 4] += 2.2e-4;
+        img
+    }
+
+    #[test]
+    fn one_faint_gradient_gives_a_full_strength_descriptor_with_a_tiny_norm() {
+        // Pixel (5, 5) is on the rim of keypoint (14, 14)'s support (frame
+        // start 8, offset -3 in x and y): its squared sum is about 1e-11,
+        // below 1e-8, so VLFeat divides by FLT_EPSILON alone, the value
+        // saturates at the clamp and the patch comes out a unit vector as
+        // strong as a textured one. Only the norm tells it apart.
+        let out = run(&spec(8, 4), &one_faint_gradient(), 40, 40);
+        assert_eq!(out.keypoints[5], [14.0, 14.0]);
+        let d = out.descriptor(5);
+        assert!((l2(d) - 1.0).abs() < 1e-4);
+        let top = d.iter().copied().fold(0.0, f32::max);
+        // (The gradient points along -x, at the boundary of orientations 3
+        // and 4: 0.98 and 0.18 here, where a textured patch has many values.)
+        assert!(top > 0.9, "largest value {top}");
+        assert!(out.norms[5] < 1e-7, "norm {}", out.norms[5]);
+        // Keypoint (6, 6) sees the same pixel nearer its bin centre: normal.
+        assert!(out.norms[0] > out.norms[5]);
     }
 
     #[test]
