@@ -1,8 +1,9 @@
 //! Frame descriptors from a frame's local features and the codebook: the
-//! paper's HBOF, MDT and CMD.
+//! paper's HBOF, MDT and CMD, and VLAD, with the options that make them
+//! stronger (RootSIFT, a spatial pyramid, PCA whitening).
 //!
-//! All three start from the distance table of the paper's Eq. 2, here the
-//! `m x K` matrix of Euclidean distances between the frame's `m` dense SIFT
+//! All start from the distance table of the paper's Eq. 2, here the `m x K`
+//! matrix of Euclidean distances between the frame's `m` dense SIFT
 //! descriptors and the `K` centroids:
 //!
 //! - **HBOF** (the baseline "histogram of bag of features"): the fraction of
@@ -11,9 +12,26 @@
 //!   feature of the frame has to centroid `j`. Length `K`.
 //! - **CMD** (Eq. 5-6, with the sub-parts of Fig. 1): MDT transformed part by
 //!   part; see [`super::cmd`] for how the loose equations are read.
+//! - **VLAD** (Jégou et al., CVPR 2010): per centroid, the sum of the residuals
+//!   `f_i - c_j` of the features nearest to it; signed square root ("power
+//!   normalisation", Perronnin et al. 2010) and per-centroid L2 ("intra
+//!   normalisation", Arandjelović & Zisserman, CVPR 2013). Length `128 K`.
 //!
 //! Eq. 3 (`COD`, a diagonal of `Dt x Dt`) is not used by CMD in the paper
 //! and is not computed here.
+//!
+//! Options ([`DescriptorSpec`], written `vlad+root+sp2+pca256`):
+//! - `root`: RootSIFT (Arandjelović & Zisserman 2012): L1-normalise each SIFT
+//!   descriptor and take square roots, so Euclidean distance compares
+//!   histograms by the Hellinger kernel. The codebook is trained on RootSIFT.
+//! - `contrast`: drop texture-less patches, as `vl_phow` does (mass below
+//!   0.005, VLFeat's default for images in [0, 1]).
+//! - `sp<L>`: spatial pyramid (Lazebnik et al. 2006, the paper's source): the
+//!   descriptor of the whole frame and of each cell of a 2x2, ... LxL grid,
+//!   concatenated. This is the paper's point, the spatial relation of words.
+//! - `pca<D>`: PCA whitening to `D` dimensions learned on the enrolled
+//!   frames (Jégou & Chum, ECCV 2012), then L2.
+//! - `k<N>`: codebook size (default the paper's 260).
 //!
 //! Invariants: an [`Encoder`] never fails once built; every descriptor it
 //! writes has length [`Encoder::len`] and only finite values. A frame without
@@ -25,20 +43,23 @@ use std::str::FromStr;
 
 use super::cmd::{CmdModel, CmdSpec};
 use super::codebook::Codebook;
+use super::whiten::Whitening;
 
-/// The descriptors the evaluation compares and the daemon can use.
+/// The descriptor families.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum DescriptorKind {
     Hbof,
     Mdt,
     Cmd,
+    Vlad,
 }
 
 impl DescriptorKind {
-    pub const ALL: [DescriptorKind; 3] = [
+    pub const ALL: [DescriptorKind; 4] = [
         DescriptorKind::Hbof,
         DescriptorKind::Mdt,
         DescriptorKind::Cmd,
+        DescriptorKind::Vlad,
     ];
 
     pub fn name(self) -> &'static str {
@@ -46,6 +67,7 @@ impl DescriptorKind {
             DescriptorKind::Hbof => "hbof",
             DescriptorKind::Mdt => "mdt",
             DescriptorKind::Cmd => "cmd",
+            DescriptorKind::Vlad => "vlad",
         }
     }
 
@@ -55,11 +77,20 @@ impl DescriptorKind {
             DescriptorKind::Hbof => 1,
             DescriptorKind::Mdt => 2,
             DescriptorKind::Cmd => 3,
+            DescriptorKind::Vlad => 4,
         }
     }
 
     pub fn from_code(code: u16) -> Option<DescriptorKind> {
         DescriptorKind::ALL.into_iter().find(|k| k.code() == code)
+    }
+
+    /// Values per pyramid cell for a codebook of `k` words of `dim`.
+    fn cell_len(self, k: usize, dim: usize) -> usize {
+        match self {
+            DescriptorKind::Vlad => k * dim,
+            _ => k,
+        }
     }
 }
 
@@ -82,18 +113,160 @@ impl FromStr for DescriptorKind {
     }
 }
 
+/// `vl_phow`'s contrast threshold for images in [0, 1].
+pub const CONTRAST_THRESHOLD: f32 = 0.005;
+/// Largest pyramid level accepted (8x8 cells).
+pub const MAX_PYRAMID: u32 = 8;
+
+/// How the local features are prepared before encoding.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalSpec {
+    pub root_sift: bool,
+    /// Features with a VLFeat mass below this are dropped (0 keeps all).
+    pub min_mass: f32,
+}
+
+/// A descriptor with all its options.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DescriptorSpec {
+    pub kind: DescriptorKind,
+    pub local: LocalSpec,
+    /// Codebook size.
+    pub k: usize,
+    /// Pyramid levels 1..=pyramid (1 = the whole frame only).
+    pub pyramid: u32,
+    /// PCA-whitened output dimensions (None = raw).
+    pub whiten: Option<usize>,
+    pub cmd: CmdSpec,
+}
+
+impl DescriptorSpec {
+    /// The paper's descriptor of `kind`, K = 260, no options.
+    pub fn paper(kind: DescriptorKind) -> DescriptorSpec {
+        DescriptorSpec {
+            kind,
+            local: LocalSpec {
+                root_sift: false,
+                min_mass: 0.0,
+            },
+            k: super::codebook::DEFAULT_K,
+            pyramid: 1,
+            whiten: None,
+            cmd: CmdSpec::default(),
+        }
+    }
+
+    /// Pyramid cells: 1 + 4 + ... + L^2.
+    pub fn cells(&self) -> usize {
+        (1..=self.pyramid as usize).map(|l| l * l).sum()
+    }
+
+    /// Length before whitening.
+    pub fn raw_len(&self, dim: usize) -> usize {
+        self.kind.cell_len(self.k, dim) * self.cells()
+    }
+
+    /// What the codebook depends on: specs with equal keys share one.
+    pub fn codebook_key(&self) -> (bool, u32, usize) {
+        (self.local.root_sift, self.local.min_mass.to_bits(), self.k)
+    }
+}
+
+impl fmt::Display for DescriptorSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.kind.name())?;
+        if self.local.root_sift {
+            f.write_str("+root")?;
+        }
+        if self.local.min_mass > 0.0 {
+            f.write_str("+contrast")?;
+        }
+        if self.k != super::codebook::DEFAULT_K {
+            write!(f, "+k{}", self.k)?;
+        }
+        if self.pyramid > 1 {
+            write!(f, "+sp{}", self.pyramid)?;
+        }
+        if let Some(d) = self.whiten {
+            write!(f, "+pca{d}")?;
+        }
+        Ok(())
+    }
+}
+
+impl FromStr for DescriptorSpec {
+    type Err = String;
+    /// `kind[+option...]`, options `root`, `contrast`, `k<N>`, `sp<L>`, `pca<D>`.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let mut parts = s.split('+');
+        let kind: DescriptorKind = parts.next().unwrap_or("").parse()?;
+        let mut spec = DescriptorSpec::paper(kind);
+        for opt in parts {
+            let number = |prefix: &str| -> Result<usize, String> {
+                opt[prefix.len()..].parse::<usize>().map_err(|_| {
+                    format!("descriptor option {opt:?}: {prefix} needs a whole number")
+                })
+            };
+            match opt {
+                "root" => spec.local.root_sift = true,
+                "contrast" => spec.local.min_mass = CONTRAST_THRESHOLD,
+                o if o.starts_with("pca") => spec.whiten = Some(number("pca")?),
+                o if o.starts_with("sp") => spec.pyramid = number("sp")? as u32,
+                o if o.starts_with('k') => spec.k = number("k")?,
+                _ => {
+                    return Err(format!(
+                        "unknown descriptor option {opt:?} in {s:?} (known: root, contrast, k<N>, sp<L>, pca<D>)"
+                    ));
+                }
+            }
+        }
+        if !(2..=65_536).contains(&spec.k) {
+            return Err(format!("{s:?}: codebook size must be in 2..=65536"));
+        }
+        if !(1..=MAX_PYRAMID).contains(&spec.pyramid) {
+            return Err(format!(
+                "{s:?}: pyramid levels must be in 1..={MAX_PYRAMID}"
+            ));
+        }
+        if spec.whiten == Some(0) {
+            return Err(format!("{s:?}: pca needs at least 1 dimension"));
+        }
+        Ok(spec)
+    }
+}
+
 /// The local features of one frame, as the encoder reads them.
 #[derive(Debug, Clone, Copy)]
 pub struct LocalFeatures<'a> {
     /// Row-major, `dim` values per feature.
     pub values: &'a [f32],
     pub dim: usize,
+    /// Keypoint `[x, y]` per feature (empty: all in the first cell).
+    pub positions: &'a [[f32; 2]],
+    /// VLFeat's mass per feature (empty: all kept).
+    pub masses: &'a [f32],
+    /// Size of the image the positions are in.
+    pub width: u32,
+    pub height: u32,
 }
 
 impl LocalFeatures<'_> {
+    /// Features without positions (tests, codebook samples).
+    pub fn values_only(values: &[f32], dim: usize) -> LocalFeatures<'_> {
+        LocalFeatures {
+            values,
+            dim,
+            positions: &[],
+            masses: &[],
+            width: 1,
+            height: 1,
+        }
+    }
+
     pub fn len(&self) -> usize {
         self.values.len().checked_div(self.dim).unwrap_or(0)
     }
+
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
@@ -102,46 +275,106 @@ impl LocalFeatures<'_> {
 /// Per-frame scratch, reused across frames.
 #[derive(Debug, Default)]
 pub struct EncodeWorkspace {
+    /// Prepared (filtered, RootSIFT) features.
+    prepared: Vec<f32>,
+    /// Pyramid cell of each prepared feature at each level.
+    cells: Vec<u32>,
     /// The `m x K` squared-distance table (Eq. 2, squared).
     distances: Vec<f32>,
     feature_norms: Vec<f32>,
+    nearest: Vec<u32>,
     mdt: Vec<f32>,
+    raw: Vec<f32>,
 }
 
-/// Turns local features into one of the frame descriptors.
+/// Apply `spec` to raw SIFT: drop flat patches, RootSIFT. Appends rows of
+/// `features` to `out` and their cell index per pyramid level to `cells`
+/// (`levels` entries per kept feature).
+pub fn prepare(
+    spec: &LocalSpec,
+    features: LocalFeatures<'_>,
+    levels: u32,
+    out: &mut Vec<f32>,
+    cells: &mut Vec<u32>,
+) {
+    out.clear();
+    cells.clear();
+    let dim = features.dim;
+    for (i, f) in features.values.chunks_exact(dim).enumerate() {
+        if spec.min_mass > 0.0 && features.masses.get(i).is_some_and(|&m| m < spec.min_mass) {
+            continue;
+        }
+        let start = out.len();
+        out.extend_from_slice(f);
+        if spec.root_sift {
+            let l1: f32 = out[start..].iter().map(|v| v.abs()).sum();
+            if l1 > 0.0 {
+                for v in &mut out[start..] {
+                    *v = (v.abs() / l1).sqrt();
+                }
+            }
+        }
+        let [x, y] = features.positions.get(i).copied().unwrap_or([0.0, 0.0]);
+        for level in 1..=levels {
+            let cx = ((x / features.width.max(1) as f32) * level as f32)
+                .clamp(0.0, level as f32 - 1.0) as u32;
+            let cy = ((y / features.height.max(1) as f32) * level as f32)
+                .clamp(0.0, level as f32 - 1.0) as u32;
+            cells.push(cy * level + cx);
+        }
+    }
+}
+
+/// Turns local features into a frame descriptor.
 #[derive(Debug, Clone)]
 pub struct Encoder {
-    kind: DescriptorKind,
+    spec: DescriptorSpec,
     codebook: Codebook,
     centroid_norms: Vec<f32>,
     cmd: CmdModel,
+    whitening: Option<Whitening>,
 }
 
 impl Encoder {
-    /// An encoder for `kind`. CMD uses `cmd` (a per-frame reading needs no
-    /// training; a learned one was fitted by [`CmdModel::fit`]).
-    pub fn new(kind: DescriptorKind, codebook: Codebook, cmd: CmdModel) -> Encoder {
+    /// An encoder for `spec` on `codebook` (whose size is the spec's `k`),
+    /// with CMD's model and the whitening when the spec asks for them.
+    pub fn new(
+        spec: DescriptorSpec,
+        codebook: Codebook,
+        cmd: CmdModel,
+        whitening: Option<Whitening>,
+    ) -> Encoder {
         let centroid_norms = codebook
             .centroids()
             .chunks_exact(codebook.dim())
             .map(|c| c.iter().map(|v| v * v).sum())
             .collect();
+        let spec = DescriptorSpec {
+            k: codebook.k(),
+            whiten: whitening.as_ref().map(Whitening::dims),
+            ..spec
+        };
         Encoder {
-            kind,
+            spec,
             codebook,
             centroid_norms,
             cmd,
+            whitening,
         }
     }
 
-    /// HBOF or MDT, or CMD with the default per-frame reading.
+    /// The paper's descriptor of `kind` (CMD with its per-frame reading).
     pub fn untrained(kind: DescriptorKind, codebook: Codebook) -> Encoder {
         let cmd = CmdModel::per_frame(CmdSpec::default(), codebook.k());
-        Encoder::new(kind, codebook, cmd)
+        Encoder::new(DescriptorSpec::paper(kind), codebook, cmd, None)
+    }
+
+    pub fn spec(&self) -> &DescriptorSpec {
+        &self.spec
     }
 
     pub fn kind(&self) -> DescriptorKind {
-        self.kind
+        self.spec.kind
     }
 
     pub fn codebook(&self) -> &Codebook {
@@ -152,9 +385,20 @@ impl Encoder {
         &self.cmd
     }
 
+    pub fn whitening(&self) -> Option<&Whitening> {
+        self.whitening.as_ref()
+    }
+
+    /// Length before whitening.
+    pub fn raw_len(&self) -> usize {
+        self.spec.raw_len(self.codebook.dim())
+    }
+
     /// Length of every descriptor this encoder writes.
     pub fn len(&self) -> usize {
-        self.codebook.k()
+        self.whitening
+            .as_ref()
+            .map_or_else(|| self.raw_len(), Whitening::dims)
     }
 
     pub fn is_empty(&self) -> bool {
@@ -168,91 +412,176 @@ impl Encoder {
         ws: &mut EncodeWorkspace,
         out: &mut Vec<f32>,
     ) {
-        let k = self.codebook.k();
-        out.clear();
-        out.resize(k, 0.0);
-        if features.is_empty() || features.dim != self.codebook.dim() {
-            return;
-        }
-        self.distance_table(features, ws);
-        match self.kind {
-            DescriptorKind::Hbof => hbof_from_table(&ws.distances, k, out),
-            DescriptorKind::Mdt => mdt_from_table(&ws.distances, k, out),
-            DescriptorKind::Cmd => {
-                mdt_from_table(&ws.distances, k, &mut ws.mdt);
-                self.cmd.apply(&ws.mdt, out);
+        let mut raw = std::mem::take(&mut ws.raw);
+        self.encode_raw(features, ws, &mut raw);
+        match &self.whitening {
+            Some(w) => w.apply(&raw, out),
+            None => {
+                out.clear();
+                out.extend_from_slice(&raw);
             }
         }
+        ws.raw = raw;
     }
 
-    /// MDT of a frame, whatever this encoder's kind (CMD's training input).
-    pub fn mdt(&self, features: LocalFeatures<'_>, ws: &mut EncodeWorkspace, out: &mut Vec<f32>) {
-        let k = self.codebook.k();
+    /// The descriptor before whitening (what whitening is trained on).
+    pub fn encode_raw(
+        &self,
+        features: LocalFeatures<'_>,
+        ws: &mut EncodeWorkspace,
+        out: &mut Vec<f32>,
+    ) {
+        let (k, dim) = (self.codebook.k(), self.codebook.dim());
+        let cell_len = self.spec.kind.cell_len(k, dim);
         out.clear();
-        out.resize(k, 0.0);
-        if features.is_empty() || features.dim != self.codebook.dim() {
+        out.resize(self.raw_len(), 0.0);
+        if features.dim != dim {
             return;
         }
-        self.distance_table(features, ws);
-        mdt_from_table(&ws.distances, k, out);
-    }
-
-    /// Squared distances `||f_i||^2 + ||c_j||^2 - 2 f_i . c_j` through one
-    /// SGEMM: the dominant cost per frame (m x K x 128 multiply-adds).
-    fn distance_table(&self, features: LocalFeatures<'_>, ws: &mut EncodeWorkspace) {
-        let (m, k, dim) = (features.len(), self.codebook.k(), features.dim);
-        ws.distances.clear();
-        ws.distances.resize(m * k, 0.0);
-        ws.feature_norms.clear();
-        ws.feature_norms.extend(
-            features
-                .values
-                .chunks_exact(dim)
-                .map(|f| f.iter().map(|v| v * v).sum::<f32>()),
+        let levels = self.spec.pyramid;
+        prepare(
+            &self.spec.local,
+            features,
+            levels,
+            &mut ws.prepared,
+            &mut ws.cells,
         );
-        // SAFETY: a is m x dim (row stride dim), b is the centroid matrix read
-        // transposed as dim x k (row stride 1, column stride dim), c is m x k
-        // (row stride k); all three slices hold exactly those many values.
-        unsafe {
-            matrixmultiply::sgemm(
-                m,
-                dim,
-                k,
-                -2.0,
-                features.values.as_ptr(),
-                dim as isize,
-                1,
-                self.codebook.centroids().as_ptr(),
-                1,
-                dim as isize,
-                0.0,
-                ws.distances.as_mut_ptr(),
-                k as isize,
-                1,
-            );
+        let m = ws.prepared.len() / dim;
+        if m == 0 {
+            return;
         }
-        for (row, &fnorm) in ws.distances.chunks_exact_mut(k).zip(&ws.feature_norms) {
-            for (d, &cnorm) in row.iter_mut().zip(&self.centroid_norms) {
-                // Rounding can take a true zero slightly negative.
-                *d = (*d + fnorm + cnorm).max(0.0);
+        distance_table(
+            &ws.prepared,
+            dim,
+            &self.codebook,
+            &self.centroid_norms,
+            &mut ws.feature_norms,
+            &mut ws.distances,
+        );
+        nearest_words(&ws.distances, k, &mut ws.nearest);
+        let mut offset = 0;
+        for level in 1..=levels {
+            for cell in 0..level * level {
+                let in_cell = |i: usize| ws.cells[i * levels as usize + level as usize - 1] == cell;
+                let dst = &mut out[offset..offset + cell_len];
+                match self.spec.kind {
+                    DescriptorKind::Hbof => hbof(&ws.nearest, in_cell, dst),
+                    DescriptorKind::Mdt => mdt(&ws.distances, k, in_cell, dst),
+                    DescriptorKind::Cmd => {
+                        ws.mdt.resize(k, 0.0);
+                        mdt(&ws.distances, k, in_cell, &mut ws.mdt);
+                        self.cmd.apply(&ws.mdt, dst);
+                    }
+                    DescriptorKind::Vlad => {
+                        vlad(&ws.prepared, dim, &self.codebook, &ws.nearest, in_cell, dst)
+                    }
+                }
+                offset += cell_len;
             }
+        }
+    }
+
+    /// MDT of the whole frame, whatever this encoder's kind (CMD's training input).
+    pub fn mdt(&self, features: LocalFeatures<'_>, ws: &mut EncodeWorkspace, out: &mut Vec<f32>) {
+        let (k, dim) = (self.codebook.k(), self.codebook.dim());
+        out.clear();
+        out.resize(k, 0.0);
+        if features.dim != dim {
+            return;
+        }
+        prepare(
+            &self.spec.local,
+            features,
+            1,
+            &mut ws.prepared,
+            &mut ws.cells,
+        );
+        if ws.prepared.is_empty() {
+            return;
+        }
+        distance_table(
+            &ws.prepared,
+            dim,
+            &self.codebook,
+            &self.centroid_norms,
+            &mut ws.feature_norms,
+            &mut ws.distances,
+        );
+        mdt(&ws.distances, k, |_| true, out);
+    }
+}
+
+/// Squared distances `||f_i||^2 + ||c_j||^2 - 2 f_i . c_j` through one
+/// SGEMM: the dominant cost per frame (m x K x 128 multiply-adds).
+fn distance_table(
+    features: &[f32],
+    dim: usize,
+    codebook: &Codebook,
+    centroid_norms: &[f32],
+    feature_norms: &mut Vec<f32>,
+    distances: &mut Vec<f32>,
+) {
+    let (m, k) = (features.len() / dim, codebook.k());
+    distances.clear();
+    distances.resize(m * k, 0.0);
+    feature_norms.clear();
+    feature_norms.extend(
+        features
+            .chunks_exact(dim)
+            .map(|f| f.iter().map(|v| v * v).sum::<f32>()),
+    );
+    // SAFETY: a is m x dim (row stride dim), b is the centroid matrix read
+    // transposed as dim x k (row stride 1, column stride dim), c is m x k
+    // (row stride k); all three slices hold exactly those many values.
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            dim,
+            k,
+            -2.0,
+            features.as_ptr(),
+            dim as isize,
+            1,
+            codebook.centroids().as_ptr(),
+            1,
+            dim as isize,
+            0.0,
+            distances.as_mut_ptr(),
+            k as isize,
+            1,
+        );
+    }
+    for (row, &fnorm) in distances.chunks_exact_mut(k).zip(feature_norms.iter()) {
+        for (d, &cnorm) in row.iter_mut().zip(centroid_norms) {
+            // Rounding can take a true zero slightly negative.
+            *d = (*d + fnorm + cnorm).max(0.0);
         }
     }
 }
 
-/// HBOF: normalised counts of nearest centroids (ties to the lower index).
-fn hbof_from_table(distances: &[f32], k: usize, out: &mut [f32]) {
-    out.iter_mut().for_each(|v| *v = 0.0);
-    let mut m = 0usize;
-    for row in distances.chunks_exact(k) {
+/// Nearest centroid of every feature (ties to the lower index).
+fn nearest_words(distances: &[f32], k: usize, out: &mut Vec<u32>) {
+    out.clear();
+    out.extend(distances.chunks_exact(k).map(|row| {
         let mut best = 0;
         for (j, &d) in row.iter().enumerate() {
             if d < row[best] {
                 best = j;
             }
         }
-        out[best] += 1.0;
-        m += 1;
+        best as u32
+    }));
+}
+
+/// HBOF: normalised counts of nearest centroids among the features in the cell.
+fn hbof(nearest: &[u32], in_cell: impl Fn(usize) -> bool, out: &mut [f32]) {
+    out.iter_mut().for_each(|v| *v = 0.0);
+    let mut m = 0usize;
+    for (i, &j) in nearest.iter().enumerate() {
+        if in_cell(i) {
+            out[j as usize] += 1.0;
+            m += 1;
+        }
     }
     if m > 0 {
         let inv = 1.0 / m as f32;
@@ -260,17 +589,57 @@ fn hbof_from_table(distances: &[f32], k: usize, out: &mut [f32]) {
     }
 }
 
-/// MDT (Eq. 4): per centroid, the smallest distance over the frame's features.
-fn mdt_from_table(distances: &[f32], k: usize, out: &mut Vec<f32>) {
-    out.clear();
-    out.resize(k, f32::INFINITY);
-    for row in distances.chunks_exact(k) {
-        for (o, &d) in out.iter_mut().zip(row) {
-            *o = o.min(d);
+/// MDT (Eq. 4): per centroid, the smallest distance over the cell's features
+/// (all zeros for an empty cell).
+fn mdt(distances: &[f32], k: usize, in_cell: impl Fn(usize) -> bool, out: &mut [f32]) {
+    out.iter_mut().for_each(|v| *v = f32::INFINITY);
+    for (i, row) in distances.chunks_exact(k).enumerate() {
+        if in_cell(i) {
+            for (o, &d) in out.iter_mut().zip(row) {
+                *o = o.min(d);
+            }
         }
     }
     out.iter_mut()
         .for_each(|v| *v = if v.is_finite() { v.sqrt() } else { 0.0 });
+}
+
+/// VLAD of the cell's features: residual sums, signed square root, per-word
+/// L2 (intra-normalisation), then L2 of the whole cell.
+fn vlad(
+    features: &[f32],
+    dim: usize,
+    codebook: &Codebook,
+    nearest: &[u32],
+    in_cell: impl Fn(usize) -> bool,
+    out: &mut [f32],
+) {
+    out.iter_mut().for_each(|v| *v = 0.0);
+    for (i, (f, &j)) in features.chunks_exact(dim).zip(nearest).enumerate() {
+        if !in_cell(i) {
+            continue;
+        }
+        let c = codebook.centroid(j as usize);
+        let acc = &mut out[j as usize * dim..(j as usize + 1) * dim];
+        for ((a, &x), &cv) in acc.iter_mut().zip(f).zip(c) {
+            *a += x - cv;
+        }
+    }
+    for word in out.chunks_exact_mut(dim) {
+        let mut norm = 0.0;
+        for v in word.iter_mut() {
+            *v = v.signum() * v.abs().sqrt();
+            norm += *v * *v;
+        }
+        if norm > 0.0 {
+            let inv = 1.0 / norm.sqrt();
+            word.iter_mut().for_each(|v| *v *= inv);
+        }
+    }
+    let norm: f32 = out.iter().map(|v| v * v).sum::<f32>().sqrt();
+    if norm > 0.0 {
+        out.iter_mut().for_each(|v| *v /= norm);
+    }
 }
 
 #[cfg(test)]
@@ -283,19 +652,25 @@ mod tests {
         Codebook::from_centroids(2, vec![0.0, 0.0, 1.0, 0.0, 0.0, 1.0]).unwrap()
     }
 
-    fn encode(kind: DescriptorKind, feats: &[f32]) -> Vec<f32> {
-        let enc = Encoder::untrained(kind, codebook());
+    fn encode_with(spec: DescriptorSpec, feats: &[f32], positions: &[[f32; 2]]) -> Vec<f32> {
+        let cmd = CmdModel::per_frame(spec.cmd, 3);
+        let enc = Encoder::new(spec, codebook(), cmd, None);
         let mut ws = EncodeWorkspace::default();
         let mut out = Vec::new();
-        enc.encode(
-            LocalFeatures {
-                values: feats,
-                dim: 2,
-            },
-            &mut ws,
-            &mut out,
-        );
+        let f = LocalFeatures {
+            values: feats,
+            dim: 2,
+            positions,
+            masses: &[],
+            width: 10,
+            height: 10,
+        };
+        enc.encode(f, &mut ws, &mut out);
         out
+    }
+
+    fn encode(kind: DescriptorKind, feats: &[f32]) -> Vec<f32> {
+        encode_with(DescriptorSpec::paper(kind), feats, &[])
     }
 
     #[test]
@@ -318,24 +693,106 @@ mod tests {
     }
 
     #[test]
+    fn vlad_sums_residuals_with_power_and_intra_normalisation() {
+        // Two features near centroid (1,0): residuals (0.2,0) and (0.2,0.4).
+        let v = encode(DescriptorKind::Vlad, &[1.2, 0.0, 1.2, 0.4]);
+        assert_eq!(v.len(), 6);
+        // Sum (0.4, 0.4) -> sqrt -> (0.632, 0.632) -> intra L2 -> (0.707, 0.707).
+        let s = std::f32::consts::FRAC_1_SQRT_2;
+        assert!(
+            v[0] == 0.0 && v[1] == 0.0 && v[4] == 0.0 && v[5] == 0.0,
+            "{v:?}"
+        );
+        assert!((v[2] - s).abs() < 1e-5 && (v[3] - s).abs() < 1e-5, "{v:?}");
+    }
+
+    #[test]
+    fn pyramid_cells_see_only_their_features() {
+        let spec: DescriptorSpec = "hbof+sp2".parse().unwrap();
+        // Feature at top-left (near word 0) and bottom-right (near word 1).
+        let h = encode_with(spec, &[0.0, 0.0, 1.0, 0.0], &[[1.0, 1.0], [9.0, 9.0]]);
+        assert_eq!(h.len(), 3 * 5);
+        assert_eq!(&h[0..3], &[0.5, 0.5, 0.0]); // whole frame
+        assert_eq!(&h[3..6], &[1.0, 0.0, 0.0]); // top-left cell
+        assert_eq!(&h[6..9], &[0.0, 0.0, 0.0]); // top-right: empty
+        assert_eq!(&h[12..15], &[0.0, 1.0, 0.0]); // bottom-right
+    }
+
+    #[test]
+    fn root_sift_is_sqrt_of_l1_normalised() {
+        let mut out = Vec::new();
+        let mut cells = Vec::new();
+        let spec = LocalSpec {
+            root_sift: true,
+            min_mass: 0.0,
+        };
+        prepare(
+            &spec,
+            LocalFeatures::values_only(&[0.3, 0.1], 2),
+            1,
+            &mut out,
+            &mut cells,
+        );
+        assert!((out[0] - 0.75f32.sqrt()).abs() < 1e-6 && (out[1] - 0.25f32.sqrt()).abs() < 1e-6);
+        let l2: f32 = out.iter().map(|v| v * v).sum();
+        assert!((l2 - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn contrast_threshold_drops_flat_patches() {
+        let mut out = Vec::new();
+        let mut cells = Vec::new();
+        let spec = LocalSpec {
+            root_sift: false,
+            min_mass: CONTRAST_THRESHOLD,
+        };
+        let f = LocalFeatures {
+            values: &[1.0, 0.0, 0.0, 1.0],
+            dim: 2,
+            positions: &[],
+            masses: &[0.001, 0.01],
+            width: 1,
+            height: 1,
+        };
+        prepare(&spec, f, 1, &mut out, &mut cells);
+        assert_eq!(out, vec![0.0, 1.0]);
+    }
+
+    #[test]
     fn no_features_gives_zeros_of_full_length() {
         for kind in DescriptorKind::ALL {
-            assert_eq!(encode(kind, &[]), vec![0.0; 3]);
+            let want = if kind == DescriptorKind::Vlad { 6 } else { 3 };
+            assert_eq!(encode(kind, &[]), vec![0.0; want]);
         }
     }
 
     #[test]
-    fn kind_names_round_trip() {
+    fn spec_names_round_trip() {
         for kind in DescriptorKind::ALL {
             assert_eq!(kind.name().parse::<DescriptorKind>().unwrap(), kind);
             assert_eq!(DescriptorKind::from_code(kind.code()), Some(kind));
         }
+        for s in [
+            "vlad+root+sp2+pca256",
+            "hbof+k1024",
+            "cmd",
+            "mdt+root+contrast",
+        ] {
+            assert_eq!(s.parse::<DescriptorSpec>().unwrap().to_string(), s);
+        }
         assert!(
             "sift"
-                .parse::<DescriptorKind>()
+                .parse::<DescriptorSpec>()
                 .unwrap_err()
                 .contains("hbof")
         );
+        assert!(
+            "vlad+fast"
+                .parse::<DescriptorSpec>()
+                .unwrap_err()
+                .contains("fast")
+        );
+        assert!("vlad+sp9".parse::<DescriptorSpec>().is_err());
     }
 
     proptest! {
@@ -364,12 +821,15 @@ mod tests {
             let usable = feats.len() / 2 * 2;
             for kind in DescriptorKind::ALL {
                 let v = encode(kind, &feats[..usable]);
-                prop_assert_eq!(v.len(), 3);
+                prop_assert_eq!(v.len(), if kind == DescriptorKind::Vlad { 6 } else { 3 });
                 prop_assert!(v.iter().all(|x| x.is_finite()));
             }
             let h = encode(DescriptorKind::Hbof, &feats[..usable]);
             let s: f32 = h.iter().sum();
             prop_assert!(usable == 0 || (s - 1.0).abs() < 1e-5);
+            let v = encode(DescriptorKind::Vlad, &feats[..usable]);
+            let n: f32 = v.iter().map(|x| x * x).sum();
+            prop_assert!(usable == 0 || (n - 1.0).abs() < 1e-4);
         }
     }
 }

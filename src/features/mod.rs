@@ -9,3 +9,17 @@ pub mod cmd;
 pub mod codebook;
 pub mod descriptor;
 pub mod dsift;
+pub mod training;
+pub mod whiten;
+
+pub use descriptor::DescriptorSpec;
+
+/// Frames are resized to this width before dense SIFT: 640x360 becomes
+/// 320x180, about 800 descriptors on the default grid, which keeps a frame's
+/// recognition within a wearable board's budget.
+pub const DEFAULT_PROCESSING_WIDTH: u32 = 320;
+
+/// What the daemon uses (`--descriptor default`): the paper's CMD.
+pub fn daemon_default() -> DescriptorSpec {
+    DescriptorSpec::paper(descriptor::DescriptorKind::Cmd)
+}

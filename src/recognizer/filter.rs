@@ -168,7 +168,7 @@ impl Hierarchy {
         let mut floors: Vec<String> = Vec::new();
         let mut areas: Vec<String> = Vec::new();
         let mut of_place = Vec::new();
-        let mut index = |list: &mut Vec<String>, name: &str| -> u32 {
+        let index = |list: &mut Vec<String>, name: &str| -> u32 {
             match list.iter().position(|x| x == name) {
                 Some(i) => i as u32,
                 None => {

@@ -1,0 +1,295 @@
+//! The command line: argument types (clap) and the glue from each
+//! subcommand to the library. Only this module and `main` know about clap.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+/// roomsense tells a blind person which room they are in.
+///
+/// A chest-worn camera watches the scene; roomsense recognises the place
+/// against landmarks a sighted helper enrolled once and says it through
+/// espeak-ng. Start with `roomsense demo` (no camera needed).
+#[derive(Debug, Parser)]
+#[command(name = "roomsense", version, about, long_about, max_term_width = 100)]
+pub struct Cli {
+    /// Log filter (tracing syntax), e.g. "info", "roomsense=debug".
+    /// Overrides $RUST_LOG.
+    #[arg(long, global = true, value_name = "FILTER")]
+    pub log: Option<String>,
+
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the service: camera -> recognition -> speech (what systemd starts).
+    Run(RunArgs),
+    /// Run the same pipeline on a recording instead of the camera.
+    Replay(ReplayArgs),
+    /// Build a small building, train, enroll, replay a walk and announce it.
+    /// Needs no camera, no sound card and nothing outside the repository.
+    Demo(DemoArgs),
+    /// Train a site's codebook on labelled frames (creates the site).
+    TrainCodebook(TrainCodebookArgs),
+    /// Enroll landmarks into a site, from a labels CSV or a helper's walk.
+    Enroll(EnrollArgs),
+    /// List or remove a site's landmarks.
+    Landmarks(LandmarksArgs),
+    /// Measure recognition on labelled frames (the paper's Table 1 and more).
+    Eval(Box<EvalArgs>),
+    /// Dense SIFT of images, written as float32 .npy (n x 130: x, y, 128 values).
+    Dsift(DsiftArgs),
+    /// Check a configuration file: unknown keys and bad values are errors.
+    CheckConfig(CheckConfigArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Configuration file.
+    #[arg(long, default_value = "config/roomsense.toml")]
+    pub config: PathBuf,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SpeedArg {
+    /// As fast as the pipeline goes; every frame is recognised.
+    Max,
+    /// Honour the recording's timestamps, as the camera would deliver frames.
+    Realtime,
+}
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// Site folder (codebook and landmarks).
+    #[arg(long)]
+    pub site: PathBuf,
+    /// A video file: H.264 MP4 as a phone records it, or MJPEG AVI.
+    #[arg(long, conflicts_with = "frames", required_unless_present = "frames")]
+    pub video: Option<PathBuf>,
+    /// A folder of images (sorted by name) or a labels CSV (clip, frame order).
+    #[arg(long)]
+    pub frames: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "max")]
+    pub speed: SpeedArg,
+    /// Write one JSON object per line: every recognition and every utterance.
+    #[arg(long, value_name = "FILE.jsonl")]
+    pub events: Option<PathBuf>,
+    /// Keep every announcement as the WAV file espeak-ng produced.
+    #[arg(long, value_name = "DIR")]
+    pub wav_dir: Option<PathBuf>,
+    /// Configuration file (decision thresholds, speech); defaults if absent.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Write the replay's events (JSON lines) here.
+    #[arg(long, value_name = "FILE.jsonl")]
+    pub events: Option<PathBuf>,
+    /// Work folder for the generated building (default: a temporary folder).
+    #[arg(long, value_name = "DIR")]
+    pub workdir: Option<PathBuf>,
+    /// Keep every announcement as a WAV file here.
+    #[arg(long, value_name = "DIR")]
+    pub wav_dir: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct TrainCodebookArgs {
+    /// Labels CSV(s) whose frames train the codebook.
+    #[arg(long, required = true, num_args = 1..)]
+    pub labels: Vec<PathBuf>,
+    /// Codebook size (the paper's K).
+    #[arg(long, default_value_t = roomsense::features::codebook::DEFAULT_K)]
+    pub k: usize,
+    /// k-means seed: the same seed gives the same codebook on every machine.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Site folder to create or update.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Replace an existing site's codebook (its landmarks are then dropped,
+    /// as they were computed with the old one).
+    #[arg(long)]
+    pub force: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct EnrollArgs {
+    /// Site folder (made by train-codebook).
+    #[arg(long)]
+    pub site: PathBuf,
+    /// Batch: labels CSV(s); every row becomes a landmark of its label.
+    #[arg(long, num_args = 1.., conflicts_with_all = ["place", "images", "video", "camera"])]
+    pub labels: Vec<PathBuf>,
+    /// Column naming the place in --labels.
+    #[arg(long, default_value = "place")]
+    pub label: String,
+    /// A helper's walk: the place being enrolled (e.g. floor10__hallway).
+    #[arg(long, required_unless_present = "labels")]
+    pub place: Option<String>,
+    /// The name to speak (default: derived from the label, "floor 10, hallway").
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Frames of the walk: a folder of images.
+    #[arg(long, conflicts_with_all = ["video", "camera"])]
+    pub images: Option<PathBuf>,
+    /// Frames of the walk: a video file.
+    #[arg(long, conflicts_with = "camera")]
+    pub video: Option<PathBuf>,
+    /// Frames of the walk: a V4L2 camera, for --seconds.
+    #[arg(long, value_name = "DEV")]
+    pub camera: Option<PathBuf>,
+    #[arg(long, default_value_t = 10.0, requires = "camera")]
+    pub seconds: f64,
+    /// Keep one frame in N of a video or camera walk (consecutive frames are near duplicates).
+    #[arg(long, default_value_t = 1)]
+    pub every: usize,
+    /// Configuration file (camera settings for --camera).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct LandmarksArgs {
+    #[command(subcommand)]
+    pub action: LandmarksAction,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum LandmarksAction {
+    /// Places enrolled in a site, with their spoken names and sources.
+    List {
+        #[arg(long)]
+        site: PathBuf,
+        /// One line per landmark instead of per place.
+        #[arg(long)]
+        all: bool,
+    },
+    /// Remove every landmark of a place (or only those from one source).
+    Remove {
+        #[arg(long)]
+        site: PathBuf,
+        #[arg(long)]
+        place: String,
+        /// Only landmarks whose source contains this text.
+        #[arg(long)]
+        source: Option<String>,
+    },
+    /// Change the name spoken for a place.
+    Rename {
+        #[arg(long)]
+        site: PathBuf,
+        #[arg(long)]
+        place: String,
+        #[arg(long)]
+        name: String,
+    },
+}
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Labels CSV(s), split by --protocol.
+    #[arg(long, num_args = 1.., conflicts_with_all = ["gallery", "queries"])]
+    pub data: Vec<PathBuf>,
+    /// source-split (the CSV's split column), cross-clip (leave one clip out),
+    /// or sequence (held-out clips replayed through the decision logic).
+    #[arg(long, default_value = "source-split")]
+    pub protocol: String,
+    /// Gallery CSV(s): every row is enrolled (split ignored).
+    #[arg(long, num_args = 1.., requires = "queries")]
+    pub gallery: Vec<PathBuf>,
+    /// Query CSV(s): every row is recognised (split ignored).
+    #[arg(long, num_args = 1.., requires = "gallery")]
+    pub queries: Vec<PathBuf>,
+    /// Label column to classify (e.g. floor, place, area).
+    #[arg(long, default_value = "place")]
+    pub label: String,
+    /// Descriptors, comma separated: hbof, mdt, cmd, default (what the daemon uses).
+    #[arg(long, default_value = "hbof,mdt,cmd", value_delimiter = ',')]
+    pub descriptor: Vec<String>,
+    /// Classifiers, comma separated: knn, svm.
+    #[arg(long, default_value = "knn", value_delimiter = ',')]
+    pub classifier: Vec<String>,
+    /// Neighbours in the k-NN vote (ties go to the best correlation).
+    #[arg(long, default_value_t = 1)]
+    pub k: usize,
+    /// Runs with different codebook seeds (mean ± std as the paper reports).
+    #[arg(long, default_value_t = 1)]
+    pub runs: usize,
+    /// First codebook seed (run i uses seed + i).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Codebook size K.
+    #[arg(long, default_value_t = roomsense::features::codebook::DEFAULT_K)]
+    pub codebook_k: usize,
+    /// Descriptors sampled to train the codebook.
+    #[arg(long, default_value_t = roomsense::features::codebook::DEFAULT_SAMPLE)]
+    pub codebook_sample: usize,
+    /// Processing width frames are resized to (0 = keep the size).
+    #[arg(long, default_value_t = roomsense::features::DEFAULT_PROCESSING_WIDTH)]
+    pub width: u32,
+    /// Dense SIFT grid step (pixels).
+    #[arg(long, default_value_t = 8)]
+    pub step: u32,
+    /// Dense SIFT bin size (pixels; a patch is 4 bins wide).
+    #[arg(long, default_value_t = 4)]
+    pub bin: u32,
+    /// CMD reading for the cmd column: per-frame (literal) or learned.
+    #[arg(long, default_value = "per-frame")]
+    pub cmd_reading: String,
+    /// CMD sub-part length (Fig. 1).
+    #[arg(long, default_value_t = roomsense::features::cmd::DEFAULT_PART_LEN)]
+    pub cmd_part_len: usize,
+    /// CMD gain: paper (e^(mean+std)/(mean*std) per part) or none.
+    #[arg(long, default_value = "paper")]
+    pub cmd_gain: String,
+    /// SVM cost C.
+    #[arg(long, default_value_t = roomsense::recognizer::svm::DEFAULT_C)]
+    pub svm_c: f64,
+    /// Write the results as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Write confusion matrices and retrieval sheets (PNG) into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub plots: Option<PathBuf>,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct DsiftArgs {
+    /// Images to describe.
+    #[arg(required = true)]
+    pub images: Vec<PathBuf>,
+    /// Grid step in pixels.
+    #[arg(long, default_value_t = 8)]
+    pub step: u32,
+    /// Bin size in pixels (VLFeat's binSize; a descriptor spans 4 bins).
+    #[arg(long, default_value_t = 4)]
+    pub bin: u32,
+    /// Resize to this width first (aspect kept), as the pipeline does.
+    #[arg(long, default_value_t = roomsense::features::DEFAULT_PROCESSING_WIDTH, conflicts_with = "no_resize")]
+    pub width: u32,
+    /// Describe the image at its own size.
+    #[arg(long)]
+    pub no_resize: bool,
+    /// Compute each image N times (for timing); written once.
+    #[arg(long, default_value_t = 1)]
+    pub repeat: usize,
+    /// Output file (one image only).
+    #[arg(long, conflicts_with = "out_dir", required_unless_present = "out_dir")]
+    pub out: Option<PathBuf>,
+    /// Output folder: <image stem>.npy per image.
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct CheckConfigArgs {
+    pub file: PathBuf,
+}

@@ -1,0 +1,143 @@
+//! `roomsense eval`: the paper's Table 1 and friends on labelled frames.
+
+use std::str::FromStr;
+
+use anyhow::{Context, anyhow, bail};
+use roomsense::eval::protocol::Protocol;
+use roomsense::eval::report::{JsonReport, render};
+use roomsense::eval::{Classifier, DescriptorChoice, EvalData, EvalSpec, plots};
+use roomsense::features::cmd::{CmdGain, CmdReading, CmdSpec};
+use roomsense::features::codebook::KmeansOptions;
+use roomsense::features::{DescriptorSpec, daemon_default};
+
+use roomsense::features::dsift::DsiftOptions;
+use roomsense::recognizer::svm::SvmSpec;
+
+use super::progress::Bars;
+use crate::cli::EvalArgs;
+
+pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
+    let spec = spec_from_args(args)?;
+    let bars = Bars::new(args.quiet);
+    let out = roomsense::eval::run(&spec, &bars)?;
+    print!("{}", render(&out));
+    if let Some(path) = &args.json {
+        let json = serde_json::to_string_pretty(&JsonReport::new(&out))?;
+        std::fs::write(path, json).with_context(|| format!("cannot write {}", path.display()))?;
+        eprintln!("wrote {}", path.display());
+    }
+    if let Some(dir) = &args.plots {
+        for p in plots::write_all(&out, dir, args.seed)? {
+            eprintln!("wrote {}", p.display());
+        }
+    }
+    Ok(())
+}
+
+fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
+    let data = if !args.gallery.is_empty() {
+        EvalData::Explicit {
+            gallery: args.gallery.clone(),
+            queries: args.queries.clone(),
+        }
+    } else if !args.data.is_empty() {
+        let protocol =
+            Protocol::from_str(&args.protocol).map_err(|e| anyhow!("--protocol: {e}"))?;
+        EvalData::Protocol {
+            csvs: args.data.clone(),
+            protocol,
+        }
+    } else {
+        bail!(
+            "say which frames to evaluate: --data CSV (with --protocol) or --gallery CSV --queries CSV"
+        );
+    };
+    let cmd = CmdSpec {
+        reading: match args.cmd_reading.as_str() {
+            "per-frame" => CmdReading::PerFrame,
+            "learned" => CmdReading::Learned,
+            other => bail!("--cmd-reading: unknown reading {other:?} (known: per-frame, learned)"),
+        },
+        part_len: args.cmd_part_len,
+        gain: match args.cmd_gain.as_str() {
+            "paper" => CmdGain::Paper,
+            "none" => CmdGain::None,
+            other => bail!("--cmd-gain: unknown gain {other:?} (known: paper, none)"),
+        },
+        ..CmdSpec::default()
+    };
+    cmd.validate(args.codebook_k).map_err(|e| {
+        anyhow!(
+            "--cmd-{}",
+            e.to_string()
+                .trim_start_matches('`')
+                .replace('`', "")
+                .replace('_', "-")
+        )
+    })?;
+    let mut descriptors = Vec::new();
+    for name in &args.descriptor {
+        let spec = if name == "default" {
+            daemon_default()
+        } else {
+            let mut spec = DescriptorSpec::from_str(name)
+                .map_err(|e| anyhow!("--descriptor: {e}, or default"))?;
+            spec.cmd = cmd;
+            if !name.contains("+k") {
+                spec.k = args.codebook_k;
+            }
+            spec
+        };
+        cmd.validate(spec.k)
+            .map_err(|e| anyhow!("--cmd-{} {}", e.key.replace('_', "-"), e.problem))?;
+        descriptors.push(DescriptorChoice {
+            name: name.clone(),
+            spec,
+        });
+    }
+    let classifiers = args
+        .classifier
+        .iter()
+        .map(|c| Classifier::from_str(c).map_err(|e| anyhow!("--classifier: {e}")))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    if args.k == 0 {
+        bail!("--k must be at least 1");
+    }
+    let dsift = DsiftOptions {
+        step: args.step,
+        bin_size: args.bin,
+    }
+    .validate()
+    .map_err(|e| {
+        anyhow!(
+            "--{} {}",
+            if e.key == "bin_size" { "bin" } else { &e.key },
+            e.problem
+        )
+    })?;
+    let codebook = KmeansOptions {
+        k: args.codebook_k,
+        seed: args.seed,
+        ..KmeansOptions::default()
+    };
+    codebook
+        .validate()
+        .map_err(|e| anyhow!("--codebook-k {}", e.problem))?;
+    Ok(EvalSpec {
+        data,
+        label: args.label.clone(),
+        descriptors,
+        classifiers,
+        k: args.k,
+        runs: args.runs.max(1),
+        seed: args.seed,
+        processing_width: args.width,
+        dsift,
+        codebook,
+        codebook_sample: args.codebook_sample,
+        svm: SvmSpec {
+            c: args.svm_c,
+            ..SvmSpec::default()
+        },
+    })
+}

@@ -1,0 +1,269 @@
+//! The evaluation's printed tables and its JSON file.
+
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+use super::{Classifier, EvalOutput, PRECISION_AT};
+
+#[derive(Debug, Serialize)]
+pub struct JsonReport {
+    pub label: String,
+    pub protocol: String,
+    pub folds: usize,
+    pub gallery: usize,
+    pub queries: usize,
+    pub classes: usize,
+    pub results: Vec<JsonCell>,
+    pub ms_per_frame: JsonTiming,
+}
+
+#[derive(Debug, Serialize)]
+pub struct JsonCell {
+    pub descriptor: String,
+    pub classifier: String,
+    pub k: Option<usize>,
+    pub accuracy: JsonAccuracy,
+    /// Eq. 8 at N = 1, 5, 10; null for the SVM, which ranks no gallery frames.
+    pub precision_at: Option<std::collections::BTreeMap<String, f64>>,
+    pub balanced_accuracy: f64,
+    pub per_class: std::collections::BTreeMap<String, Option<f64>>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct JsonAccuracy {
+    pub mean: f64,
+    pub std: f64,
+    pub runs: Vec<f64>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct JsonTiming {
+    pub decode: f64,
+    pub dsift: f64,
+    pub encoding: std::collections::BTreeMap<String, f64>,
+    pub matching: std::collections::BTreeMap<String, f64>,
+    pub codebook_training_seconds: f64,
+    pub total_seconds: f64,
+}
+
+impl JsonReport {
+    pub fn new(out: &EvalOutput) -> JsonReport {
+        let results = out
+            .cells
+            .iter()
+            .map(|c| {
+                let (mean, std) = c.accuracy_mean_std();
+                JsonCell {
+                    descriptor: c.descriptor.clone(),
+                    classifier: c.classifier.name().to_owned(),
+                    k: (c.classifier == Classifier::Knn).then_some(out.k),
+                    accuracy: JsonAccuracy {
+                        mean,
+                        std,
+                        runs: c.accuracy.clone(),
+                    },
+                    precision_at: c.precision_at.map(|p| {
+                        PRECISION_AT
+                            .iter()
+                            .zip(p)
+                            .map(|(n, v)| (n.to_string(), v))
+                            .collect()
+                    }),
+                    balanced_accuracy: c.confusion.balanced_accuracy(),
+                    per_class: out
+                        .classes
+                        .iter()
+                        .enumerate()
+                        .map(|(i, name)| (name.clone(), c.confusion.class_accuracy(i)))
+                        .collect(),
+                }
+            })
+            .collect();
+        JsonReport {
+            label: out.label.clone(),
+            protocol: out.protocol.clone(),
+            folds: out.folds,
+            gallery: out.gallery,
+            queries: out.queries,
+            classes: out.classes.len(),
+            results,
+            ms_per_frame: JsonTiming {
+                decode: out.timing.decode * 1e3,
+                dsift: out.timing.dsift * 1e3,
+                encoding: out
+                    .timing
+                    .encode
+                    .iter()
+                    .map(|(k, v)| (k.clone(), v * 1e3))
+                    .collect(),
+                matching: out
+                    .timing
+                    .knn_match
+                    .iter()
+                    .map(|(k, v)| (k.clone(), v * 1e3))
+                    .collect(),
+                codebook_training_seconds: out.timing.codebook_training_seconds,
+                total_seconds: out.timing.total_seconds,
+            },
+        }
+    }
+}
+
+fn pct(v: f64) -> String {
+    format!("{:.1}", v * 100.0)
+}
+
+/// The human-readable report: Table 1, precision at N, per-class accuracy, timings.
+pub fn render(out: &EvalOutput) -> String {
+    let mut s = String::new();
+    let descriptors: Vec<&str> = {
+        let mut d: Vec<&str> = Vec::new();
+        for c in &out.cells {
+            if !d.contains(&c.descriptor.as_str()) {
+                d.push(&c.descriptor);
+            }
+        }
+        d
+    };
+    let classifiers: Vec<Classifier> = {
+        let mut v: Vec<Classifier> = Vec::new();
+        for c in &out.cells {
+            if !v.contains(&c.classifier) {
+                v.push(c.classifier);
+            }
+        }
+        v
+    };
+    let _ = writeln!(
+        s,
+        "\nTable 1: {} accuracy (%), protocol {}, {} fold(s), gallery {}, queries {}, {} classes, {} run(s){}",
+        out.label,
+        out.protocol,
+        out.folds,
+        out.gallery,
+        out.queries,
+        out.classes.len(),
+        out.runs,
+        if out.runs > 1 {
+            " (mean ± std over codebook seeds)"
+        } else {
+            ""
+        }
+    );
+    let _ = write!(s, "{:<14}", "descriptor");
+    for c in &classifiers {
+        let head = match c {
+            Classifier::Knn => format!("k-NN (k={})", out.k),
+            Classifier::Svm => "SVM".to_owned(),
+        };
+        let _ = write!(s, "{head:>18}");
+    }
+    let _ = writeln!(s);
+    for d in &descriptors {
+        let _ = write!(s, "{d:<14}");
+        for c in &classifiers {
+            match out
+                .cells
+                .iter()
+                .find(|x| x.descriptor == *d && x.classifier == *c)
+            {
+                Some(cell) => {
+                    let (m, sd) = cell.accuracy_mean_std();
+                    let _ = write!(s, "{:>18}", format!("{} ± {}", pct(m), pct(sd)));
+                }
+                None => {
+                    let _ = write!(s, "{:>18}", "-");
+                }
+            }
+        }
+        let _ = writeln!(s);
+    }
+
+    if out.cells.iter().any(|c| c.precision_at.is_some()) {
+        let _ = writeln!(s, "\nPrecision at N (Eq. 8, k-NN ranking, %)");
+        let _ = writeln!(
+            s,
+            "{:<14}{:>8}{:>8}{:>8}",
+            "descriptor", "P@1", "P@5", "P@10"
+        );
+        for cell in out.cells.iter().filter(|c| c.precision_at.is_some()) {
+            if let Some(p) = cell.precision_at {
+                let _ = writeln!(
+                    s,
+                    "{:<14}{:>8}{:>8}{:>8}",
+                    cell.descriptor,
+                    pct(p[0]),
+                    pct(p[1]),
+                    pct(p[2])
+                );
+            }
+        }
+    }
+
+    let _ = writeln!(
+        s,
+        "\nPer-class accuracy (%, all runs; n = queries per class and run)"
+    );
+    let name_w = out
+        .classes
+        .iter()
+        .map(String::len)
+        .max()
+        .unwrap_or(5)
+        .clamp(5, 40)
+        + 2;
+    let _ = write!(s, "{:<name_w$}{:>5}", "class", "n");
+    for cell in &out.cells {
+        let _ = write!(
+            s,
+            "{:>12}",
+            format!("{}/{}", cell.descriptor, cell.classifier.name())
+        );
+    }
+    let _ = writeln!(s);
+    for (i, name) in out.classes.iter().enumerate() {
+        let Some(first) = out.cells.first() else {
+            break;
+        };
+        let support = first.confusion.support(i) / out.runs as u32;
+        if support == 0 {
+            continue;
+        }
+        let _ = write!(s, "{name:<name_w$}{support:>5}");
+        for cell in &out.cells {
+            let v = cell.confusion.class_accuracy(i).map_or("-".into(), pct);
+            let _ = write!(s, "{v:>12}");
+        }
+        let _ = writeln!(s);
+    }
+    let _ = write!(s, "{:<name_w$}{:>5}", "balanced", "");
+    for cell in &out.cells {
+        let _ = write!(s, "{:>12}", pct(cell.confusion.balanced_accuracy()));
+    }
+    let _ = writeln!(s);
+
+    let t = &out.timing;
+    let _ = writeln!(
+        s,
+        "\nTime per frame (ms, one core): decode {:.2}, dense SIFT {:.2}",
+        t.decode * 1e3,
+        t.dsift * 1e3
+    );
+    for (name, secs) in &t.encode {
+        let m = t.knn_match.get(name).copied().unwrap_or(0.0);
+        let _ = writeln!(
+            s,
+            "  {name}: encoding {:.2}, k-NN matching against {} gallery frames {:.3}",
+            secs * 1e3,
+            out.gallery,
+            m * 1e3
+        );
+    }
+    let _ = writeln!(
+        s,
+        "Codebook training: {:.1} s per run; whole evaluation {:.1} s",
+        t.codebook_training_seconds, t.total_seconds
+    );
+    s
+}

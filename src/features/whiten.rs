@@ -1,0 +1,380 @@
+//! PCA whitening of frame descriptors (Jégou & Chum, "Negative evidence and
+//! co-occurrences in image retrieval", ECCV 2012): project on the top `D`
+//! principal directions of the enrolled frames, divide each by the square
+//! root of its (regularised) variance, then L2-normalise.
+//!
+//! Whitening down-weights the directions that every frame of a building
+//! shares (the floors of a tower repeat one layout) and so lets the rarer,
+//! distinctive ones decide the correlation.
+//!
+//! The principal directions come from a randomized range finder with power
+//! iterations (Halko, Martinsson & Tropp, SIAM Review 2011, Alg. 4.4): every
+//! large product is one SGEMM, so even 10^5-dimensional VLADs of a few
+//! thousand frames train in seconds. The orthonormalisations use Cholesky QR
+//! applied twice, stable for the well-conditioned bases the power iteration
+//! produces.
+//!
+//! Invariants: `apply` writes exactly `dims` finite values of unit L2 norm
+//! (or zeros for a zero input); no I/O, no threads.
+
+use nalgebra::{DMatrix, SymmetricEigen};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+/// Extra random directions beyond `dims` (Halko et al. suggest 5-10; more
+/// costs little and tightens the smaller components).
+const OVERSAMPLING: usize = 16;
+/// Power iterations: the spectrum of descriptor covariances decays slowly.
+const POWER_ITERATIONS: usize = 3;
+/// Variance regulariser, relative to the mean kept variance: keeps the
+/// smallest kept directions from amplifying noise.
+pub const DEFAULT_REGULARISER: f64 = 0.1;
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum WhitenError {
+    #[error("PCA to {dims} dimensions needs more than {dims} training frames, got {frames}")]
+    TooFewFrames { dims: usize, frames: usize },
+    #[error("PCA to {dims} dimensions of {len}-dimensional descriptors")]
+    TooManyDims { dims: usize, len: usize },
+    #[error("whitening of the wrong shape: {0}")]
+    Shape(String),
+}
+
+/// A learned whitening: `y = P (x - mean)`, then `y / |y|`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Whitening {
+    input: usize,
+    mean: Vec<f32>,
+    /// `dims x input`, row-major, rows already divided by sqrt(variance + reg).
+    projection: Vec<f32>,
+    /// Variance of each kept direction (descending).
+    variances: Vec<f32>,
+}
+
+impl Whitening {
+    /// Learn from `rows` (row-major, `input` values per frame).
+    pub fn fit(
+        rows: &[f32],
+        input: usize,
+        dims: usize,
+        regulariser: f64,
+        seed: u64,
+    ) -> Result<Whitening, WhitenError> {
+        let n = rows.len() / input.max(1);
+        if dims >= n {
+            return Err(WhitenError::TooFewFrames { dims, frames: n });
+        }
+        if dims > input {
+            return Err(WhitenError::TooManyDims { dims, len: input });
+        }
+        let mut mean = vec![0f64; input];
+        for r in rows.chunks_exact(input) {
+            for (m, &v) in mean.iter_mut().zip(r) {
+                *m += f64::from(v);
+            }
+        }
+        let mean: Vec<f32> = mean.iter().map(|m| (m / n as f64) as f32).collect();
+        let mut x = rows.to_vec();
+        for r in x.chunks_exact_mut(input) {
+            for (v, m) in r.iter_mut().zip(&mean) {
+                *v -= m;
+            }
+        }
+        let l = (dims + OVERSAMPLING).min(n).min(input);
+        // Range finder on the row space: Z (input x l) spans the top
+        // principal directions after the power iterations.
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let omega: Vec<f32> = (0..input * l)
+            .map(|_| StandardNormal.sample(&mut rng))
+            .collect();
+        let mut y = gemm(&x, n, input, false, &omega, l, false); // n x l
+        orthonormalise(&mut y, n, l);
+        let mut z = Vec::new();
+        for _ in 0..POWER_ITERATIONS {
+            z = gemm(&x, n, input, true, &y, l, false); // input x l
+            orthonormalise(&mut z, input, l);
+            y = gemm(&x, n, input, false, &z, l, false); // n x l
+            orthonormalise(&mut y, n, l);
+        }
+        let _ = z;
+        // B = Y^T X (l x input); the eigenvectors of B B^T give the top
+        // directions V = B^T U / sigma.
+        let b = gemm(&y, n, l, true, &x, input, false); // l x input
+        let bbt = gemm(&b, l, input, false, &b, l, true); // l x l
+        let m = DMatrix::from_fn(l, l, |i, j| {
+            f64::from(bbt[i * l + j] + bbt[j * l + i]) * 0.5
+        });
+        let eig = SymmetricEigen::new(m);
+        let mut order: Vec<usize> = (0..l).collect();
+        order.sort_by(|&a, &c| eig.eigenvalues[c].total_cmp(&eig.eigenvalues[a]));
+        let kept: Vec<usize> = order.into_iter().take(dims).collect();
+        let variances: Vec<f64> = kept
+            .iter()
+            .map(|&i| eig.eigenvalues[i].max(0.0) / (n - 1) as f64)
+            .collect();
+        let reg = regulariser * variances.iter().sum::<f64>() / dims as f64;
+        let mut projection = vec![0f32; dims * input];
+        for (row, &i) in kept.iter().enumerate() {
+            let sigma = eig.eigenvalues[i].max(0.0).sqrt();
+            let scale = if sigma > 0.0 {
+                1.0 / (sigma * (variances[row] + reg).sqrt())
+            } else {
+                0.0
+            };
+            let dst = &mut projection[row * input..(row + 1) * input];
+            for (t, u) in (0..l).map(|t| (t, eig.eigenvectors[(t, i)])) {
+                let brow = &b[t * input..(t + 1) * input];
+                let w = (u * scale) as f32;
+                for (d, &bv) in dst.iter_mut().zip(brow) {
+                    *d += w * bv;
+                }
+            }
+        }
+        Ok(Whitening {
+            input,
+            mean,
+            projection,
+            variances: variances.iter().map(|&v| v as f32).collect(),
+        })
+    }
+
+    /// Rebuild from stored parts, checking their shapes.
+    pub fn from_parts(
+        mean: Vec<f32>,
+        projection: Vec<f32>,
+        variances: Vec<f32>,
+    ) -> Result<Whitening, WhitenError> {
+        let input = mean.len();
+        let dims = variances.len();
+        if input == 0 || dims == 0 || projection.len() != input * dims {
+            return Err(WhitenError::Shape(format!(
+                "mean {input}, variances {dims}, projection {}",
+                projection.len()
+            )));
+        }
+        if mean
+            .iter()
+            .chain(&projection)
+            .chain(&variances)
+            .any(|v| !v.is_finite())
+        {
+            return Err(WhitenError::Shape("non-finite values".into()));
+        }
+        Ok(Whitening {
+            input,
+            mean,
+            projection,
+            variances,
+        })
+    }
+
+    pub fn dims(&self) -> usize {
+        self.variances.len()
+    }
+
+    pub fn input_len(&self) -> usize {
+        self.input
+    }
+
+    pub fn mean(&self) -> &[f32] {
+        &self.mean
+    }
+
+    pub fn projection(&self) -> &[f32] {
+        &self.projection
+    }
+
+    pub fn variances(&self) -> &[f32] {
+        &self.variances
+    }
+
+    /// Whiten one descriptor into `out` (`dims` values, unit L2 or zero).
+    pub fn apply(&self, x: &[f32], out: &mut Vec<f32>) {
+        out.clear();
+        if x.len() != self.input || x.iter().all(|&v| v == 0.0) {
+            out.resize(self.dims(), 0.0);
+            return;
+        }
+        out.extend(self.projection.chunks_exact(self.input).map(|p| {
+            p.iter()
+                .zip(x)
+                .zip(&self.mean)
+                .map(|((w, v), m)| w * (v - m))
+                .sum::<f32>()
+        }));
+        let norm = out.iter().map(|v| v * v).sum::<f32>().sqrt();
+        if norm > 0.0 && norm.is_finite() {
+            out.iter_mut().for_each(|v| *v /= norm);
+        } else {
+            out.iter_mut().for_each(|v| *v = 0.0);
+        }
+    }
+}
+
+/// `op(A) · op(B)` where A is stored `ar x ac` and B `br x bc` row-major
+/// (`op` transposes when asked). Returns the row-major product.
+fn gemm(
+    a: &[f32],
+    ar: usize,
+    ac: usize,
+    ta: bool,
+    b: &[f32],
+    bc_or_br: usize,
+    tb: bool,
+) -> Vec<f32> {
+    let (m, k) = if ta { (ac, ar) } else { (ar, ac) };
+    // B's stored shape: k x n (no transpose) or n x k (transpose).
+    let n = bc_or_br;
+    let mut c = vec![0f32; m * n];
+    let (rsa, csa) = if ta {
+        (1, ac as isize)
+    } else {
+        (ac as isize, 1)
+    };
+    let (rsb, csb) = if tb { (1, k as isize) } else { (n as isize, 1) };
+    // SAFETY: the strides describe exactly the stored shapes of `a` (ar x ac)
+    // and `b` (k x n, or n x k when transposed), and `c` holds m x n values.
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            1.0,
+            a.as_ptr(),
+            rsa,
+            csa,
+            b.as_ptr(),
+            rsb,
+            csb,
+            0.0,
+            c.as_mut_ptr(),
+            n as isize,
+            1,
+        );
+    }
+    c
+}
+
+/// Orthonormalise the `cols` columns of the row-major `rows x cols` matrix
+/// in place, through the eigen-decomposition of its Gram matrix
+/// (`Q <- Q V diag(λ^-½)`), twice for accuracy. Directions whose Gram
+/// eigenvalue is negligible (the data has lower rank than `cols`) are zeroed
+/// instead of amplified, which is what keeps the power iteration bounded.
+fn orthonormalise(q: &mut [f32], rows: usize, cols: usize) {
+    for _ in 0..2 {
+        let g = gemm(q, rows, cols, true, q, cols, false); // cols x cols
+        let gm = DMatrix::from_fn(cols, cols, |i, j| {
+            f64::from(g[i * cols + j] + g[j * cols + i]) * 0.5
+        });
+        let eig = SymmetricEigen::new(gm);
+        let top = eig.eigenvalues.iter().copied().fold(0.0f64, f64::max);
+        let floor = top * 1e-10;
+        let mut m = vec![0f32; cols * cols];
+        for j in 0..cols {
+            let l = eig.eigenvalues[j];
+            if l > floor && l > 0.0 {
+                let s = 1.0 / l.sqrt();
+                for i in 0..cols {
+                    m[i * cols + j] = (eig.eigenvectors[(i, j)] * s) as f32;
+                }
+            }
+        }
+        let out = gemm(q, rows, cols, false, &m, cols, false);
+        q.copy_from_slice(&out);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::RngExt;
+
+    /// Data with variances 9, 4, 1 along three orthogonal directions in 6-D.
+    fn data(n: usize) -> Vec<f32> {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let dirs = [
+            [1.0f32, 1.0, 0.0, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, -1.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 1.0, 1.0],
+        ];
+        let sd = [3.0f32, 2.0, 1.0];
+        let mut out = Vec::new();
+        for _ in 0..n {
+            let mut row = [5.0f32; 6];
+            for (d, s) in dirs.iter().zip(sd) {
+                let z: f32 = StandardNormal.sample(&mut rng);
+                for (r, v) in row.iter_mut().zip(d) {
+                    *r += z * s * v / 2f32.sqrt();
+                }
+            }
+            row[0] += rng.random::<f32>() * 1e-3;
+            out.extend_from_slice(&row);
+        }
+        out
+    }
+
+    #[test]
+    fn finds_the_principal_variances() {
+        let w = Whitening::fit(&data(4000), 6, 3, 0.0, 7).unwrap();
+        let v = w.variances();
+        for (got, want) in v.iter().zip([9.0, 4.0, 1.0]) {
+            assert!((got - want).abs() / want < 0.1, "{v:?}");
+        }
+    }
+
+    #[test]
+    fn whitened_training_data_is_decorrelated_with_unit_norm_rows() {
+        let x = data(3000);
+        let w = Whitening::fit(&x, 6, 3, 0.0, 7).unwrap();
+        let mut out = Vec::new();
+        let mut cov = [[0f64; 3]; 3];
+        let mut raw = Vec::new();
+        for r in x.chunks_exact(6) {
+            w.apply(r, &mut out);
+            let n: f32 = out.iter().map(|v| v * v).sum();
+            assert!((n - 1.0).abs() < 1e-4);
+            // Un-normalised projection for the covariance check.
+            raw.clear();
+            raw.extend(w.projection().chunks_exact(6).map(|p| {
+                p.iter()
+                    .zip(r)
+                    .zip(w.mean())
+                    .map(|((a, b), m)| a * (b - m))
+                    .sum::<f32>()
+            }));
+            for i in 0..3 {
+                for j in 0..3 {
+                    cov[i][j] += f64::from(raw[i] * raw[j]) / 3000.0;
+                }
+            }
+        }
+        for (i, row) in cov.iter().enumerate() {
+            for (j, &c) in row.iter().enumerate() {
+                let want = if i == j { 1.0 } else { 0.0 };
+                assert!((c - want).abs() < 0.1, "{cov:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn too_few_frames_is_an_error() {
+        assert_eq!(
+            Whitening::fit(&data(3), 6, 3, 0.1, 0).unwrap_err(),
+            WhitenError::TooFewFrames { dims: 3, frames: 3 }
+        );
+    }
+
+    #[test]
+    fn parts_round_trip_and_shape_is_checked() {
+        let w = Whitening::fit(&data(100), 6, 2, 0.1, 0).unwrap();
+        let back = Whitening::from_parts(
+            w.mean().to_vec(),
+            w.projection().to_vec(),
+            w.variances().to_vec(),
+        )
+        .unwrap();
+        assert_eq!(back, w);
+        assert!(Whitening::from_parts(vec![0.0; 6], vec![0.0; 5], vec![1.0]).is_err());
+    }
+}

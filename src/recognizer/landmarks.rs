@@ -1,0 +1,707 @@
+//! The landmark store: a *site* is a folder holding the recognition model
+//! (how to turn a frame into a descriptor: processing width, dense SIFT grid,
+//! codebook, descriptor and its learned parts) and the enrolled landmarks
+//! (place label, the name to speak, where each came from, its descriptor).
+//!
+//! ```text
+//! <site>/model-<fingerprint>.bin   magic RSMODEL1: one SiteModel, named by
+//!                                  the fingerprint of its contents
+//! <site>/landmarks.bin             magic RSLANDMK: places and landmarks; its
+//!                                  header names the model they belong to
+//! ```
+//!
+//! `landmarks.bin` is the site's single commit point. Both files use
+//! [`super::binfile`]'s checked container and are written atomically; a new
+//! model is written under its own name *before* `landmarks.bin` is switched
+//! to it, and old models are deleted only after. So a crash or a full disk at
+//! any moment leaves the previous site loadable, never a mix of the two.
+//! On-disk records are converted explicitly to the in-memory types here;
+//! nothing else parses these files.
+
+use std::path::{Path, PathBuf};
+
+use super::binfile::{self, FileError, Header, Reader, Writer};
+use super::matcher::Gallery;
+use crate::features::cmd::{CmdBlock, CmdGain, CmdModel, CmdReading, CmdSpec};
+use crate::features::codebook::{Codebook, Fnv64};
+use crate::features::descriptor::{DescriptorKind, DescriptorSpec, Encoder, LocalSpec};
+use crate::features::dsift::{DsiftOptions, DsiftSpec};
+use crate::features::whiten::Whitening;
+
+pub const LANDMARKS_FILE: &str = "landmarks.bin";
+const MODEL_MAGIC: &[u8; 8] = b"RSMODEL1";
+const LANDMARKS_MAGIC: &[u8; 8] = b"RSLANDMK";
+/// Bump when the payload layout changes; old files are then refused by name.
+const MODEL_VERSION: u32 = 2;
+const LANDMARKS_VERSION: u32 = 1;
+
+#[derive(Debug, thiserror::Error)]
+pub enum LandmarkError {
+    #[error(transparent)]
+    File(#[from] FileError),
+    #[error(
+        "{path} is not a site: it has no {LANDMARKS_FILE} (create one with `roomsense train-codebook`)"
+    )]
+    NotASite { path: PathBuf },
+    #[error(
+        "{path} already holds a site; pass --force to replace its model (its landmarks are dropped)"
+    )]
+    Exists { path: PathBuf },
+    #[error("cannot create site folder {path}: {source}")]
+    CreateDir {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error(
+        "{path} was enrolled with another model (fingerprint {found:#018x}, the site's model is {expected:#018x}); enroll again"
+    )]
+    ModelMismatch {
+        path: PathBuf,
+        found: u64,
+        expected: u64,
+    },
+    #[error("{path}: descriptor kind code {code} is unknown to this roomsense")]
+    UnknownKind { path: PathBuf, code: u16 },
+    #[error("{path}: {reason}")]
+    Invalid { path: PathBuf, reason: String },
+    #[error("landmark descriptor has {got} values, the model makes {want}")]
+    WrongLength { got: usize, want: usize },
+}
+
+/// How a frame becomes a descriptor at this site.
+#[derive(Debug, Clone)]
+pub struct SiteModel {
+    pub processing_width: u32,
+    pub dsift: DsiftSpec,
+    pub encoder: Encoder,
+}
+
+impl SiteModel {
+    /// Identifies the model: landmarks are only valid for the model they
+    /// were computed with.
+    pub fn fingerprint(&self) -> u64 {
+        let mut h = Fnv64::new();
+        h.write(&self.payload());
+        h.finish()
+    }
+
+    fn payload(&self) -> Vec<u8> {
+        let mut w = Writer::default();
+        w.u32(self.processing_width);
+        w.u32(self.dsift.step());
+        w.u32(self.dsift.bin_size());
+        let spec = self.encoder.spec();
+        w.u8(u8::from(spec.local.root_sift));
+        w.f32(spec.local.min_mass);
+        w.u32(spec.pyramid);
+        let cb = self.encoder.codebook();
+        w.u32(cb.dim() as u32);
+        w.f32s(cb.centroids());
+        let cmd = self.encoder.cmd();
+        let cspec = cmd.spec();
+        w.u8(match cspec.reading {
+            CmdReading::PerFrame => 0,
+            CmdReading::Learned => 1,
+        });
+        w.u32(cspec.part_len as u32);
+        w.f32(cspec.epsilon);
+        w.u8(match cspec.gain {
+            CmdGain::Paper => 0,
+            CmdGain::None => 1,
+        });
+        w.u32(cmd.blocks().len() as u32);
+        for b in cmd.blocks() {
+            w.f32s(&b.mean);
+            w.f32s(&b.whitening);
+        }
+        match self.encoder.whitening() {
+            None => w.u8(0),
+            Some(wh) => {
+                w.u8(1);
+                w.f32s(wh.mean());
+                w.f32s(wh.projection());
+                w.f32s(wh.variances());
+            }
+        }
+        w.buf
+    }
+
+    fn header(&self) -> Header {
+        Header {
+            magic: *MODEL_MAGIC,
+            version: MODEL_VERSION,
+            kind: self.encoder.kind().code(),
+            dim: self.encoder.len() as u32,
+            count: self.encoder.codebook().k() as u32,
+            fingerprint: self.encoder.codebook().fingerprint(),
+        }
+    }
+
+    fn from_file(path: &Path, header: &Header, payload: &[u8]) -> Result<SiteModel, LandmarkError> {
+        let invalid = |reason: String| LandmarkError::Invalid {
+            path: path.to_owned(),
+            reason,
+        };
+        let kind = DescriptorKind::from_code(header.kind).ok_or(LandmarkError::UnknownKind {
+            path: path.to_owned(),
+            code: header.kind,
+        })?;
+        let mut r = Reader::new(payload);
+        let processing_width = r.u32().map_err(invalid)?;
+        let step = r.u32().map_err(invalid)?;
+        let bin_size = r.u32().map_err(invalid)?;
+        let dsift = DsiftOptions { step, bin_size }
+            .validate()
+            .map_err(|e| invalid(format!("dense SIFT {e}")))?;
+        let root_sift = r.u8().map_err(invalid)? != 0;
+        let min_mass = r.f32().map_err(invalid)?;
+        let pyramid = r.u32().map_err(invalid)?;
+        if !(1..=crate::features::descriptor::MAX_PYRAMID).contains(&pyramid) {
+            return Err(invalid(format!("pyramid of {pyramid} levels")));
+        }
+        let dim = r.u32().map_err(invalid)? as usize;
+        let centroids = r.f32s().map_err(invalid)?;
+        let codebook =
+            Codebook::from_centroids(dim, centroids).map_err(|e| invalid(e.to_string()))?;
+        if codebook.fingerprint() != header.fingerprint {
+            return Err(invalid(
+                "codebook does not match the fingerprint in the header".into(),
+            ));
+        }
+        let reading = match r.u8().map_err(invalid)? {
+            0 => CmdReading::PerFrame,
+            1 => CmdReading::Learned,
+            other => return Err(invalid(format!("unknown CMD reading {other}"))),
+        };
+        let part_len = r.u32().map_err(invalid)? as usize;
+        let epsilon = r.f32().map_err(invalid)?;
+        let gain = match r.u8().map_err(invalid)? {
+            0 => CmdGain::Paper,
+            1 => CmdGain::None,
+            other => return Err(invalid(format!("unknown CMD gain {other}"))),
+        };
+        let cmd_spec = CmdSpec {
+            reading,
+            part_len,
+            epsilon,
+            gain,
+        };
+        if kind == DescriptorKind::Cmd {
+            cmd_spec
+                .validate(codebook.k())
+                .map_err(|e| invalid(format!("CMD {e}")))?;
+        }
+        let n_blocks = r.u32().map_err(invalid)?;
+        let mut blocks = Vec::new();
+        for _ in 0..n_blocks {
+            let mean = r.f32s().map_err(invalid)?;
+            let whitening = r.f32s().map_err(invalid)?;
+            blocks.push(CmdBlock { mean, whitening });
+        }
+        let cmd = CmdModel::from_parts(cmd_spec, codebook.k(), blocks)
+            .map_err(|e| invalid(e.to_string()))?;
+        let whitening = match r.u8().map_err(invalid)? {
+            0 => None,
+            1 => {
+                let mean = r.f32s().map_err(invalid)?;
+                let projection = r.f32s().map_err(invalid)?;
+                let variances = r.f32s().map_err(invalid)?;
+                Some(
+                    Whitening::from_parts(mean, projection, variances)
+                        .map_err(|e| invalid(e.to_string()))?,
+                )
+            }
+            other => return Err(invalid(format!("unknown whitening flag {other}"))),
+        };
+        r.finish().map_err(invalid)?;
+        let spec = DescriptorSpec {
+            kind,
+            local: LocalSpec {
+                root_sift,
+                min_mass,
+            },
+            k: codebook.k(),
+            pyramid,
+            whiten: whitening.as_ref().map(Whitening::dims),
+            cmd: cmd_spec,
+        };
+        if let Some(w) = &whitening
+            && w.input_len() != spec.raw_len(codebook.dim())
+        {
+            return Err(invalid(format!(
+                "whitening takes {} values, the descriptor has {}",
+                w.input_len(),
+                spec.raw_len(codebook.dim())
+            )));
+        }
+        let encoder = Encoder::new(spec, codebook, cmd, whitening);
+        if encoder.len() != header.dim as usize {
+            return Err(invalid(format!(
+                "header says descriptors of {}, the model makes {}",
+                header.dim,
+                encoder.len()
+            )));
+        }
+        Ok(SiteModel {
+            processing_width,
+            dsift,
+            encoder,
+        })
+    }
+}
+
+/// A place that can be announced.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Place {
+    /// The label it was enrolled under (e.g. `floor10__hallway`).
+    pub label: String,
+    /// What is said (e.g. "floor 10, hallway").
+    pub spoken: String,
+}
+
+/// One enrolled descriptor.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Landmark {
+    /// Index into [`Site::places`].
+    pub place: u32,
+    /// Where it came from (file, clip and frame), for `landmarks list`.
+    pub source: String,
+    pub descriptor: Vec<f32>,
+}
+
+/// A loaded site.
+#[derive(Debug, Clone)]
+pub struct Site {
+    pub dir: PathBuf,
+    pub model: SiteModel,
+    pub places: Vec<Place>,
+    pub landmarks: Vec<Landmark>,
+}
+
+/// "floor10__hallway" -> "floor 10, hallway"; "basement3__food_corner" ->
+/// "basement 3, food corner": the double underscore separates levels of the
+/// name, single underscores are spaces, and a number glued to a word is split off.
+pub fn spoken_name(label: &str) -> String {
+    label
+        .split("__")
+        .filter(|p| !p.is_empty())
+        .map(|part| {
+            let words = part.replace(['_', '-'], " ");
+            let mut out = String::new();
+            let mut prev: Option<char> = None;
+            for c in words.chars() {
+                if let Some(p) = prev
+                    && p.is_alphabetic()
+                    && c.is_ascii_digit()
+                {
+                    out.push(' ');
+                }
+                out.push(c);
+                prev = Some(c);
+            }
+            out.split_whitespace().collect::<Vec<_>>().join(" ")
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+impl Site {
+    /// Create a site with `model` and no landmarks (refuses to overwrite a
+    /// site unless `force`; then the old landmarks are dropped, as they were
+    /// computed with the old model).
+    pub fn create(dir: &Path, model: SiteModel, force: bool) -> Result<Site, LandmarkError> {
+        if dir.join(LANDMARKS_FILE).exists() && !force {
+            return Err(LandmarkError::Exists {
+                path: dir.to_owned(),
+            });
+        }
+        std::fs::create_dir_all(dir).map_err(|source| LandmarkError::CreateDir {
+            path: dir.to_owned(),
+            source,
+        })?;
+        let site = Site {
+            dir: dir.to_owned(),
+            model,
+            places: Vec::new(),
+            landmarks: Vec::new(),
+        };
+        let model_path = model_file(dir, site.model.fingerprint());
+        binfile::write_atomic(
+            &model_path,
+            &binfile::encode(&site.model.header(), &site.model.payload()),
+        )?;
+        // The commit point: from here on the site is the new one.
+        site.save_landmarks()?;
+        site.remove_stale_models();
+        Ok(site)
+    }
+
+    /// Load and check both files.
+    pub fn load(dir: &Path) -> Result<Site, LandmarkError> {
+        let lm_path = dir.join(LANDMARKS_FILE);
+        if !lm_path.exists() {
+            return Err(LandmarkError::NotASite {
+                path: dir.to_owned(),
+            });
+        }
+        let (lm_header, lm_payload) = binfile::read(&lm_path, LANDMARKS_MAGIC, LANDMARKS_VERSION)?;
+        let model_path = model_file(dir, lm_header.fingerprint);
+        let (header, payload) = binfile::read(&model_path, MODEL_MAGIC, MODEL_VERSION)?;
+        let model = SiteModel::from_file(&model_path, &header, &payload)?;
+        if model.fingerprint() != lm_header.fingerprint {
+            return Err(LandmarkError::ModelMismatch {
+                path: lm_path,
+                found: lm_header.fingerprint,
+                expected: model.fingerprint(),
+            });
+        }
+        let (places, landmarks) = parse_landmarks(&lm_path, &lm_header, &lm_payload, &model)?;
+        Ok(Site {
+            dir: dir.to_owned(),
+            model,
+            places,
+            landmarks,
+        })
+    }
+
+    /// Delete model files other than the current one (after a model change).
+    fn remove_stale_models(&self) {
+        let current = model_file(&self.dir, self.model.fingerprint());
+        let Ok(entries) = std::fs::read_dir(&self.dir) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            let name = e.file_name().to_string_lossy().into_owned();
+            if p != current && name.starts_with("model-") && name.ends_with(".bin") {
+                if let Err(err) = std::fs::remove_file(&p) {
+                    tracing::warn!(path = %p.display(), cause = %err, "cannot remove an old model file");
+                }
+            }
+        }
+    }
+
+    /// Write the landmarks atomically.
+    pub fn save_landmarks(&self) -> Result<(), LandmarkError> {
+        let mut w = Writer::default();
+        w.u32(self.places.len() as u32);
+        for p in &self.places {
+            w.str(&p.label);
+            w.str(&p.spoken);
+        }
+        for l in &self.landmarks {
+            w.u32(l.place);
+            w.str(&l.source);
+            w.f32s(&l.descriptor);
+        }
+        let header = Header {
+            magic: *LANDMARKS_MAGIC,
+            version: LANDMARKS_VERSION,
+            kind: self.model.encoder.kind().code(),
+            dim: self.model.encoder.len() as u32,
+            count: self.landmarks.len() as u32,
+            fingerprint: self.model.fingerprint(),
+        };
+        binfile::write_atomic(
+            &self.dir.join(LANDMARKS_FILE),
+            &binfile::encode(&header, &w.buf),
+        )?;
+        Ok(())
+    }
+
+    /// Index of the place `label`, adding it (with `spoken`, or the derived
+    /// name) if new; a given `spoken` renames an existing place.
+    pub fn place_index(&mut self, label: &str, spoken: Option<&str>) -> u32 {
+        if let Some(i) = self.places.iter().position(|p| p.label == label) {
+            if let Some(s) = spoken {
+                self.places[i].spoken = s.to_owned();
+            }
+            return i as u32;
+        }
+        self.places.push(Place {
+            label: label.to_owned(),
+            spoken: spoken.map_or_else(|| spoken_name(label), str::to_owned),
+        });
+        (self.places.len() - 1) as u32
+    }
+
+    /// Enroll one descriptor (in memory; [`Site::save_landmarks`] writes).
+    pub fn add(
+        &mut self,
+        label: &str,
+        spoken: Option<&str>,
+        source: String,
+        descriptor: Vec<f32>,
+    ) -> Result<(), LandmarkError> {
+        if descriptor.len() != self.model.encoder.len() {
+            return Err(LandmarkError::WrongLength {
+                got: descriptor.len(),
+                want: self.model.encoder.len(),
+            });
+        }
+        let place = self.place_index(label, spoken);
+        self.landmarks.push(Landmark {
+            place,
+            source,
+            descriptor,
+        });
+        Ok(())
+    }
+
+    /// Remove the landmarks of `label` (only those whose source contains
+    /// `source`, if given); a place left without landmarks is dropped.
+    /// Returns how many landmarks went.
+    pub fn remove(&mut self, label: &str, source: Option<&str>) -> usize {
+        let Some(p) = self.places.iter().position(|x| x.label == label) else {
+            return 0;
+        };
+        let before = self.landmarks.len();
+        self.landmarks
+            .retain(|l| !(l.place as usize == p && source.is_none_or(|s| l.source.contains(s))));
+        let removed = before - self.landmarks.len();
+        if !self.landmarks.iter().any(|l| l.place as usize == p) {
+            self.places.remove(p);
+            for l in &mut self.landmarks {
+                if l.place as usize > p {
+                    l.place -= 1;
+                }
+            }
+        }
+        removed
+    }
+
+    /// Landmark count per place index.
+    pub fn counts(&self) -> Vec<usize> {
+        let mut c = vec![0; self.places.len()];
+        for l in &self.landmarks {
+            c[l.place as usize] += 1;
+        }
+        c
+    }
+
+    /// The matcher's gallery: one row per landmark, class = place index.
+    pub fn gallery(&self) -> Gallery {
+        let mut g = Gallery::new(self.model.encoder.len());
+        for l in &self.landmarks {
+            g.push(&l.descriptor, l.place);
+        }
+        g
+    }
+}
+
+/// `<dir>/model-<fingerprint>.bin`.
+pub fn model_file(dir: &Path, fingerprint: u64) -> PathBuf {
+    dir.join(format!("model-{fingerprint:016x}.bin"))
+}
+
+fn parse_landmarks(
+    path: &Path,
+    header: &Header,
+    payload: &[u8],
+    model: &SiteModel,
+) -> Result<(Vec<Place>, Vec<Landmark>), LandmarkError> {
+    let invalid = |reason: String| LandmarkError::Invalid {
+        path: path.to_owned(),
+        reason,
+    };
+    if header.dim as usize != model.encoder.len() || header.kind != model.encoder.kind().code() {
+        return Err(invalid(format!(
+            "descriptors of kind {} and length {}, the model makes kind {} of length {}",
+            header.kind,
+            header.dim,
+            model.encoder.kind().code(),
+            model.encoder.len()
+        )));
+    }
+    let mut r = Reader::new(payload);
+    let n_places = r.u32().map_err(invalid)?;
+    let mut places = Vec::new();
+    for _ in 0..n_places {
+        let label = r.str().map_err(invalid)?;
+        let spoken = r.str().map_err(invalid)?;
+        places.push(Place { label, spoken });
+    }
+    let mut landmarks = Vec::with_capacity(header.count as usize);
+    for i in 0..header.count {
+        let place = r.u32().map_err(invalid)?;
+        if place >= n_places {
+            return Err(invalid(format!(
+                "landmark {i} names place {place} of {n_places}"
+            )));
+        }
+        let source = r.str().map_err(invalid)?;
+        let descriptor = r.f32s().map_err(invalid)?;
+        if descriptor.len() != header.dim as usize || descriptor.iter().any(|v| !v.is_finite()) {
+            return Err(invalid(format!("landmark {i} has a malformed descriptor")));
+        }
+        landmarks.push(Landmark {
+            place,
+            source,
+            descriptor,
+        });
+    }
+    r.finish().map_err(invalid)?;
+    Ok((places, landmarks))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) fn tiny_model() -> SiteModel {
+        let cb =
+            Codebook::from_centroids(128, (0..128 * 4).map(|i| (i % 7) as f32 / 7.0).collect())
+                .unwrap();
+        SiteModel {
+            processing_width: 320,
+            dsift: DsiftOptions::default().validate().unwrap(),
+            encoder: Encoder::untrained(DescriptorKind::Mdt, cb),
+        }
+    }
+
+    #[test]
+    fn spoken_names_from_labels() {
+        assert_eq!(spoken_name("floor10__hallway"), "floor 10, hallway");
+        assert_eq!(
+            spoken_name("basement3__food_corner"),
+            "basement 3, food corner"
+        );
+        assert_eq!(spoken_name("kitchen"), "kitchen");
+        assert_eq!(spoken_name("floor2__lift_buttons"), "floor 2, lift buttons");
+    }
+
+    #[test]
+    fn site_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut site = Site::create(dir.path(), tiny_model(), false).unwrap();
+        site.add(
+            "floor1__hallway",
+            None,
+            "a.jpg".into(),
+            vec![0.5, 0.1, 0.2, 0.3],
+        )
+        .unwrap();
+        site.add(
+            "kitchen",
+            Some("the kitchen"),
+            "b.jpg".into(),
+            vec![0.1, 0.1, 0.9, 0.3],
+        )
+        .unwrap();
+        site.save_landmarks().unwrap();
+        let back = Site::load(dir.path()).unwrap();
+        assert_eq!(back.places, site.places);
+        assert_eq!(back.landmarks, site.landmarks);
+        assert_eq!(back.model.fingerprint(), site.model.fingerprint());
+        assert_eq!(back.places[0].spoken, "floor 1, hallway");
+    }
+
+    #[test]
+    fn create_refuses_to_overwrite_without_force() {
+        let dir = tempfile::tempdir().unwrap();
+        Site::create(dir.path(), tiny_model(), false).unwrap();
+        assert!(matches!(
+            Site::create(dir.path(), tiny_model(), false),
+            Err(LandmarkError::Exists { .. })
+        ));
+        Site::create(dir.path(), tiny_model(), true).unwrap();
+    }
+
+    #[test]
+    fn remove_drops_empty_places_and_renumbers() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut site = Site::create(dir.path(), tiny_model(), false).unwrap();
+        for (p, s) in [("a", "1"), ("b", "2"), ("b", "3"), ("c", "4")] {
+            site.add(p, None, s.into(), vec![0.0, 1.0, 2.0, 3.0])
+                .unwrap();
+        }
+        assert_eq!(site.remove("b", Some("2")), 1);
+        assert_eq!(site.places.len(), 3);
+        assert_eq!(site.remove("a", None), 1);
+        assert_eq!(
+            site.places
+                .iter()
+                .map(|p| p.label.as_str())
+                .collect::<Vec<_>>(),
+            ["b", "c"]
+        );
+        assert_eq!(
+            site.landmarks.iter().map(|l| l.place).collect::<Vec<_>>(),
+            [0, 1]
+        );
+    }
+
+    #[test]
+    fn wrong_length_descriptor_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut site = Site::create(dir.path(), tiny_model(), false).unwrap();
+        assert!(matches!(
+            site.add("a", None, "x".into(), vec![0.0; 3]),
+            Err(LandmarkError::WrongLength { got: 3, want: 4 })
+        ));
+    }
+
+    #[test]
+    fn landmarks_pointing_at_a_missing_model_are_an_error_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let site = Site::create(dir.path(), tiny_model(), false).unwrap();
+        std::fs::remove_file(model_file(dir.path(), site.model.fingerprint())).unwrap();
+        let err = Site::load(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("model-"), "{err}");
+    }
+
+    #[test]
+    fn a_model_change_interrupted_before_the_commit_leaves_the_old_site() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut site = Site::create(dir.path(), tiny_model(), false).unwrap();
+        site.add("a", None, "x".into(), vec![0.0, 1.0, 2.0, 3.0])
+            .unwrap();
+        site.save_landmarks().unwrap();
+        // A new model written, then the process dies before landmarks.bin moves.
+        let mut other = tiny_model();
+        other.processing_width = 640;
+        binfile::write_atomic(
+            &model_file(dir.path(), other.fingerprint()),
+            &binfile::encode(&other.header(), &other.payload()),
+        )
+        .unwrap();
+        let back = Site::load(dir.path()).unwrap();
+        assert_eq!(back.model.processing_width, 320);
+        assert_eq!(back.landmarks.len(), 1);
+        // Completing the change drops the old model file.
+        Site::create(dir.path(), other, true).unwrap();
+        let models = std::fs::read_dir(dir.path())
+            .unwrap()
+            .filter(|e| {
+                e.as_ref()
+                    .unwrap()
+                    .file_name()
+                    .to_string_lossy()
+                    .starts_with("model-")
+            })
+            .count();
+        assert_eq!(models, 1);
+        assert_eq!(Site::load(dir.path()).unwrap().model.processing_width, 640);
+    }
+
+    #[test]
+    fn not_a_site_says_how_to_make_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let err = Site::load(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("train-codebook"), "{err}");
+    }
+
+    #[test]
+    fn truncated_model_is_a_typed_error() {
+        let dir = tempfile::tempdir().unwrap();
+        Site::create(dir.path(), tiny_model(), false).unwrap();
+        let p = model_file(dir.path(), tiny_model().fingerprint());
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
+        assert!(matches!(
+            Site::load(dir.path()),
+            Err(LandmarkError::File(FileError::Truncated { .. }))
+        ));
+    }
+}
