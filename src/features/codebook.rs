@@ -32,10 +32,6 @@ pub const DEFAULT_CONVERGENCE: f64 = 1e-3;
 /// stable centroids while keeping training to seconds.
 pub const DEFAULT_SAMPLE: usize = 100_000;
 
-/// Lanes the distance kernel accumulates in; fixed so the order of float
-/// operations does not depend on the CPU's vector width.
-const LANES: usize = 8;
-
 /// k-means settings before validation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct KmeansOptions {
@@ -181,14 +177,13 @@ impl Codebook {
         };
         for iteration in 1..=spec.max_iterations {
             let mut changed = 0usize;
-            for i in 0..n {
-                let (j, d) = nearest(&centroids, dim, row(samples, dim, i));
+            assign_all(samples, dim, &centroids, &mut |i, j, d| {
                 if assignment[i] != j {
                     changed += 1;
                     assignment[i] = j;
                 }
                 distance[i] = d;
-            }
+            });
             report.iterations = iteration;
             report.objective = distance.iter().map(|&d| f64::from(d)).sum();
             report.reseeded +=
@@ -236,35 +231,82 @@ impl Codebook {
     }
 }
 
-/// Squared Euclidean distance with a fixed summation order (see module docs).
-#[inline]
-pub fn squared_distance(a: &[f32], b: &[f32]) -> f32 {
-    debug_assert_eq!(a.len(), b.len());
-    let mut acc = [0f32; LANES];
-    let mut ca = a.chunks_exact(LANES);
-    let mut cb = b.chunks_exact(LANES);
-    for (xa, xb) in ca.by_ref().zip(cb.by_ref()) {
-        for l in 0..LANES {
-            let d = xa[l] - xb[l];
-            acc[l] += d * d;
-        }
-    }
-    for (l, (x, y)) in ca.remainder().iter().zip(cb.remainder()).enumerate() {
-        let d = x - y;
-        acc[l] += d * d;
-    }
-    // Pairwise combine: fixed tree, the same on every target.
-    let s4 = [
-        acc[0] + acc[4],
-        acc[1] + acc[5],
-        acc[2] + acc[6],
-        acc[3] + acc[7],
-    ];
-    (s4[0] + s4[2]) + (s4[1] + s4[3])
-}
+pub use super::kernels::squared_distance;
 
 fn row(data: &[f32], dim: usize, i: usize) -> &[f32] {
     &data[i * dim..(i + 1) * dim]
+}
+
+/// Samples per SGEMM block in [`assign_all`]: bounds the score buffer to a
+/// few MB at K = 260.
+const ASSIGN_BLOCK: usize = 2048;
+/// Candidates whose fast score is within this of the best are re-ranked
+/// exactly. SGEMM's rounding on 128-d unit vectors is ~1e-5; 1e-3 leaves two
+/// orders of magnitude of margin, so the exact kernel always decides.
+const RERANK_MARGIN: f32 = 1e-3;
+
+/// Nearest centroid of every sample, calling `found(i, j, squared distance)`.
+///
+/// Fast and still bit-reproducible across machines: SGEMM scores every
+/// centroid (`|c|^2 - 2 x.c`; its rounding differs between CPUs), then every
+/// centroid scoring within [`RERANK_MARGIN`] of the best is compared with the
+/// fixed-order [`squared_distance`], which alone picks the winner (ties to
+/// the lower index) and gives the distance.
+fn assign_all(
+    samples: &[f32],
+    dim: usize,
+    centroids: &[f32],
+    found: &mut dyn FnMut(usize, usize, f32),
+) {
+    let n = samples.len() / dim;
+    let k = centroids.len() / dim;
+    let c_norms: Vec<f32> = centroids
+        .chunks_exact(dim)
+        .map(|c| c.iter().map(|v| v * v).sum())
+        .collect();
+    let mut scores = vec![0f32; ASSIGN_BLOCK.min(n) * k];
+    for start in (0..n).step_by(ASSIGN_BLOCK) {
+        let rows = ASSIGN_BLOCK.min(n - start);
+        let block = &samples[start * dim..(start + rows) * dim];
+        // SAFETY: block is rows x dim (row stride dim); centroids are read
+        // transposed as dim x k; scores holds at least rows x k values.
+        unsafe {
+            matrixmultiply::sgemm(
+                rows,
+                dim,
+                k,
+                -2.0,
+                block.as_ptr(),
+                dim as isize,
+                1,
+                centroids.as_ptr(),
+                1,
+                dim as isize,
+                0.0,
+                scores.as_mut_ptr(),
+                k as isize,
+                1,
+            );
+        }
+        for r in 0..rows {
+            let srow = &mut scores[r * k..(r + 1) * k];
+            for (s, cn) in srow.iter_mut().zip(&c_norms) {
+                *s += cn;
+            }
+            let fast_best = srow.iter().copied().fold(f32::INFINITY, f32::min);
+            let x = row(block, dim, r);
+            let mut best = (usize::MAX, f32::INFINITY);
+            for (j, &s) in srow.iter().enumerate() {
+                if s <= fast_best + RERANK_MARGIN {
+                    let d = squared_distance(x, row(centroids, dim, j));
+                    if d < best.1 || best.0 == usize::MAX {
+                        best = (j, d);
+                    }
+                }
+            }
+            found(start + r, best.0, best.1);
+        }
+    }
 }
 
 /// Nearest centroid; ties go to the lower index.
@@ -506,14 +548,5 @@ mod tests {
             }
         }
 
-        #[test]
-        fn lane_distance_matches_naive(
-            a in proptest::collection::vec(-10.0f32..10.0, 0..40),
-        ) {
-            let b: Vec<f32> = a.iter().map(|v| v * 0.5 + 1.0).collect();
-            let naive: f64 = a.iter().zip(&b).map(|(x, y)| f64::from(x - y).powi(2)).sum();
-            let got = f64::from(squared_distance(&a, &b));
-            prop_assert!((got - naive).abs() <= 1e-4 * naive.max(1.0));
-        }
     }
 }

@@ -9,6 +9,7 @@ pub mod cmd;
 pub mod codebook;
 pub mod descriptor;
 pub mod dsift;
+pub mod kernels;
 pub mod training;
 pub mod whiten;
 

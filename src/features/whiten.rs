@@ -22,6 +22,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+use super::kernels::dot;
+
 /// Extra random directions beyond `dims` (Halko et al. suggest 5-10; more
 /// costs little and tightens the smaller components).
 const OVERSAMPLING: usize = 16;
@@ -50,6 +52,8 @@ pub struct Whitening {
     projection: Vec<f32>,
     /// Variance of each kept direction (descending).
     variances: Vec<f32>,
+    /// `P mean`, so applying is one dot product per output.
+    offset: Vec<f32>,
 }
 
 impl Whitening {
@@ -131,12 +135,26 @@ impl Whitening {
                 }
             }
         }
-        Ok(Whitening {
+        Ok(Whitening::assemble(
+            mean,
+            projection,
+            variances.iter().map(|&v| v as f32).collect(),
+        ))
+    }
+
+    fn assemble(mean: Vec<f32>, projection: Vec<f32>, variances: Vec<f32>) -> Whitening {
+        let input = mean.len();
+        let offset = projection
+            .chunks_exact(input)
+            .map(|p| dot(p, &mean))
+            .collect();
+        Whitening {
             input,
             mean,
             projection,
-            variances: variances.iter().map(|&v| v as f32).collect(),
-        })
+            variances,
+            offset,
+        }
     }
 
     /// Rebuild from stored parts, checking their shapes.
@@ -161,12 +179,7 @@ impl Whitening {
         {
             return Err(WhitenError::Shape("non-finite values".into()));
         }
-        Ok(Whitening {
-            input,
-            mean,
-            projection,
-            variances,
-        })
+        Ok(Whitening::assemble(mean, projection, variances))
     }
 
     pub fn dims(&self) -> usize {
@@ -196,13 +209,13 @@ impl Whitening {
             out.resize(self.dims(), 0.0);
             return;
         }
-        out.extend(self.projection.chunks_exact(self.input).map(|p| {
-            p.iter()
-                .zip(x)
-                .zip(&self.mean)
-                .map(|((w, v), m)| w * (v - m))
-                .sum::<f32>()
-        }));
+        // P (x - mean) = P x - P mean; P mean is folded into `offset`.
+        out.extend(
+            self.projection
+                .chunks_exact(self.input)
+                .zip(&self.offset)
+                .map(|(p, o)| dot(p, x) - o),
+        );
         let norm = out.iter().map(|v| v * v).sum::<f32>().sqrt();
         if norm > 0.0 && norm.is_finite() {
             out.iter_mut().for_each(|v| *v /= norm);

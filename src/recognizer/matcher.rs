@@ -44,9 +44,7 @@ pub fn standardize(v: &[f32], out: &mut Vec<f32>) -> bool {
     true
 }
 
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
+use crate::features::kernels::dot;
 
 /// A stored descriptor's rank for one query.
 #[derive(Debug, Clone, Copy, PartialEq)]
