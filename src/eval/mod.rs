@@ -25,7 +25,7 @@ use rayon::prelude::*;
 use crate::dataset::{Dataset, DatasetError, LabelledFrame};
 use crate::features::codebook::{Codebook, KmeansOptions};
 use crate::features::descriptor::{DescriptorSpec, EncodeWorkspace, Encoder, LocalFeatures};
-use crate::features::dsift::{DESCRIPTOR_LEN, DsiftSpec};
+use crate::features::dsift::DsiftSpec;
 use crate::features::training::{TrainingError, build_encoder, train_codebook};
 use crate::recognizer::matcher::{Gallery, Match, knn_vote, rank_scores};
 use crate::recognizer::svm::{LinearSvm, SvmSpec};
@@ -270,9 +270,21 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
     let paths: Vec<PathBuf> = dataset.frames.iter().map(|f| f.path.clone()).collect();
 
     progress.stage("dense SIFT", paths.len() as u64);
-    let (features, times) = extract_all(&paths, spec.processing_width, &spec.dsift, &|| {
-        progress.tick()
-    })?;
+    // One feature set per distinct list of bin sizes the descriptors need.
+    let mut scale_sets: Vec<Vec<u32>> = Vec::new();
+    for d in &spec.descriptors {
+        let bins = d.spec.bins(spec.dsift.bin_size());
+        if !scale_sets.contains(&bins) {
+            scale_sets.push(bins);
+        }
+    }
+    let (features, times) = extract_all(
+        &paths,
+        spec.processing_width,
+        spec.dsift.step(),
+        &scale_sets,
+        &|| progress.tick(),
+    )?;
     progress.finish_stage();
 
     let mut timing = Timing {
@@ -280,16 +292,27 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
         dsift: mean(times.iter().map(|t| t.dsift)),
         ..Timing::default()
     };
-    let views: Vec<LocalFeatures<'_>> = features.iter().map(local).collect();
-    let training: Vec<LocalFeatures<'_>> = plan.training.iter().map(|&i| views[i]).collect();
+    let views: Vec<Vec<LocalFeatures<'_>>> = features
+        .iter()
+        .map(|set| set.iter().map(FrameFeatures::view).collect())
+        .collect();
+    let training_of = |set: usize| -> Vec<LocalFeatures<'_>> {
+        plan.training.iter().map(|&i| views[set][i]).collect()
+    };
 
     let mut cells: Vec<CellResult> = Vec::new();
     let runs = spec.runs.max(1);
     for run in 0..runs {
         let seed = spec.seed.wrapping_add(run as u64);
         // Descriptors that prepare features alike share one codebook per run.
-        let mut codebooks: Vec<((bool, u32, usize), Codebook)> = Vec::new();
+        let mut codebooks: Vec<((bool, bool, u32, usize), Codebook)> = Vec::new();
         for choice in &spec.descriptors {
+            let set = scale_sets
+                .iter()
+                .position(|b| *b == choice.spec.bins(spec.dsift.bin_size()))
+                .unwrap_or(0);
+            let training = training_of(set);
+            let views = &views[set];
             let key = choice.spec.codebook_key();
             let codebook = match codebooks.iter().find(|(k, _)| *k == key) {
                 Some((_, cb)) => cb.clone(),
@@ -316,7 +339,7 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
                 &format!("run {}/{runs}: {}", run + 1, choice.name),
                 views.len() as u64,
             );
-            let (descriptors, seconds) = encode_all(&encoder, &views, progress);
+            let (descriptors, seconds) = encode_all(&encoder, views, progress);
             progress.finish_stage();
             *timing.encode.entry(choice.name.clone()).or_default() += seconds / runs as f64;
             for &classifier in &spec.classifiers {
@@ -370,18 +393,6 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
         runs: spec.runs.max(1),
         k: spec.k,
     })
-}
-
-/// View of one frame's dense descriptors for the encoder.
-pub fn local(f: &FrameFeatures) -> LocalFeatures<'_> {
-    LocalFeatures {
-        values: &f.dense.values,
-        dim: DESCRIPTOR_LEN,
-        positions: &f.dense.keypoints,
-        masses: &f.dense.norms,
-        width: f.width,
-        height: f.height,
-    }
 }
 
 fn mean(values: impl Iterator<Item = f64>) -> f64 {

@@ -24,6 +24,8 @@
 //! - `root`: RootSIFT (Arandjelović & Zisserman 2012): L1-normalise each SIFT
 //!   descriptor and take square roots, so Euclidean distance compares
 //!   histograms by the Hellinger kernel. The codebook is trained on RootSIFT.
+//! - `ms`: multi-scale dense SIFT, bins of b, 1.5 b and 2 b pixels on the same
+//!   grid (as `vl_phow`'s sizes 4, 6, 8 for b = 4), one codebook for all.
 //! - `contrast`: drop texture-less patches, as `vl_phow` does (mass below
 //!   0.005, VLFeat's default for images in [0, 1]).
 //! - `sp<L>`: spatial pyramid (Lazebnik et al. 2006, the paper's source): the
@@ -137,6 +139,8 @@ pub struct DescriptorSpec {
     pub pyramid: u32,
     /// PCA-whitened output dimensions (None = raw).
     pub whiten: Option<usize>,
+    /// Dense SIFT at bin sizes b, 1.5 b and 2 b instead of b alone.
+    pub multiscale: bool,
     pub cmd: CmdSpec,
 }
 
@@ -152,7 +156,17 @@ impl DescriptorSpec {
             k: super::codebook::DEFAULT_K,
             pyramid: 1,
             whiten: None,
+            multiscale: false,
             cmd: CmdSpec::default(),
+        }
+    }
+
+    /// Dense SIFT bin sizes for a base bin size.
+    pub fn bins(&self, base: u32) -> Vec<u32> {
+        if self.multiscale {
+            vec![base, base * 3 / 2, base * 2]
+        } else {
+            vec![base]
         }
     }
 
@@ -167,14 +181,22 @@ impl DescriptorSpec {
     }
 
     /// What the codebook depends on: specs with equal keys share one.
-    pub fn codebook_key(&self) -> (bool, u32, usize) {
-        (self.local.root_sift, self.local.min_mass.to_bits(), self.k)
+    pub fn codebook_key(&self) -> (bool, bool, u32, usize) {
+        (
+            self.multiscale,
+            self.local.root_sift,
+            self.local.min_mass.to_bits(),
+            self.k,
+        )
     }
 }
 
 impl fmt::Display for DescriptorSpec {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.kind.name())?;
+        if self.multiscale {
+            f.write_str("+ms")?;
+        }
         if self.local.root_sift {
             f.write_str("+root")?;
         }
@@ -196,7 +218,7 @@ impl fmt::Display for DescriptorSpec {
 
 impl FromStr for DescriptorSpec {
     type Err = String;
-    /// `kind[+option...]`, options `root`, `contrast`, `k<N>`, `sp<L>`, `pca<D>`.
+    /// `kind[+option...]`, options `ms`, `root`, `contrast`, `k<N>`, `sp<L>`, `pca<D>`.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let mut parts = s.split('+');
         let kind: DescriptorKind = parts.next().unwrap_or("").parse()?;
@@ -209,13 +231,14 @@ impl FromStr for DescriptorSpec {
             };
             match opt {
                 "root" => spec.local.root_sift = true,
+                "ms" => spec.multiscale = true,
                 "contrast" => spec.local.min_mass = CONTRAST_THRESHOLD,
                 o if o.starts_with("pca") => spec.whiten = Some(number("pca")?),
                 o if o.starts_with("sp") => spec.pyramid = number("sp")? as u32,
                 o if o.starts_with('k') => spec.k = number("k")?,
                 _ => {
                     return Err(format!(
-                        "unknown descriptor option {opt:?} in {s:?} (known: root, contrast, k<N>, sp<L>, pca<D>)"
+                        "unknown descriptor option {opt:?} in {s:?} (known: ms, root, contrast, k<N>, sp<L>, pca<D>)"
                     ));
                 }
             }

@@ -95,6 +95,7 @@ impl SiteModel {
         w.u8(u8::from(spec.local.root_sift));
         w.f32(spec.local.min_mass);
         w.u32(spec.pyramid);
+        w.u8(u8::from(spec.multiscale));
         let cb = self.encoder.codebook();
         w.u32(cb.dim() as u32);
         w.f32s(cb.centroids());
@@ -157,6 +158,7 @@ impl SiteModel {
         let root_sift = r.u8().map_err(invalid)? != 0;
         let min_mass = r.f32().map_err(invalid)?;
         let pyramid = r.u32().map_err(invalid)?;
+        let multiscale = r.u8().map_err(invalid)? != 0;
         if !(1..=crate::features::descriptor::MAX_PYRAMID).contains(&pyramid) {
             return Err(invalid(format!("pyramid of {pyramid} levels")));
         }
@@ -224,6 +226,7 @@ impl SiteModel {
             k: codebook.k(),
             pyramid,
             whiten: whitening.as_ref().map(Whitening::dims),
+            multiscale,
             cmd: cmd_spec,
         };
         if let Some(w) = &whitening
