@@ -1,0 +1,341 @@
+//! Frame quality: is this frame worth recognising? A pure function of the
+//! grey pixels, so the daemon can tell the wearer "the camera is covered" or
+//! "it is too dark" instead of guessing a room from a useless frame.
+//!
+//! Three measures, computed on the frame as the recogniser sees it (the
+//! processing width, 320 pixels by default; the thresholds were calibrated
+//! there):
+//! - **mean luma** (0-255): a dark frame has little signal left.
+//! - **relative contrast**, the coefficient of variation `std / mean`: a lens
+//!   covered by a hand, a pocket or a close wall is near-uniform whatever its
+//!   brightness. Dividing by the mean keeps a merely dark (but structured)
+//!   scene out of this class: darkening scales `std` and `mean` alike.
+//! - **sharpness**, `sqrt(var(Laplacian)) / std`: the high-frequency energy
+//!   of the 4-neighbour Laplacian, normalised by the contrast so that
+//!   exposure does not matter; defocus and motion blur remove it.
+//!
+//! Classification order is Covered, Dark, Blurred: a covered lens is usually
+//! also dark, and the wearer should hear the more useful advice.
+//!
+//! Calibration (ie-tower, 2473 indoor frames 640x360 resized to 320x180;
+//! numbers from a one-off run over the whole set, the test
+//! `tests/capture_quality.rs` re-checks a sample of it):
+//! see the `DEFAULT_*` constants for the chosen values and their evidence.
+//!
+//! Invariants: `assess` never panics (an empty or one-pixel image is
+//! `Covered` with contrast 0) and uses no state.
+
+use image::GrayImage;
+use serde::{Deserialize, Serialize};
+
+use crate::capture::options::check_f64;
+use crate::config::InvalidValue;
+
+/// Mean luma below which a frame is dark.
+///
+/// Real frames: minimum 31.6, 1st percentile 56.8, 5th percentile 69.3;
+/// darkened x0.1 versions: maximum 17.1. The threshold sits below every
+/// real frame and above every darkened one.
+pub const DEFAULT_DARK_MEAN: f32 = 25.0;
+/// Relative contrast (`std / mean`) below which a frame is covered.
+///
+/// Real frames: minimum 0.121, 1st percentile 0.173, 5th percentile 0.215;
+/// a synthetic hand over the lens (uniform 8-70 with a soft gradient and
+/// sensor noise): maximum 0.085. Darkened x0.1 frames keep their contrast.
+pub const DEFAULT_COVERED_CONTRAST: f32 = 0.10;
+/// Sharpness (`sqrt(var(Laplacian)) / std`) below which a frame is blurred.
+///
+/// Real frames: minimum 0.080, 1st percentile 0.124, 5th percentile 0.161;
+/// Gaussian-blurred (sigma 4 at 640 wide) versions: maximum 0.048.
+pub const DEFAULT_BLUR_SHARPNESS: f32 = 0.065;
+
+/// Accepted range of `dark_mean` (luma levels).
+pub const DARK_MEAN_RANGE: (f64, f64) = (0.0, 255.0);
+/// Accepted range of `covered_contrast`.
+pub const COVERED_CONTRAST_RANGE: (f64, f64) = (0.0, 2.0);
+/// Accepted range of `blur_sharpness` (white noise is about 4.5).
+pub const BLUR_SHARPNESS_RANGE: (f64, f64) = (0.0, 5.0);
+
+/// `[capture.quality]` as written in the config file; 0 disables a test.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QualityOptions {
+    /// Mean luma below which a frame is dark. Default [`DEFAULT_DARK_MEAN`].
+    pub dark_mean: f64,
+    /// `std / mean` below which a frame is covered. Default [`DEFAULT_COVERED_CONTRAST`].
+    pub covered_contrast: f64,
+    /// Normalised Laplacian energy below which a frame is blurred.
+    /// Default [`DEFAULT_BLUR_SHARPNESS`].
+    pub blur_sharpness: f64,
+}
+
+impl Default for QualityOptions {
+    fn default() -> Self {
+        QualityOptions {
+            dark_mean: f64::from(DEFAULT_DARK_MEAN),
+            covered_contrast: f64::from(DEFAULT_COVERED_CONTRAST),
+            blur_sharpness: f64::from(DEFAULT_BLUR_SHARPNESS),
+        }
+    }
+}
+
+impl QualityOptions {
+    /// Check the thresholds against their ranges (keys relative to the table).
+    pub fn validate(&self) -> Result<QualitySpec, InvalidValue> {
+        Ok(QualitySpec {
+            dark_mean: check_f64("dark_mean", self.dark_mean, DARK_MEAN_RANGE)? as f32,
+            covered_contrast: check_f64(
+                "covered_contrast",
+                self.covered_contrast,
+                COVERED_CONTRAST_RANGE,
+            )? as f32,
+            blur_sharpness: check_f64("blur_sharpness", self.blur_sharpness, BLUR_SHARPNESS_RANGE)?
+                as f32,
+        })
+    }
+}
+
+/// Validated thresholds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QualitySpec {
+    pub dark_mean: f32,
+    pub covered_contrast: f32,
+    pub blur_sharpness: f32,
+}
+
+impl Default for QualitySpec {
+    fn default() -> Self {
+        QualitySpec {
+            dark_mean: DEFAULT_DARK_MEAN,
+            covered_contrast: DEFAULT_COVERED_CONTRAST,
+            blur_sharpness: DEFAULT_BLUR_SHARPNESS,
+        }
+    }
+}
+
+/// The verdict on one frame, with the measure that decided it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FrameQuality {
+    Ok,
+    /// Mean luma below `dark_mean`.
+    Dark { mean: f32 },
+    /// Relative contrast below `covered_contrast`.
+    Covered { contrast: f32 },
+    /// Sharpness below `blur_sharpness`.
+    Blurred { sharpness: f32 },
+}
+
+impl FrameQuality {
+    pub fn is_ok(&self) -> bool {
+        matches!(self, FrameQuality::Ok)
+    }
+}
+
+/// The three measures of one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QualityMeasures {
+    /// Mean luma, 0-255.
+    pub mean: f32,
+    /// Standard deviation of luma over mean luma (0 for a black frame).
+    pub contrast: f32,
+    /// `sqrt(var(Laplacian)) / std` (0 for a uniform frame).
+    pub sharpness: f32,
+}
+
+/// Measure mean, relative contrast and sharpness.
+pub fn measure(gray: &GrayImage) -> QualityMeasures {
+    let (w, h) = gray.dimensions();
+    let px = gray.as_raw();
+    let n = px.len();
+    if n == 0 {
+        return QualityMeasures {
+            mean: 0.0,
+            contrast: 0.0,
+            sharpness: 0.0,
+        };
+    }
+    let (mut sum, mut sum2) = (0u64, 0u64);
+    for &p in px {
+        let p = u64::from(p);
+        sum += p;
+        sum2 += p * p;
+    }
+    let mean = sum as f64 / n as f64;
+    let var = (sum2 as f64 / n as f64 - mean * mean).max(0.0);
+    let std = var.sqrt();
+    let contrast = if mean > 0.0 { std / mean } else { 0.0 };
+
+    // Variance of the 4-neighbour Laplacian over the interior pixels.
+    let (w, h) = (w as usize, h as usize);
+    let (mut lsum, mut lsum2, mut count) = (0i64, 0i64, 0i64);
+    if w >= 3 && h >= 3 {
+        for y in 1..h - 1 {
+            let up = &px[(y - 1) * w..y * w];
+            let row = &px[y * w..(y + 1) * w];
+            let down = &px[(y + 1) * w..(y + 2) * w];
+            for x in 1..w - 1 {
+                let l = i64::from(up[x]) + i64::from(down[x]) + i64::from(row[x - 1])
+                    + i64::from(row[x + 1])
+                    - 4 * i64::from(row[x]);
+                lsum += l;
+                lsum2 += l * l;
+                count += 1;
+            }
+        }
+    }
+    let sharpness = if count > 0 && std > 0.0 {
+        let lmean = lsum as f64 / count as f64;
+        let lvar = (lsum2 as f64 / count as f64 - lmean * lmean).max(0.0);
+        lvar.sqrt() / std
+    } else {
+        0.0
+    };
+    QualityMeasures {
+        mean: mean as f32,
+        contrast: contrast as f32,
+        sharpness: sharpness as f32,
+    }
+}
+
+/// Classify measures against thresholds: Covered, then Dark, then Blurred.
+pub fn classify(m: &QualityMeasures, spec: &QualitySpec) -> FrameQuality {
+    if m.contrast < spec.covered_contrast {
+        FrameQuality::Covered {
+            contrast: m.contrast,
+        }
+    } else if m.mean < spec.dark_mean {
+        FrameQuality::Dark { mean: m.mean }
+    } else if m.sharpness < spec.blur_sharpness {
+        FrameQuality::Blurred {
+            sharpness: m.sharpness,
+        }
+    } else {
+        FrameQuality::Ok
+    }
+}
+
+/// Is this frame worth recognising?
+pub fn assess(gray: &GrayImage, spec: &QualitySpec) -> FrameQuality {
+    classify(&measure(gray), spec)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::Luma;
+
+    /// A deterministic textured scene: edges, a gradient and a checker.
+    fn scene(w: u32, h: u32) -> GrayImage {
+        GrayImage::from_fn(w, h, |x, y| {
+            let checker = if (x / 8 + y / 8) % 2 == 0 { 60 } else { 0 };
+            let grad = (x * 120 / w) as u8;
+            Luma([40 + grad + checker])
+        })
+    }
+
+    fn box_blur(img: &GrayImage, radius: u32, passes: u32) -> GrayImage {
+        let mut cur = img.clone();
+        let (w, h) = cur.dimensions();
+        for _ in 0..passes {
+            let src = cur.clone();
+            cur = GrayImage::from_fn(w, h, |x, y| {
+                let (mut s, mut n) = (0u32, 0u32);
+                for dy in 0..=2 * radius {
+                    for dx in 0..=2 * radius {
+                        let xx = (x + dx).saturating_sub(radius).min(w - 1);
+                        let yy = (y + dy).saturating_sub(radius).min(h - 1);
+                        s += u32::from(src.get_pixel(xx, yy).0[0]);
+                        n += 1;
+                    }
+                }
+                Luma([(s / n) as u8])
+            });
+        }
+        cur
+    }
+
+    fn check(img: &GrayImage, expected: fn(&FrameQuality) -> bool) {
+        let q = assess(img, &QualitySpec::default());
+        assert!(expected(&q), "got {q:?} for {:?}", measure(img));
+    }
+
+    #[test]
+    fn a_textured_scene_is_ok() {
+        check(&scene(320, 180), |q| q.is_ok());
+    }
+
+    #[test]
+    fn darkened_scene_is_dark() {
+        let mut img = scene(320, 180);
+        img.pixels_mut().for_each(|p| p.0[0] /= 10);
+        check(&img, |q| matches!(q, FrameQuality::Dark { mean } if *mean < 25.0));
+    }
+
+    #[test]
+    fn uniform_frames_are_covered_at_any_brightness() {
+        for v in [0u8, 15, 128, 250] {
+            check(&GrayImage::from_pixel(320, 180, Luma([v])), |q| {
+                matches!(q, FrameQuality::Covered { .. })
+            });
+        }
+    }
+
+    #[test]
+    fn hand_over_the_lens_is_covered() {
+        // Dim, with a soft vignette and a little noise.
+        let img = GrayImage::from_fn(320, 180, |x, y| {
+            let dx = x as f32 - 160.0;
+            let dy = y as f32 - 90.0;
+            let vignette = 6.0 * (dx * dx + dy * dy) / (160.0 * 160.0 + 90.0 * 90.0);
+            let noise = ((x * 7 + y * 13) % 5) as f32 - 2.0;
+            Luma([(45.0 - vignette + noise) as u8])
+        });
+        check(&img, |q| matches!(q, FrameQuality::Covered { .. }));
+    }
+
+    #[test]
+    fn blurred_scene_is_blurred() {
+        let img = box_blur(&scene(320, 180), 2, 3);
+        check(&img, |q| matches!(q, FrameQuality::Blurred { .. }));
+    }
+
+    #[test]
+    fn measures_are_scale_free_for_contrast_and_sharpness() {
+        let a = measure(&scene(320, 180));
+        let mut half = scene(320, 180);
+        half.pixels_mut().for_each(|p| p.0[0] /= 2);
+        let b = measure(&half);
+        assert!((a.contrast - b.contrast).abs() < 0.02, "{a:?} {b:?}");
+        assert!((a.sharpness - b.sharpness).abs() < 0.1, "{a:?} {b:?}");
+    }
+
+    #[test]
+    fn degenerate_images_do_not_panic() {
+        for (w, h) in [(0, 0), (1, 1), (2, 50), (50, 2)] {
+            let q = assess(&GrayImage::new(w, h), &QualitySpec::default());
+            assert!(matches!(q, FrameQuality::Covered { .. }), "{w}x{h}: {q:?}");
+        }
+    }
+
+    #[test]
+    fn zero_thresholds_disable_the_tests() {
+        let off = QualitySpec {
+            dark_mean: 0.0,
+            covered_contrast: 0.0,
+            blur_sharpness: 0.0,
+        };
+        assert_eq!(assess(&GrayImage::from_pixel(8, 8, Luma([3])), &off), FrameQuality::Ok);
+    }
+
+    #[test]
+    fn options_validate() {
+        assert_eq!(QualityOptions::default().validate().unwrap(), QualitySpec::default());
+        let bad = QualityOptions {
+            covered_contrast: 3.0,
+            ..QualityOptions::default()
+        };
+        let err = bad.validate().unwrap_err();
+        assert_eq!(err.key, "covered_contrast");
+        assert!(err.to_string().contains("0 to 2"), "{err}");
+    }
+}
