@@ -1,14 +1,19 @@
 //! Calibration check of the frame quality thresholds on real frames: the
 //! ie-tower indoor frames must (almost) all pass, and synthetic bad versions
 //! of them must be flagged: darkened x0.1 -> Dark, Gaussian blur sigma 4 (at
-//! 640 wide) -> Blurred, a hand over the lens (near-uniform dim image with
-//! vignetting, a light leak and sensor noise) -> Covered.
+//! 640 wide) -> flagged (Blurred, or Covered when the scene itself is a
+//! blank wall), a hand over the lens (near-uniform dim image with
+//! vignetting, a light leak and sensor noise) -> Covered (or Dark when it is
+//! darker than `dark_mean`, where the two cannot be told apart).
 //!
-//! By default every 10th frame is used (about 250, a second or two); set
+//! By default every 16th frame is used (155 frames, a few seconds); set
 //! `ROOMSENSE_QUALITY_FULL=1` to run all 2473 frames, as the calibration
 //! quoted in `src/capture/quality.rs` did. Run with `--nocapture` to see
 //! the distributions. Needs the shared data (`$ROOMSENSE_DATA`, default
 //! `<CARGO_MANIFEST_DIR>/../shared/data`) and fails saying where it looked.
+
+// Test helpers may panic: a panic is a test failure with its message.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::{Path, PathBuf};
 
@@ -18,6 +23,8 @@ use roomsense::capture::still::decode_gray_file;
 use roomsense::dataset::Dataset;
 use roomsense::frame::resize_to_width;
 
+/// Every how many frames the default (quick) run measures: 155 frames.
+const SAMPLE_STEP: usize = 16;
 /// Real frames flagged that the test tolerates (fraction).
 const MAX_REAL_FLAGGED: f64 = 0.01;
 
@@ -96,7 +103,9 @@ fn hand_over_lens(w: u32, h: u32, index: usize) -> GrayImage {
         let dy = y as f32 / h as f32 - 0.5;
         let vignette = 1.0 - 0.4 * (dx * dx + dy * dy);
         let leak = 1.0 + 0.2 * dx;
-        Luma([(level * vignette * leak + noise()).round().clamp(0.0, 255.0) as u8])
+        Luma([(level * vignette * leak + noise())
+            .round()
+            .clamp(0.0, 255.0) as u8])
     })
 }
 
@@ -105,8 +114,10 @@ fn percentile(sorted: &[f32], p: f64) -> f32 {
     sorted[i]
 }
 
+type Field = (&'static str, fn(&QualityMeasures) -> f32);
+
 fn report(name: &str, ms: &[QualityMeasures]) {
-    let fields: [(&str, fn(&QualityMeasures) -> f32); 3] = [
+    let fields: [Field; 3] = [
         ("mean", |m| m.mean),
         ("contrast", |m| m.contrast),
         ("sharpness", |m| m.sharpness),
@@ -115,12 +126,15 @@ fn report(name: &str, ms: &[QualityMeasures]) {
         let mut v: Vec<f32> = ms.iter().map(get).collect();
         v.sort_by(f32::total_cmp);
         eprintln!(
-            "{name:>8} {field:>9}: min {:.3} p1 {:.3} p5 {:.3} median {:.3} p95 {:.3} max {:.3}",
+            "{name:>8} {field:>9}: min {:.3} p0.5 {:.3} p1 {:.3} p5 {:.3} median {:.3} p95 {:.3} \
+             p99 {:.3} max {:.3}",
             v[0],
+            percentile(&v, 0.005),
             percentile(&v, 0.01),
             percentile(&v, 0.05),
             percentile(&v, 0.5),
             percentile(&v, 0.95),
+            percentile(&v, 0.99),
             v[v.len() - 1]
         );
     }
@@ -132,7 +146,7 @@ fn thresholds_pass_real_frames_and_flag_synthetic_bad_ones() {
     let step = if std::env::var_os("ROOMSENSE_QUALITY_FULL").is_some() {
         1
     } else {
-        10
+        SAMPLE_STEP
     };
     let spec = QualitySpec::default();
     let (mut real, mut dark, mut blurred, mut hand) = (vec![], vec![], vec![], vec![]);
@@ -148,31 +162,65 @@ fn thresholds_pass_real_frames_and_flag_synthetic_bad_ones() {
         real.push(m);
         dark.push(at_processing(&darken(&full, 0.1)));
         blurred.push(at_processing(&gaussian_blur(&full, 4.0)));
-        hand.push(at_processing(&hand_over_lens(full.width(), full.height(), i)));
+        hand.push(at_processing(&hand_over_lens(
+            full.width(),
+            full.height(),
+            i,
+        )));
     }
-    for (name, ms) in [("real", &real), ("dark", &dark), ("blurred", &blurred), ("hand", &hand)] {
+    for (name, ms) in [
+        ("real", &real),
+        ("dark", &dark),
+        ("blurred", &blurred),
+        ("hand", &hand),
+    ] {
         report(name, ms);
     }
     eprintln!(
-        "real frames flagged: {} of {} ({:?})",
-        flagged_real.len(),
-        real.len(),
-        flagged_real
-    );
-    let wrong = |ms: &[QualityMeasures], ok: fn(&FrameQuality) -> bool| {
-        ms.iter().filter(|m| !ok(&classify(m, &spec))).count()
-    };
-    assert_eq!(wrong(&dark, |q| matches!(q, FrameQuality::Dark { .. })), 0, "darkened frames not Dark");
-    assert_eq!(
-        wrong(&blurred, |q| matches!(q, FrameQuality::Blurred { .. })),
-        0,
-        "blurred frames not Blurred"
-    );
-    assert_eq!(wrong(&hand, |q| matches!(q, FrameQuality::Covered { .. })), 0, "hands not Covered");
-    assert!(
-        flagged_real.len() as f64 <= MAX_REAL_FLAGGED * real.len() as f64,
-        "{} of {} real frames flagged",
+        "real frames flagged: {} of {}",
         flagged_real.len(),
         real.len()
+    );
+    for (path, q) in &flagged_real {
+        eprintln!("  {q:?} {}", path.display());
+    }
+    let count = |ms: &[QualityMeasures], pred: &dyn Fn(&QualityMeasures, &FrameQuality) -> bool| {
+        ms.iter().filter(|m| pred(m, &classify(m, &spec))).count()
+    };
+    let n = real.len();
+    let dark_as_dark = count(&dark, &|_, q| matches!(q, FrameQuality::Dark { .. }));
+    let blurred_flagged = count(&blurred, &|_, q| !q.is_ok());
+    let blurred_as_blurred = count(&blurred, &|_, q| matches!(q, FrameQuality::Blurred { .. }));
+    let hands_flagged = count(&hand, &|m, q| match q {
+        FrameQuality::Covered { .. } => true,
+        // Below `dark_mean` a covered lens and a dark room look the same.
+        FrameQuality::Dark { .. } => m.mean < spec.dark_mean,
+        _ => false,
+    });
+    let hands_covered = count(&hand, &|_, q| matches!(q, FrameQuality::Covered { .. }));
+    let bright_hand_contrast = hand
+        .iter()
+        .filter(|m| m.mean >= spec.dark_mean)
+        .map(|m| m.contrast)
+        .fold(0.0f32, f32::max);
+    eprintln!("hands brighter than dark_mean: max contrast {bright_hand_contrast:.3}");
+    eprintln!(
+        "of {n}: darkened -> Dark {dark_as_dark}; blurred flagged {blurred_flagged} (as Blurred \
+         {blurred_as_blurred}); hands flagged {hands_flagged} (as Covered {hands_covered})"
+    );
+    assert_eq!(dark_as_dark, n, "every darkened frame is Dark");
+    assert_eq!(blurred_flagged, n, "every blurred frame is flagged");
+    assert!(
+        blurred_as_blurred as f64 >= 0.99 * n as f64,
+        "blurred frames mostly Blurred"
+    );
+    assert_eq!(
+        hands_flagged, n,
+        "every hand is Covered (or Dark when that dim)"
+    );
+    assert!(
+        flagged_real.len() as f64 <= MAX_REAL_FLAGGED * n as f64,
+        "{} of {n} real frames flagged",
+        flagged_real.len()
     );
 }

@@ -9,6 +9,9 @@
 //! `<CARGO_MANIFEST_DIR>/../shared/data`) and `ffmpeg` on `PATH`; without
 //! either, the tests fail saying what is missing.
 
+// Test helpers may panic: a panic is a test failure with its message.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -97,10 +100,33 @@ fn encode(dir: &Path, name: &str, codec_args: &[&str]) -> PathBuf {
 /// x264 High profile with B-frames (the decoder's hard case), as a phone
 /// would record it but with the index up front so a cut file keeps it.
 const H264_HIGH: &[&str] = &[
-    "-c:v", "libx264", "-profile:v", "high", "-preset", "veryfast", "-bf", "3", "-crf", "18",
-    "-pix_fmt", "yuv420p", "-movflags", "+faststart",
+    "-c:v",
+    "libx264",
+    "-profile:v",
+    "high",
+    "-preset",
+    "veryfast",
+    "-bf",
+    "3",
+    "-crf",
+    "18",
+    "-pix_fmt",
+    "yuv420p",
+    "-movflags",
+    "+faststart",
 ];
 const MJPEG: &[&str] = &["-c:v", "mjpeg", "-q:v", "2", "-pix_fmt", "yuvj420p"];
+
+/// Offsets of the `00dc` video chunks inside the `movi` list (the headers
+/// mention `00dc` too, in the OpenDML index).
+fn video_chunks(avi: &[u8]) -> Vec<usize> {
+    let movi = avi.windows(4).position(|w| w == b"movi").unwrap();
+    avi.windows(4)
+        .enumerate()
+        .filter(|&(i, w)| i > movi && w == b"00dc")
+        .map(|(i, _)| i)
+        .collect()
+}
 
 fn drain(src: &mut dyn FrameSource) -> Vec<Frame> {
     let mut frames = Vec::new();
@@ -129,11 +155,19 @@ fn check_replay(frames: &[Frame], sources: &[PathBuf], max_diff: f64, what: &str
         assert_eq!(f.gray.dimensions(), (320, 180), "{what}: size");
         let expected_at = Duration::from_millis(1000 / u64::from(CLIP_FPS) * i as u64);
         let err = f.captured_at.abs_diff(expected_at);
-        assert!(err <= Duration::from_millis(1), "{what}: frame {i} at {:?}", f.captured_at);
+        assert!(
+            err <= Duration::from_millis(1),
+            "{what}: frame {i} at {:?}",
+            f.captured_at
+        );
         let reference = resize_to_width(&decode_gray_file(src).unwrap(), 320);
         let diff = mean_abs_diff(&f.gray, &reference);
         eprintln!("{what}: frame {i} mean abs diff {diff:.2}");
-        assert!(diff < max_diff, "{what}: frame {i} differs by {diff:.2} from {}", src.display());
+        assert!(
+            diff < max_diff,
+            "{what}: frame {i} differs by {diff:.2} from {}",
+            src.display()
+        );
     }
 }
 
@@ -197,7 +231,10 @@ fn realtime_speed_honours_the_timestamps() {
     let elapsed = start.elapsed();
     // 12 frames at 10 fps: the last is due 1.1 s after the first.
     assert_eq!(last_at, Duration::from_millis(1100));
-    assert!(elapsed >= Duration::from_millis(1050), "took only {elapsed:?}");
+    assert!(
+        elapsed >= Duration::from_millis(1050),
+        "took only {elapsed:?}"
+    );
 }
 
 #[test]
@@ -214,7 +251,11 @@ fn a_cut_mp4_yields_its_complete_frames_then_ends() {
         "{} frames from a file cut at 60%",
         frames.len()
     );
-    assert!(frames.windows(2).all(|w| w[0].captured_at < w[1].captured_at));
+    assert!(
+        frames
+            .windows(2)
+            .all(|w| w[0].captured_at < w[1].captured_at)
+    );
 }
 
 #[test]
@@ -226,7 +267,10 @@ fn a_cut_mp4_with_its_index_at_the_end_is_an_error_saying_why() {
     let cut = dir.path().join("phone_cut.mp4");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
     let err = VideoSource::open(&cut, 320).unwrap_err().to_string();
-    assert!(err.contains("phone_cut.mp4") && err.contains("moov"), "{err}");
+    assert!(
+        err.contains("phone_cut.mp4") && err.contains("moov"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -235,14 +279,21 @@ fn a_cut_avi_yields_its_complete_frames_then_ends() {
     let avi = encode(dir.path(), "walk.avi", MJPEG);
     let bytes = std::fs::read(&avi).unwrap();
     let cut = dir.path().join("cut.avi");
-    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let cut_at = bytes.len() / 2;
+    std::fs::write(&cut, &bytes[..cut_at]).unwrap();
+    // The video chunks that end before the cut.
+    let complete = video_chunks(&bytes)
+        .into_iter()
+        .filter(|&i| {
+            let size = u32::from_le_bytes(bytes[i + 4..i + 8].try_into().unwrap()) as usize;
+            i + 8 + size <= cut_at
+        })
+        .count();
+    assert!(complete > 0 && complete < CLIP_FRAMES);
     let mut src = VideoSource::open(&cut, 320).unwrap();
     let frames = drain(&mut src);
-    assert!(
-        (CLIP_FRAMES / 2 - 2..CLIP_FRAMES / 2 + 2).contains(&frames.len()),
-        "{} frames from half a file",
-        frames.len()
-    );
+    assert_eq!(frames.len(), complete, "frames from half a file");
+    assert_eq!(src.skipped(), 0);
 }
 
 #[test]
@@ -251,13 +302,7 @@ fn a_broken_jpeg_in_an_avi_is_skipped_and_counted() {
     let avi = encode(dir.path(), "walk.avi", MJPEG);
     let mut bytes = std::fs::read(&avi).unwrap();
     // Overwrite the 5th video chunk's JPEG (keeping its size) with zeros.
-    let chunk = bytes
-        .windows(4)
-        .enumerate()
-        .filter(|(_, w)| *w == b"00dc")
-        .map(|(i, _)| i)
-        .nth(4)
-        .unwrap();
+    let chunk = video_chunks(&bytes)[4];
     let size = u32::from_le_bytes(bytes[chunk + 4..chunk + 8].try_into().unwrap()) as usize;
     bytes[chunk + 8..chunk + 8 + size].fill(0);
     let broken = dir.path().join("broken.avi");
@@ -267,6 +312,7 @@ fn a_broken_jpeg_in_an_avi_is_skipped_and_counted() {
     assert_eq!(frames.len(), CLIP_FRAMES - 1);
     assert_eq!(src.skipped(), 1);
     // Frame 4 is gone; frame 5 keeps its own timestamp.
+    assert_eq!(frames[3].captured_at, Duration::from_millis(300));
     assert_eq!(frames[4].captured_at, Duration::from_millis(500));
     let reference = resize_to_width(&decode_gray_file(&sources[5]).unwrap(), 320);
     assert!(mean_abs_diff(&frames[4].gray, &reference) < 3.0);
@@ -287,7 +333,11 @@ fn a_corrupt_h264_packet_never_aborts_the_replay() {
     std::fs::write(&broken, &bytes).unwrap();
     let mut src = VideoSource::open(&broken, 320).unwrap();
     let frames = drain(&mut src);
-    assert!(frames.len() >= CLIP_FRAMES / 3, "only {} frames", frames.len());
+    assert!(
+        frames.len() >= CLIP_FRAMES / 3,
+        "only {} frames",
+        frames.len()
+    );
     assert!(frames.windows(2).all(|w| w[0].seq + 1 == w[1].seq));
 }
 
@@ -306,13 +356,27 @@ fn garbage_and_unsupported_files_are_errors_naming_them() {
     // An iPhone-style HEVC recording: refused up front, with advice.
     let hevc = dir.path().join("hevc.mp4");
     ffmpeg(&[
-        "-f", "lavfi", "-i", "testsrc=size=320x240:rate=5", "-frames:v", "3", "-c:v", "libx265",
-        "-x265-params", "log-level=error", "-tag:v", "hvc1", hevc.to_str().unwrap(),
+        "-f",
+        "lavfi",
+        "-i",
+        "testsrc=size=320x240:rate=5",
+        "-frames:v",
+        "3",
+        "-c:v",
+        "libx265",
+        "-x265-params",
+        "log-level=error",
+        "-tag:v",
+        "hvc1",
+        hevc.to_str().unwrap(),
     ]);
     let err = VideoSource::open(&hevc, 320).unwrap_err();
     assert!(!err.is_transient());
     let msg = err.to_string();
-    assert!(msg.contains("hevc.mp4") && msg.contains("only H.264"), "{msg}");
+    assert!(
+        msg.contains("hevc.mp4") && msg.contains("only H.264"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -321,25 +385,43 @@ fn labels_replay_tells_each_frame_its_row() {
     let ds = Dataset::load(&data.join("ie-tower/labels.csv")).unwrap();
     // Two short walks from two places, rows deliberately out of order.
     let mut picked = Vec::new();
-    for clip in ds.in_walk_order().iter().map(|f| f.clip()).fold(Vec::new(), |mut v, c| {
-        if !v.contains(&c) {
-            v.push(c);
-        }
-        v
-    }).into_iter().take(2) {
-        picked.extend(ds.frames.iter().filter(|f| f.clip() == clip).take(3).cloned());
+    for clip in ds
+        .in_walk_order()
+        .iter()
+        .map(|f| f.clip())
+        .fold(Vec::new(), |mut v, c| {
+            if !v.contains(&c) {
+                v.push(c);
+            }
+            v
+        })
+        .into_iter()
+        .take(2)
+    {
+        picked.extend(
+            ds.frames
+                .iter()
+                .filter(|f| f.clip() == clip)
+                .take(3)
+                .cloned(),
+        );
     }
     picked.reverse();
     let subset = Dataset {
         frames: picked,
         columns: ds.columns.clone(),
     };
-    let mut src = LabelsSource::from_dataset(Path::new("subset"), &subset, 320, Duration::from_secs(1));
+    let mut src =
+        LabelsSource::from_dataset(Path::new("subset"), &subset, 320, Duration::from_secs(1));
     let mut got = Vec::new();
     while let Some((frame, row)) = src.next_labelled().unwrap() {
         assert_eq!(frame.gray.dimensions(), (320, 180));
         assert_eq!(frame.captured_at, Duration::from_secs(frame.seq));
-        got.push((row.clip(), row.frame_index(), row.get("place").unwrap().to_owned()));
+        got.push((
+            row.clip(),
+            row.frame_index(),
+            row.get("place").unwrap().to_owned(),
+        ));
     }
     assert_eq!(got.len(), 6);
     // Walk order: clip by first appearance, then frame index.
@@ -349,7 +431,12 @@ fn labels_replay_tells_each_frame_its_row() {
 
     // Through the thread the row travels with the frame.
     let csv = data.join("ie-tower/labels.csv");
-    let handle = CaptureHandle::open(&SourceKind::from_path(&csv), &CaptureSpec::default(), Speed::Max).unwrap();
+    let handle = CaptureHandle::open(
+        &SourceKind::from_path(&csv),
+        &CaptureSpec::default(),
+        Speed::Max,
+    )
+    .unwrap();
     match handle.recv() {
         Some(CaptureEvent::Frame(f)) => {
             let row = f.row.expect("a labels frame carries its row");

@@ -4,6 +4,9 @@
 //! errors, and a prompt stop on drop. Backoff is set in milliseconds so the
 //! whole file runs in well under a second.
 
+// Test helpers may panic: a panic is a test failure with its message.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -32,7 +35,7 @@ struct Scripted {
 }
 
 impl Scripted {
-    fn new(steps: impl IntoIterator<Item = Step>) -> Box<dyn FrameSource> {
+    fn boxed(steps: impl IntoIterator<Item = Step>) -> Box<dyn FrameSource> {
         Box::new(Scripted {
             steps: steps.into_iter().collect(),
             seq: 0,
@@ -119,14 +122,18 @@ fn a_camera_that_fails_and_comes_back_resumes_with_one_lost_and_one_back() {
     // Open 1 streams 3 frames then is unplugged; opens 2-4 find no device;
     // open 5 streams 3 more frames and ends.
     let factory = Box::new(move || match counter.fetch_add(1, Ordering::SeqCst) {
-        0 => Ok(Scripted::new([
+        0 => Ok(Scripted::boxed([
             Step::Frame(0),
             Step::Frame(10),
             Step::Frame(20),
             Step::Unplug,
         ])),
         1..=3 => Err(missing()),
-        _ => Ok(Scripted::new([Step::Frame(0), Step::Frame(10), Step::Frame(20)])),
+        _ => Ok(Scripted::boxed([
+            Step::Frame(0),
+            Step::Frame(10),
+            Step::Frame(20),
+        ])),
     });
     let handle = CaptureHandle::spawn(factory, fast(Speed::Max)).unwrap();
     let seen = collect(&handle);
@@ -157,7 +164,7 @@ fn a_camera_missing_at_start_is_lost_then_back() {
     let counter = Arc::clone(&opens);
     let factory = Box::new(move || match counter.fetch_add(1, Ordering::SeqCst) {
         0..=2 => Err(missing()),
-        _ => Ok(Scripted::new([Step::Frame(0)])),
+        _ => Ok(Scripted::boxed([Step::Frame(0)])),
     });
     let handle = CaptureHandle::spawn(factory, fast(Speed::Max)).unwrap();
     assert_eq!(
@@ -169,24 +176,30 @@ fn a_camera_missing_at_start_is_lost_then_back() {
 #[test]
 fn a_fatal_error_ends_the_stream_with_failed() {
     let handle = CaptureHandle::spawn_once(
-        Scripted::new([Step::Frame(0), Step::Fatal, Step::Frame(1)]),
+        Scripted::boxed([Step::Frame(0), Step::Fatal, Step::Frame(1)]),
         fast(Speed::Max),
     )
     .unwrap();
-    assert_eq!(collect(&handle), [Seen::Frame(0, Duration::ZERO), Seen::Failed]);
+    assert_eq!(
+        collect(&handle),
+        [Seen::Frame(0, Duration::ZERO), Seen::Failed]
+    );
 }
 
 #[test]
 fn newest_wins_when_the_consumer_is_slow() {
     let handle = CaptureHandle::spawn_once(
-        Scripted::new((0..200).map(|_| Step::Frame(0))),
+        Scripted::boxed((0..200).map(|_| Step::Frame(0))),
         fast(Speed::Realtime),
     )
     .unwrap();
     // Read nothing until the source is exhausted: only the newest survives.
     let start = Instant::now();
     while !handle.is_finished() {
-        assert!(start.elapsed() < Duration::from_secs(5), "capture thread hung");
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "capture thread hung"
+        );
         std::thread::sleep(Duration::from_millis(1));
     }
     assert_eq!(collect(&handle), [Seen::Frame(199, Duration::ZERO)]);
@@ -196,11 +209,9 @@ fn newest_wins_when_the_consumer_is_slow() {
 
 #[test]
 fn max_speed_blocks_instead_of_dropping() {
-    let handle = CaptureHandle::spawn_once(
-        Scripted::new((0..30).map(Step::Frame)),
-        fast(Speed::Max),
-    )
-    .unwrap();
+    let handle =
+        CaptureHandle::spawn_once(Scripted::boxed((0..30).map(Step::Frame)), fast(Speed::Max))
+            .unwrap();
     let mut seqs = Vec::new();
     while let Some(ev) = handle.recv() {
         if let CaptureEvent::Frame(f) = ev {
@@ -215,7 +226,7 @@ fn max_speed_blocks_instead_of_dropping() {
 #[test]
 fn realtime_sleeps_between_timestamps() {
     let handle = CaptureHandle::spawn_once(
-        Scripted::new([0, 50, 100, 150].map(Step::Frame)),
+        Scripted::boxed([0, 50, 100, 150].map(Step::Frame)),
         fast(Speed::Realtime),
     )
     .unwrap();
@@ -227,7 +238,11 @@ fn realtime_sleeps_between_timestamps() {
         }
     }
     assert_eq!(n, 4);
-    assert!(start.elapsed() >= Duration::from_millis(140), "{:?}", start.elapsed());
+    assert!(
+        start.elapsed() >= Duration::from_millis(140),
+        "{:?}",
+        start.elapsed()
+    );
 }
 
 #[test]
@@ -237,7 +252,7 @@ fn recv_timeout_times_out_then_disconnects() {
     let inner = Arc::clone(&gate);
     let factory = Box::new(move || {
         let _wait = inner.lock().unwrap();
-        Ok(Scripted::new([]))
+        Ok(Scripted::boxed([]))
     });
     let handle = CaptureHandle::spawn(factory, fast(Speed::Max)).unwrap();
     assert!(matches!(
@@ -265,16 +280,18 @@ fn dropping_the_handle_interrupts_a_long_backoff() {
     assert!(matches!(handle.recv(), Some(CaptureEvent::Lost { .. })));
     let start = Instant::now();
     drop(handle);
-    assert!(start.elapsed() < Duration::from_secs(2), "{:?}", start.elapsed());
+    assert!(
+        start.elapsed() < Duration::from_secs(2),
+        "{:?}",
+        start.elapsed()
+    );
 }
 
 #[test]
 fn dropping_the_handle_releases_a_blocked_producer() {
-    let handle = CaptureHandle::spawn_once(
-        Scripted::new((0..100).map(Step::Frame)),
-        fast(Speed::Max),
-    )
-    .unwrap();
+    let handle =
+        CaptureHandle::spawn_once(Scripted::boxed((0..100).map(Step::Frame)), fast(Speed::Max))
+            .unwrap();
     assert!(matches!(handle.recv(), Some(CaptureEvent::Frame(_))));
     let start = Instant::now();
     drop(handle);

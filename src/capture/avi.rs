@@ -93,7 +93,13 @@ fn tag_at(b: &[u8], at: usize) -> Option<[u8; 4]> {
 
 fn tag_text(t: [u8; 4]) -> String {
     t.iter()
-        .map(|&b| if b.is_ascii_graphic() || b == b' ' { b as char } else { '?' })
+        .map(|&b| {
+            if b.is_ascii_graphic() || b == b' ' {
+                b as char
+            } else {
+                '?'
+            }
+        })
         .collect()
 }
 
@@ -309,7 +315,11 @@ fn parse_hdrl(mut b: &[u8]) -> Result<AviVideoInfo, AviError> {
     Err(malformed("no video stream in the headers"))
 }
 
-fn parse_strl(mut b: &[u8], stream: u32, us_per_frame: u32) -> Result<Option<AviVideoInfo>, AviError> {
+fn parse_strl(
+    mut b: &[u8],
+    stream: u32,
+    us_per_frame: u32,
+) -> Result<Option<AviVideoInfo>, AviError> {
     let mut strh: Option<&[u8]> = None;
     let mut strf: Option<&[u8]> = None;
     while b.len() >= 8 {
@@ -406,7 +416,10 @@ pub(crate) mod tests {
         strf[16..20].copy_from_slice(codec);
         let hdrl = list(
             b"hdrl",
-            &[chunk(b"avih", &avih), list(b"strl", &[chunk(b"strh", &strh), chunk(b"strf", &strf)])],
+            &[
+                chunk(b"avih", &avih),
+                list(b"strl", &[chunk(b"strh", &strh), chunk(b"strf", &strf)]),
+            ],
         );
         let mut movi_items = Vec::new();
         for f in frames {
@@ -440,7 +453,10 @@ pub(crate) mod tests {
         let frames = vec![vec![1u8; 5], vec![], vec![3u8; 8]];
         let (info, chunks, err) = read_all(build_avi(&frames, 10, b"MJPG"));
         assert!(err.is_none(), "{err:?}");
-        assert_eq!((info.width, info.height, info.scale, info.rate), (64, 32, 1, 10));
+        assert_eq!(
+            (info.width, info.height, info.scale, info.rate),
+            (64, 32, 1, 10)
+        );
         assert_eq!(chunks.len(), 3);
         assert_eq!(chunks[0].data, vec![1u8; 5]);
         assert!(chunks[1].data.is_empty());
@@ -457,7 +473,10 @@ pub(crate) mod tests {
         bytes.truncate(third + 50);
         let (_, chunks, err) = read_all(bytes);
         assert_eq!(chunks.len(), 2);
-        assert!(matches!(err, Some(AviError::Truncated { frame: 2, .. })), "{err:?}");
+        assert!(
+            matches!(err, Some(AviError::Truncated { frame: 2, .. })),
+            "{err:?}"
+        );
     }
 
     #[test]
@@ -470,7 +489,11 @@ pub(crate) mod tests {
 
     #[test]
     fn garbage_is_malformed() {
-        for bytes in [vec![], b"not a video at all, just text".to_vec(), b"RIFF\x04\0\0\0WAVE".to_vec()] {
+        for bytes in [
+            vec![],
+            b"not a video at all, just text".to_vec(),
+            b"RIFF\x04\0\0\0WAVE".to_vec(),
+        ] {
             let err = AviReader::new(Cursor::new(bytes)).unwrap_err();
             assert!(matches!(err, AviError::Malformed(_)), "{err:?}");
         }

@@ -167,7 +167,10 @@ mod tests {
         let denied = device_open(13);
         assert!(!denied.is_transient());
         let msg = denied.to_string();
-        assert!(msg.contains("/dev/video0") && msg.contains("video` group"), "{msg}");
+        assert!(
+            msg.contains("/dev/video0") && msg.contains("video` group"),
+            "{msg}"
+        );
         let format = CaptureError::FormatUnsupported {
             device: "/dev/video2".into(),
             wanted: "MJPG, YUYV".into(),

@@ -51,7 +51,10 @@ impl SpsInfo {
                 }
             ))
         } else if self.bit_depth_luma != 8 {
-            Some(format!("{}-bit video (only 8-bit is supported)", self.bit_depth_luma))
+            Some(format!(
+                "{}-bit video (only 8-bit is supported)",
+                self.bit_depth_luma
+            ))
         } else if !self.frame_mbs_only {
             Some("interlaced video (only progressive is supported)".to_owned())
         } else {
@@ -129,7 +132,10 @@ const HIGH_PROFILES: &[u8] = &[100, 110, 122, 244, 44, 83, 86, 118, 128, 138, 13
 pub fn parse_sps(nal: &[u8]) -> Result<SpsInfo, String> {
     let header = *nal.first().ok_or("empty sequence parameter set")?;
     if header & 0x1F != 7 {
-        return Err(format!("NAL type {} is not a sequence parameter set", header & 0x1F));
+        return Err(format!(
+            "NAL type {} is not a sequence parameter set",
+            header & 0x1F
+        ));
     }
     let mut r = Bits::new(&nal[1..]);
     let profile_idc = r.bits(8)? as u8;
@@ -204,7 +210,9 @@ pub fn parse_sps(nal: &[u8]) -> Result<SpsInfo, String> {
         full_range = vui_full_range(&mut r).unwrap_or(false);
     }
     if width == 0 || height == 0 {
-        return Err(format!("sequence parameter set gives a frame of {width}x{height}"));
+        return Err(format!(
+            "sequence parameter set gives a frame of {width}x{height}"
+        ));
     }
     Ok(SpsInfo {
         profile_idc,
@@ -261,7 +269,9 @@ pub fn avcc_to_annexb(sample: &[u8], length_size: usize, out: &mut Vec<u8>) -> R
         let Some(len_bytes) = sample.get(p..p + length_size) else {
             return Err(format!("a NAL length is cut short at byte {p}"));
         };
-        let len = len_bytes.iter().fold(0usize, |acc, &b| (acc << 8) | usize::from(b));
+        let len = len_bytes
+            .iter()
+            .fold(0usize, |acc, &b| (acc << 8) | usize::from(b));
         p += length_size;
         let Some(nal) = sample.get(p..p + len) else {
             return Err(format!(

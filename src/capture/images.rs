@@ -160,9 +160,18 @@ pub struct LabelsSource {
 
 impl LabelsSource {
     /// Load the CSV (not the images); fails if it cannot be loaded.
-    pub fn open(csv: &Path, processing_width: u32, interval: Duration) -> Result<Self, CaptureError> {
+    pub fn open(
+        csv: &Path,
+        processing_width: u32,
+        interval: Duration,
+    ) -> Result<Self, CaptureError> {
         let dataset = Dataset::load(csv)?;
-        Ok(Self::from_dataset(csv, &dataset, processing_width, interval))
+        Ok(Self::from_dataset(
+            csv,
+            &dataset,
+            processing_width,
+            interval,
+        ))
     }
 
     /// Replay an already loaded (possibly filtered) data set.
@@ -248,8 +257,7 @@ mod tests {
         write_png(dir.path(), "a.png", 10, 640, 360);
         write_png(dir.path(), "c.PNG", 30, 640, 360);
         std::fs::write(dir.path().join("notes.txt"), "not an image").unwrap();
-        let mut src =
-            ImageFolderSource::open(dir.path(), 320, Duration::from_millis(500)).unwrap();
+        let mut src = ImageFolderSource::open(dir.path(), 320, Duration::from_millis(500)).unwrap();
         let frames = drain(&mut src);
         let values: Vec<u8> = frames.iter().map(|f| f.gray.get_pixel(0, 0).0[0]).collect();
         assert_eq!(values, [10, 20, 30]);
@@ -301,11 +309,18 @@ mod tests {
         let mut src = LabelsSource::open(&csv, 320, Duration::from_secs(1)).unwrap();
         let mut got = Vec::new();
         while let Some((frame, row)) = src.next_labelled().unwrap() {
-            got.push((frame.gray.get_pixel(0, 0).0[0], row.get("place").unwrap().to_owned()));
+            got.push((
+                frame.gray.get_pixel(0, 0).0[0],
+                row.get("place").unwrap().to_owned(),
+            ));
         }
         assert_eq!(
             got,
-            [(3, "hall".to_owned()), (1, "kitchen".to_owned()), (2, "kitchen".to_owned())]
+            [
+                (3, "hall".to_owned()),
+                (1, "kitchen".to_owned()),
+                (2, "kitchen".to_owned())
+            ]
         );
         assert_eq!(src.skipped(), 1);
         assert!(src.current_row().is_none());

@@ -171,5 +171,5 @@ pub(crate) fn to_processing(gray: GrayImage, processing_width: u32) -> GrayImage
 /// Warn about a skipped frame, but not about every one of a long run of
 /// them: the 1st-10th, then every 100th.
 pub(crate) fn should_warn(skipped: u64) -> bool {
-    skipped <= 10 || skipped.is_multiple_of(100)
+    skipped <= 10 || skipped % 100 == 0
 }

@@ -316,7 +316,11 @@ mod tests {
             "reopen_backoff_max_secs",
             &["2", "10"],
         );
-        check_rejects("[quality]\ndark_mean = 300.0", "quality.dark_mean", &["300"]);
+        check_rejects(
+            "[quality]\ndark_mean = 300.0",
+            "quality.dark_mean",
+            &["300"],
+        );
         check_rejects("device = \"\"", "device", &["empty"]);
     }
 }

@@ -14,16 +14,39 @@
 //!   of the 4-neighbour Laplacian, normalised by the contrast so that
 //!   exposure does not matter; defocus and motion blur remove it.
 //!
-//! Classification order is Covered, Dark, Blurred: a covered lens is usually
-//! also dark, and the wearer should hear the more useful advice.
+//! Classification order is Dark, Covered, Blurred. A dim frame is Dark
+//! whatever else it is: below `dark_mean` a hand over the lens and an unlit
+//! room cannot be told apart from the pixels (sensor noise swamps the
+//! contrast), and both mean "no picture". Above it, a near-uniform frame is
+//! Covered before it is Blurred, since a blank field has no edges to be sharp.
 //!
-//! Calibration (ie-tower, 2473 indoor frames 640x360 resized to 320x180;
-//! numbers from a one-off run over the whole set, the test
-//! `tests/capture_quality.rs` re-checks a sample of it):
-//! see the `DEFAULT_*` constants for the chosen values and their evidence.
+//! # Calibration
+//! On all 2473 ie-tower frames (640x360 JPEG, measured at 320x180), and on
+//! synthetic bad versions of every one of them (`tests/capture_quality.rs`,
+//! `ROOMSENSE_QUALITY_FULL=1`): darkened x0.1; Gaussian-blurred sigma 4 at
+//! 640 wide; and a hand over the lens, a near-uniform image of level 8-70
+//! with a 40 % radial vignette, a 20 % light leak and sensor noise of sigma 2.
 //!
-//! Invariants: `assess` never panics (an empty or one-pixel image is
-//! `Covered` with contrast 0) and uses no state.
+//! | measure   | real min | real p0.5 | real p1 | real p5 | synthetic bad          |
+//! |-----------|----------|-----------|---------|---------|------------------------|
+//! | mean      | 9.07     | 79.3      | 92.6    | 112.4   | darkened: max 17.9     |
+//! | contrast  | 0.061    | 0.135     | 0.153   | 0.210   | hands >= 25: max 0.082 |
+//! | sharpness | 0.055    | 0.165     | 0.210   | 0.332   | blurred: p99 0.113, max 0.187 |
+//!
+//! With the defaults 12 real frames of 2473 (0.49 %) are flagged: 1 Dark,
+//! 2 Covered, 9 Blurred. Looked at, they are a black frame, a close-up of
+//! the floor, blank walls and motion-smeared stairwells: frames with no
+//! landmark in them. Every darkened frame is Dark; every hand is flagged
+//! (1648 Covered, the 825 dimmer than `dark_mean` Dark); every blurred frame
+//! is flagged (2468 Blurred, 5 blurred blank or black frames Covered/Dark).
+//!
+//! Caveat: sensor noise raises the Laplacian energy, so a blurred frame from
+//! a noisy camera scores sharper (sigma-2 noise added after the blur: median
+//! 0.130, 449 of 2473 above the threshold). Re-check `blur_sharpness` on
+//! frames from the board's own camera.
+//!
+//! Invariants: `assess` never panics (an empty or one-pixel image is Dark
+//! with mean 0) and keeps no state.
 
 use image::GrayImage;
 use serde::{Deserialize, Serialize};
@@ -31,23 +54,18 @@ use serde::{Deserialize, Serialize};
 use crate::capture::options::check_f64;
 use crate::config::InvalidValue;
 
-/// Mean luma below which a frame is dark.
-///
-/// Real frames: minimum 31.6, 1st percentile 56.8, 5th percentile 69.3;
-/// darkened x0.1 versions: maximum 17.1. The threshold sits below every
-/// real frame and above every darkened one.
+/// Mean luma below which a frame is Dark: under every darkened x0.1 frame
+/// (max 17.9) with margin for noise, and under every real frame but one
+/// black one (real min 9.07, next 35.3).
 pub const DEFAULT_DARK_MEAN: f32 = 25.0;
-/// Relative contrast (`std / mean`) below which a frame is covered.
-///
-/// Real frames: minimum 0.121, 1st percentile 0.173, 5th percentile 0.215;
-/// a synthetic hand over the lens (uniform 8-70 with a soft gradient and
-/// sensor noise): maximum 0.085. Darkened x0.1 frames keep their contrast.
+/// Relative contrast (`std / mean`) below which a frame is Covered: over
+/// every synthetic hand brighter than `dark_mean` (max 0.082), under all
+/// real frames but two blank close-ups (0.061 and 0.0996).
 pub const DEFAULT_COVERED_CONTRAST: f32 = 0.10;
-/// Sharpness (`sqrt(var(Laplacian)) / std`) below which a frame is blurred.
-///
-/// Real frames: minimum 0.080, 1st percentile 0.124, 5th percentile 0.161;
-/// Gaussian-blurred (sigma 4 at 640 wide) versions: maximum 0.048.
-pub const DEFAULT_BLUR_SHARPNESS: f32 = 0.065;
+/// Sharpness (`sqrt(var(Laplacian)) / std`) below which a frame is Blurred:
+/// over the blurred frames' p99 (0.113; the few above are Covered or Dark),
+/// under all but 9 real frames (real p0.5 is 0.165).
+pub const DEFAULT_BLUR_SHARPNESS: f32 = 0.15;
 
 /// Accepted range of `dark_mean` (luma levels).
 pub const DARK_MEAN_RANGE: (f64, f64) = (0.0, 255.0);
@@ -118,11 +136,17 @@ impl Default for QualitySpec {
 pub enum FrameQuality {
     Ok,
     /// Mean luma below `dark_mean`.
-    Dark { mean: f32 },
+    Dark {
+        mean: f32,
+    },
     /// Relative contrast below `covered_contrast`.
-    Covered { contrast: f32 },
+    Covered {
+        contrast: f32,
+    },
     /// Sharpness below `blur_sharpness`.
-    Blurred { sharpness: f32 },
+    Blurred {
+        sharpness: f32,
+    },
 }
 
 impl FrameQuality {
@@ -174,7 +198,9 @@ pub fn measure(gray: &GrayImage) -> QualityMeasures {
             let row = &px[y * w..(y + 1) * w];
             let down = &px[(y + 1) * w..(y + 2) * w];
             for x in 1..w - 1 {
-                let l = i64::from(up[x]) + i64::from(down[x]) + i64::from(row[x - 1])
+                let l = i64::from(up[x])
+                    + i64::from(down[x])
+                    + i64::from(row[x - 1])
                     + i64::from(row[x + 1])
                     - 4 * i64::from(row[x]);
                 lsum += l;
@@ -197,14 +223,14 @@ pub fn measure(gray: &GrayImage) -> QualityMeasures {
     }
 }
 
-/// Classify measures against thresholds: Covered, then Dark, then Blurred.
+/// Classify measures against thresholds: Dark, then Covered, then Blurred.
 pub fn classify(m: &QualityMeasures, spec: &QualitySpec) -> FrameQuality {
-    if m.contrast < spec.covered_contrast {
+    if m.mean < spec.dark_mean {
+        FrameQuality::Dark { mean: m.mean }
+    } else if m.contrast < spec.covered_contrast {
         FrameQuality::Covered {
             contrast: m.contrast,
         }
-    } else if m.mean < spec.dark_mean {
-        FrameQuality::Dark { mean: m.mean }
     } else if m.sharpness < spec.blur_sharpness {
         FrameQuality::Blurred {
             sharpness: m.sharpness,
@@ -268,12 +294,15 @@ mod tests {
     fn darkened_scene_is_dark() {
         let mut img = scene(320, 180);
         img.pixels_mut().for_each(|p| p.0[0] /= 10);
-        check(&img, |q| matches!(q, FrameQuality::Dark { mean } if *mean < 25.0));
+        check(
+            &img,
+            |q| matches!(q, FrameQuality::Dark { mean } if *mean < 25.0),
+        );
     }
 
     #[test]
-    fn uniform_frames_are_covered_at_any_brightness() {
-        for v in [0u8, 15, 128, 250] {
+    fn uniform_frames_above_dark_are_covered_at_any_brightness() {
+        for v in [30u8, 128, 250] {
             check(&GrayImage::from_pixel(320, 180, Luma([v])), |q| {
                 matches!(q, FrameQuality::Covered { .. })
             });
@@ -295,7 +324,7 @@ mod tests {
 
     #[test]
     fn blurred_scene_is_blurred() {
-        let img = box_blur(&scene(320, 180), 2, 3);
+        let img = box_blur(&scene(320, 180), 3, 3);
         check(&img, |q| matches!(q, FrameQuality::Blurred { .. }));
     }
 
@@ -313,7 +342,7 @@ mod tests {
     fn degenerate_images_do_not_panic() {
         for (w, h) in [(0, 0), (1, 1), (2, 50), (50, 2)] {
             let q = assess(&GrayImage::new(w, h), &QualitySpec::default());
-            assert!(matches!(q, FrameQuality::Covered { .. }), "{w}x{h}: {q:?}");
+            assert!(matches!(q, FrameQuality::Dark { .. }), "{w}x{h}: {q:?}");
         }
     }
 
@@ -324,12 +353,18 @@ mod tests {
             covered_contrast: 0.0,
             blur_sharpness: 0.0,
         };
-        assert_eq!(assess(&GrayImage::from_pixel(8, 8, Luma([3])), &off), FrameQuality::Ok);
+        assert_eq!(
+            assess(&GrayImage::from_pixel(8, 8, Luma([3])), &off),
+            FrameQuality::Ok
+        );
     }
 
     #[test]
     fn options_validate() {
-        assert_eq!(QualityOptions::default().validate().unwrap(), QualitySpec::default());
+        assert_eq!(
+            QualityOptions::default().validate().unwrap(),
+            QualitySpec::default()
+        );
         let bad = QualityOptions {
             covered_contrast: 3.0,
             ..QualityOptions::default()

@@ -77,7 +77,9 @@ pub struct CapturedFrame {
 pub enum CaptureEvent {
     Frame(CapturedFrame),
     /// The source failed transiently and is being reopened (sent once per outage).
-    Lost { cause: CaptureError },
+    Lost {
+        cause: CaptureError,
+    },
     /// Frames flow again after a `Lost`.
     Back,
     /// The source failed for good; no more events follow.
@@ -266,7 +268,8 @@ impl CaptureHandle {
         let mut once = Some(source);
         Self::spawn(
             Box::new(move || {
-                once.take().ok_or_else(|| CaptureError::NotReopenable { what: what.clone() })
+                once.take()
+                    .ok_or_else(|| CaptureError::NotReopenable { what: what.clone() })
             }),
             spec,
         )
@@ -275,7 +278,11 @@ impl CaptureHandle {
     /// Start capturing from `kind`: a camera is opened (and reopened) by the
     /// thread; a file, folder or CSV is opened here, so that a file that
     /// cannot be opened is an error now.
-    pub fn open(kind: &SourceKind, spec: &CaptureSpec, speed: Speed) -> Result<CaptureHandle, CaptureError> {
+    pub fn open(
+        kind: &SourceKind,
+        spec: &CaptureSpec,
+        speed: Speed,
+    ) -> Result<CaptureHandle, CaptureError> {
         let thread_spec = ThreadSpec {
             speed,
             backoff: spec.backoff,

@@ -4,7 +4,7 @@
 //! Format negotiation is a pure function ([`negotiate`]) from what the
 //! device advertises to what we ask for, so it is tested without a camera.
 //! YUYV frames give their Y plane directly ([`gray_from_yuyv`]); MJPEG frames
-//! are decoded to luma only ([`still::decode_jpeg_luma`]). Both are the
+//! are decoded to luma only ([`decode_jpeg_luma`]). Both are the
 //! camera's own BT.601 luma, as the frame vocabulary requires.
 //!
 //! Invariants: a buffer is converted and downscaled while it is dequeued and
@@ -226,7 +226,12 @@ pub fn negotiate(
 
 /// The Y plane of a YUYV (Y0 U Y1 V) buffer. `stride` is the driver's
 /// bytes per line (at least `2 * width`).
-pub fn gray_from_yuyv(width: u32, height: u32, stride: u32, data: &[u8]) -> Result<GrayImage, String> {
+pub fn gray_from_yuyv(
+    width: u32,
+    height: u32,
+    stride: u32,
+    data: &[u8],
+) -> Result<GrayImage, String> {
     let (w, h) = (width as usize, height as usize);
     let stride = (stride as usize).max(2 * w);
     if w == 0 || h == 0 {
@@ -286,7 +291,10 @@ fn open_error(device: &Path, source: std::io::Error) -> CaptureError {
 }
 
 /// Ask the device what it offers in the formats we could use.
-fn advertised_formats(dev: &Device, spec: &CameraSpec) -> Result<Vec<AdvertisedFormat>, std::io::Error> {
+fn advertised_formats(
+    dev: &Device,
+    spec: &CameraSpec,
+) -> Result<Vec<AdvertisedFormat>, std::io::Error> {
     let mut out = Vec::new();
     for desc in dev.enum_formats()? {
         let fourcc = desc.fourcc;
@@ -372,8 +380,14 @@ impl V4l2Source {
             wanted: e.wanted,
             offered: e.offered,
         })?;
-        let wanted = Format::new(chosen.width, chosen.height, FourCC::new(&chosen.format.fourcc()));
-        let actual = device.set_format(&wanted).map_err(|e| open_error(path, e))?;
+        let wanted = Format::new(
+            chosen.width,
+            chosen.height,
+            FourCC::new(&chosen.format.fourcc()),
+        );
+        let actual = device
+            .set_format(&wanted)
+            .map_err(|e| open_error(path, e))?;
         let Some(format) = PixelFormat::from_fourcc(actual.fourcc.repr) else {
             return Err(CaptureError::FormatUnsupported {
                 device: path.to_owned(),
@@ -546,37 +560,67 @@ mod tests {
 
     #[test]
     fn auto_prefers_yuyv_when_it_has_size_and_rate() {
-        check(&webcam(), &spec(FormatChoice::Auto, 640, 360, 15), (PixelFormat::Yuyv, 640, 360, 15));
+        check(
+            &webcam(),
+            &spec(FormatChoice::Auto, 640, 360, 15),
+            (PixelFormat::Yuyv, 640, 360, 15),
+        );
     }
 
     #[test]
     fn auto_takes_mjpeg_when_yuyv_is_too_slow() {
-        check(&webcam(), &spec(FormatChoice::Auto, 1280, 720, 30), (PixelFormat::Mjpeg, 1280, 720, 30));
+        check(
+            &webcam(),
+            &spec(FormatChoice::Auto, 1280, 720, 30),
+            (PixelFormat::Mjpeg, 1280, 720, 30),
+        );
     }
 
     #[test]
     fn explicit_choice_is_honoured() {
-        check(&webcam(), &spec(FormatChoice::Mjpeg, 640, 360, 15), (PixelFormat::Mjpeg, 640, 360, 30));
+        check(
+            &webcam(),
+            &spec(FormatChoice::Mjpeg, 640, 360, 15),
+            (PixelFormat::Mjpeg, 640, 360, 30),
+        );
         // YUYV only: the rate beats the size (640x360 and 1280x720 both
         // give the same 320x180 processing frame).
-        check(&webcam(), &spec(FormatChoice::Yuyv, 1280, 720, 30), (PixelFormat::Yuyv, 640, 360, 30));
+        check(
+            &webcam(),
+            &spec(FormatChoice::Yuyv, 1280, 720, 30),
+            (PixelFormat::Yuyv, 640, 360, 30),
+        );
     }
 
     #[test]
     fn aspect_ratio_beats_size() {
-        let adv = vec![adv(b"MJPG", vec![mode(640, 480, &[30.0]), mode(1280, 720, &[30.0])])];
-        check(&adv, &spec(FormatChoice::Auto, 640, 360, 15), (PixelFormat::Mjpeg, 1280, 720, 30));
+        let adv = vec![adv(
+            b"MJPG",
+            vec![mode(640, 480, &[30.0]), mode(1280, 720, &[30.0])],
+        )];
+        check(
+            &adv,
+            &spec(FormatChoice::Auto, 640, 360, 15),
+            (PixelFormat::Mjpeg, 1280, 720, 30),
+        );
     }
 
     #[test]
     fn unknown_modes_ask_for_the_request() {
         let adv = vec![adv(b"YUYV", vec![])];
-        check(&adv, &spec(FormatChoice::Auto, 640, 360, 15), (PixelFormat::Yuyv, 640, 360, 15));
+        check(
+            &adv,
+            &spec(FormatChoice::Auto, 640, 360, 15),
+            (PixelFormat::Yuyv, 640, 360, 15),
+        );
     }
 
     #[test]
     fn no_usable_format_lists_what_is_offered() {
-        let adv = vec![adv(b"H264", vec![mode(640, 360, &[30.0])]), adv(b"YUYV", vec![])];
+        let adv = vec![
+            adv(b"H264", vec![mode(640, 360, &[30.0])]),
+            adv(b"YUYV", vec![]),
+        ];
         let err = negotiate(&adv, &spec(FormatChoice::Mjpeg, 640, 360, 15)).unwrap_err();
         assert_eq!(err.wanted, "MJPG");
         assert_eq!(err.offered, "H264, YUYV");
@@ -610,7 +654,10 @@ mod tests {
         })
         .unwrap_err();
         assert!(err.is_transient(), "{err}");
-        assert!(err.to_string().contains("/dev/video-roomsense-missing"), "{err}");
+        assert!(
+            err.to_string().contains("/dev/video-roomsense-missing"),
+            "{err}"
+        );
     }
 
     #[test]

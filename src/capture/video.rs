@@ -127,7 +127,8 @@ impl VideoSource {
         file.seek(SeekFrom::Start(0)).map_err(open_err)?;
         let (inner, info) = match sniff(&head[..n]) {
             Some("avi") => {
-                let reader = AviReader::new(BufReader::new(file)).map_err(|e| avi_error(path, e))?;
+                let reader =
+                    AviReader::new(BufReader::new(file)).map_err(|e| avi_error(path, e))?;
                 let i = reader.info();
                 let info = VideoInfo {
                     codec: "MJPEG".to_owned(),
@@ -248,7 +249,10 @@ impl FrameSource for VideoSource {
                         Ok(None) => self.ended = true,
                         Err(AviError::Truncated { frame, offset }) => {
                             self.ended = true;
-                            self.cut_short(frame, &format!("the file ends inside frame {frame} (byte {offset})"));
+                            self.cut_short(
+                                frame,
+                                &format!("the file ends inside frame {frame} (byte {offset})"),
+                            );
                         }
                         Err(e) => {
                             self.ended = true;
@@ -346,7 +350,9 @@ fn moov_end(file: &mut File, path: &Path) -> Result<u64, CaptureError> {
         let kind = [h[4], h[5], h[6], h[7]];
         let size = match size32 {
             0 => len - at,
-            1 if n >= 16 => u64::from_be_bytes([h[8], h[9], h[10], h[11], h[12], h[13], h[14], h[15]]),
+            1 if n >= 16 => {
+                u64::from_be_bytes([h[8], h[9], h[10], h[11], h[12], h[13], h[14], h[15]])
+            }
             _ => size32,
         };
         if size < 8 {
@@ -384,10 +390,11 @@ impl Mp4H264 {
             reason,
         };
         let header_len = moov_end(&mut file, path)?;
-        file.seek(SeekFrom::Start(0)).map_err(|source| CaptureError::Open {
-            path: path.to_owned(),
-            source,
-        })?;
+        file.seek(SeekFrom::Start(0))
+            .map_err(|source| CaptureError::Open {
+                path: path.to_owned(),
+                source,
+            })?;
         // The `mp4` crate parses untrusted boxes; a panic in it must not
         // take the capture thread down.
         let parsed = catch_unwind(AssertUnwindSafe(|| {
@@ -431,10 +438,9 @@ impl Mp4H264 {
         };
         let avcc = &avc1.avcc;
         let length_size = usize::from(avcc.length_size_minus_one & 3) + 1;
-        let sps_nal = avcc
-            .sequence_parameter_sets
-            .first()
-            .ok_or_else(|| container_err("the avcC box has no sequence parameter set".to_owned()))?;
+        let sps_nal = avcc.sequence_parameter_sets.first().ok_or_else(|| {
+            container_err("the avcC box has no sequence parameter set".to_owned())
+        })?;
         let sps: SpsInfo = parse_sps(&sps_nal.bytes).map_err(container_err)?;
         if let Some(reason) = sps.unsupported_reason() {
             return Err(unsupported(format!(
@@ -458,12 +464,13 @@ impl Mp4H264 {
         }
 
         let config = DecoderConfig::new().flush_after_decode(Flush::NoFlush);
-        let mut decoder = Decoder::with_api_config(OpenH264API::from_source(), config).map_err(
-            |e| CaptureError::Decoder {
-                path: path.to_owned(),
-                reason: e.to_string(),
-            },
-        )?;
+        let mut decoder =
+            Decoder::with_api_config(OpenH264API::from_source(), config).map_err(|e| {
+                CaptureError::Decoder {
+                    path: path.to_owned(),
+                    reason: e.to_string(),
+                }
+            })?;
         decoder.decode(&params).map_err(|e| CaptureError::Decoder {
             path: path.to_owned(),
             reason: format!("rejected the parameter sets: {e}"),
@@ -543,14 +550,16 @@ impl Mp4H264 {
                     self.flush();
                     return Step::CutShort(
                         u64::from(index),
-                        format!("sample {index} of {} cannot be read: {e}", self.sample_count),
+                        format!(
+                            "sample {index} of {} cannot be read: {e}",
+                            self.sample_count
+                        ),
                     );
                 }
             };
             let pts_ticks = sample.start_time as i64 + i64::from(sample.rendering_offset);
             self.annexb.clear();
-            if let Err(reason) = avcc_to_annexb(&sample.bytes, self.length_size, &mut self.annexb)
-            {
+            if let Err(reason) = avcc_to_annexb(&sample.bytes, self.length_size, &mut self.annexb) {
                 return Step::Skipped(u64::from(index), reason);
             }
             self.pending_pts.push(std::cmp::Reverse(pts_ticks));
@@ -617,7 +626,10 @@ mod tests {
     #[test]
     fn limited_range_expands_like_ffmpeg() {
         let lut = luma_lut(false);
-        assert_eq!((lut[0], lut[16], lut[126], lut[235], lut[255]), (0, 0, 128, 255, 255));
+        assert_eq!(
+            (lut[0], lut[16], lut[126], lut[235], lut[255]),
+            (0, 0, 128, 255, 255)
+        );
         let full = luma_lut(true);
         assert!(full.iter().enumerate().all(|(i, &v)| usize::from(v) == i));
     }
@@ -636,7 +648,10 @@ mod tests {
         let p = dir.path().join("garbage.mp4");
         std::fs::write(&p, b"this is not a video file at all").unwrap();
         let err = VideoSource::open(&p, 320).unwrap_err().to_string();
-        assert!(err.contains("garbage.mp4") && err.contains("neither"), "{err}");
+        assert!(
+            err.contains("garbage.mp4") && err.contains("neither"),
+            "{err}"
+        );
         let err = VideoSource::open(&dir.path().join("none.mp4"), 320)
             .unwrap_err()
             .to_string();
@@ -654,6 +669,9 @@ mod tests {
         bytes.extend_from_slice(&[0u8; 100]);
         std::fs::write(&p, &bytes).unwrap();
         let err = VideoSource::open(&p, 320).unwrap_err().to_string();
-        assert!(err.contains("unfinished.mp4") && err.contains("moov"), "{err}");
+        assert!(
+            err.contains("unfinished.mp4") && err.contains("moov"),
+            "{err}"
+        );
     }
 }
