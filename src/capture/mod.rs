@@ -173,3 +173,33 @@ pub(crate) fn to_processing(gray: GrayImage, processing_width: u32) -> GrayImage
 pub(crate) fn should_warn(skipped: u64) -> bool {
     skipped <= 10 || skipped % 100 == 0
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn source_kind_from_path() {
+        let dir = tempfile::tempdir().unwrap();
+        let check = |p: &Path, expected: fn(&SourceKind) -> bool| {
+            let kind = SourceKind::from_path(p);
+            assert!(expected(&kind), "{} -> {kind:?}", p.display());
+        };
+        check(Path::new("/dev/video0"), |k| {
+            matches!(k, SourceKind::Camera(_))
+        });
+        check(dir.path(), |k| matches!(k, SourceKind::Folder(_)));
+        check(Path::new("walk/labels.CSV"), |k| {
+            matches!(k, SourceKind::Labels(_))
+        });
+        check(Path::new("walk.mp4"), |k| matches!(k, SourceKind::Video(_)));
+        check(Path::new("walk.avi"), |k| matches!(k, SourceKind::Video(_)));
+    }
+
+    #[test]
+    fn warnings_thin_out_in_a_long_run_of_bad_frames() {
+        let warned: Vec<u64> = (1..=1000).filter(|&n| should_warn(n)).collect();
+        assert_eq!(warned.len(), 10 + 10);
+        assert_eq!(warned[10], 100);
+    }
+}

@@ -42,7 +42,7 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use tracing::{error, info, warn};
+use tracing::{error, info, trace, warn};
 
 use crate::capture::options::{BackoffSpec, CaptureSpec};
 use crate::capture::{CaptureError, FrameSource, SourceKind, Speed, open_source};
@@ -52,6 +52,9 @@ use crate::frame::Frame;
 /// Status events kept for a consumer that does not read: more than this
 /// many unread transitions means nobody is listening; the oldest go.
 pub const MAX_STATUS_EVENTS: usize = 16;
+/// How often the thread logs one `info` line with its rates and counters
+/// (house style: per-frame detail at `trace`, a summary every few seconds).
+pub const STATS_INTERVAL: Duration = Duration::from_secs(10);
 
 /// Opens (and reopens) the source the thread reads from.
 pub type SourceFactory = Box<dyn FnMut() -> Result<Box<dyn FrameSource>, CaptureError> + Send>;
@@ -374,6 +377,34 @@ impl Drop for CaptureHandle {
     }
 }
 
+/// Frames per second and counters, logged every [`STATS_INTERVAL`].
+struct Stats {
+    since: Instant,
+    frames: u64,
+}
+
+impl Stats {
+    fn new() -> Self {
+        Stats {
+            since: Instant::now(),
+            frames: 0,
+        }
+    }
+
+    fn frame(&mut self, shared: &Shared, skipped: u64) {
+        self.frames += 1;
+        let elapsed = self.since.elapsed();
+        if elapsed >= STATS_INTERVAL {
+            let dropped = shared.lock().dropped;
+            info!(
+                fps = format_args!("{:.1}", self.frames as f64 / elapsed.as_secs_f64()),
+                dropped, skipped, "capture"
+            );
+            *self = Stats::new();
+        }
+    }
+}
+
 /// The thread body.
 fn run(shared: &Shared, mut factory: SourceFactory, spec: ThreadSpec) {
     let blocking = spec.speed == Speed::Max;
@@ -387,6 +418,7 @@ fn run(shared: &Shared, mut factory: SourceFactory, spec: ThreadSpec) {
     let mut last_at = Duration::ZERO;
     let mut pacer = Pacer::default();
     let mut skipped_before = 0u64;
+    let mut stats = Stats::new();
 
     loop {
         if shared.stopping() {
@@ -440,9 +472,15 @@ fn run(shared: &Shared, mut factory: SourceFactory, spec: ThreadSpec) {
                 }
                 let row = src.current_row().cloned();
                 let skipped = skipped_before + src.skipped();
+                trace!(
+                    seq = frame.seq,
+                    at_ms = frame.captured_at.as_millis() as u64,
+                    "frame captured"
+                );
                 if !shared.deliver(CapturedFrame { frame, row }, blocking, skipped) {
                     return;
                 }
+                stats.frame(shared, skipped);
             }
             Ok(None) => {
                 info!(source = %src.describe(), frames = seq, skipped = skipped_before + src.skipped(),
