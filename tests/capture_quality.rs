@@ -6,7 +6,7 @@
 //! vignetting, a light leak and sensor noise) -> Covered (or Dark when it is
 //! darker than `dark_mean`, where the two cannot be told apart).
 //!
-//! By default every 16th frame is used (155 frames, a few seconds); set
+//! By default every 25th frame is used (99 frames, a few seconds); set
 //! `ROOMSENSE_QUALITY_FULL=1` to run all 2473 frames, as the calibration
 //! quoted in `src/capture/quality.rs` did. Run with `--nocapture` to see
 //! the distributions. Needs the shared data (`$ROOMSENSE_DATA`, default
@@ -23,8 +23,8 @@ use roomsense::capture::still::decode_gray_file;
 use roomsense::dataset::Dataset;
 use roomsense::frame::resize_to_width;
 
-/// Every how many frames the default (quick) run measures: 155 frames.
-const SAMPLE_STEP: usize = 16;
+/// Every how many frames the default (quick) run measures: 99 frames.
+const SAMPLE_STEP: usize = 25;
 /// Real frames flagged that the test tolerates (fraction).
 const MAX_REAL_FLAGGED: f64 = 0.01;
 

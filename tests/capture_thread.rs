@@ -27,6 +27,8 @@ enum Step {
     Unplug,
     /// A fatal failure.
     Fatal,
+    /// A bug in the source.
+    Panic,
 }
 
 struct Scripted {
@@ -60,6 +62,7 @@ impl FrameSource for Scripted {
                 device: "/dev/video0".into(),
                 source: std::io::Error::from_raw_os_error(19),
             }),
+            Some(Step::Panic) => panic!("scripted panic"),
             Some(Step::Fatal) => Err(CaptureError::FormatUnsupported {
                 device: "/dev/video0".into(),
                 wanted: "MJPG".into(),
@@ -184,6 +187,23 @@ fn a_fatal_error_ends_the_stream_with_failed() {
         collect(&handle),
         [Seen::Frame(0, Duration::ZERO), Seen::Failed]
     );
+}
+
+#[test]
+fn a_panicking_source_ends_the_stream_with_failed() {
+    let handle = CaptureHandle::spawn_once(
+        Scripted::boxed([Step::Frame(0), Step::Panic]),
+        fast(Speed::Max),
+    )
+    .unwrap();
+    assert!(matches!(handle.recv(), Some(CaptureEvent::Frame(_))));
+    match handle.recv() {
+        Some(CaptureEvent::Failed(err)) => {
+            assert!(err.to_string().contains("scripted panic"), "{err}")
+        }
+        other => panic!("expected Failed, got {other:?}"),
+    }
+    assert!(handle.recv().is_none());
 }
 
 #[test]

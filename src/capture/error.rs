@@ -80,6 +80,9 @@ pub enum CaptureError {
     /// A source asked to reopen that cannot be opened twice.
     #[error("{what} cannot be reopened")]
     NotReopenable { what: String },
+    /// A source panicked (a bug, or a parser defeated by a malformed file).
+    #[error("a capture source panicked: {message}")]
+    Panicked { message: String },
     /// The capture thread could not be started.
     #[error("cannot start the capture thread: {0}")]
     Spawn(#[source] io::Error),

@@ -168,6 +168,21 @@ pub(crate) fn to_processing(gray: GrayImage, processing_width: u32) -> GrayImage
     }
 }
 
+/// Luma lookup: 16-235 -> 0-255 (rounded, clamped, as ffmpeg's
+/// `-pix_fmt gray` does), or the identity for full range.
+pub(crate) fn luma_lut(full_range: bool) -> [u8; 256] {
+    let mut lut = [0u8; 256];
+    for (v, out) in lut.iter_mut().enumerate() {
+        *out = if full_range {
+            v as u8
+        } else {
+            let scaled = ((v as i32 - 16) * 255 * 2 + 219) / (219 * 2);
+            scaled.clamp(0, 255) as u8
+        };
+    }
+    lut
+}
+
 /// Warn about a skipped frame, but not about every one of a long run of
 /// them: the 1st-10th, then every 100th.
 pub(crate) fn should_warn(skipped: u64) -> bool {

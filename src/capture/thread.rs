@@ -37,6 +37,7 @@
 //! - Dropping the [`CaptureHandle`] stops and joins the thread.
 
 use std::collections::VecDeque;
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::mpsc::RecvTimeoutError;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
@@ -251,7 +252,18 @@ impl CaptureHandle {
         let join = std::thread::Builder::new()
             .name("capture".into())
             .spawn(move || {
-                run(&inner, factory, spec);
+                // Whatever happens in a source, the consumer must learn that
+                // the stream is over rather than wait for ever.
+                let outcome = catch_unwind(AssertUnwindSafe(|| run(&inner, factory, spec)));
+                if let Err(panic) = outcome {
+                    let message = panic
+                        .downcast_ref::<&str>()
+                        .map(|s| (*s).to_owned())
+                        .or_else(|| panic.downcast_ref::<String>().cloned())
+                        .unwrap_or_else(|| "unknown panic".to_owned());
+                    error!(%message, "the capture source panicked");
+                    inner.push_status(CaptureEvent::Failed(CaptureError::Panicked { message }));
+                }
                 inner.finish();
             })
             .map_err(CaptureError::Spawn)?;
@@ -372,7 +384,7 @@ impl Drop for CaptureHandle {
         if let Some(join) = self.join.take()
             && join.join().is_err()
         {
-            error!("the capture thread panicked");
+            error!("the capture thread could not be joined");
         }
     }
 }

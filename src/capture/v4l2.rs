@@ -5,7 +5,9 @@
 //! device advertises to what we ask for, so it is tested without a camera.
 //! YUYV frames give their Y plane directly ([`gray_from_yuyv`]); MJPEG frames
 //! are decoded to luma only ([`decode_jpeg_luma`]). Both are the
-//! camera's own BT.601 luma, as the frame vocabulary requires.
+//! camera's own BT.601 luma, as the frame vocabulary requires (a YUYV
+//! stream the driver marks as limited range is expanded to 0-255, like the
+//! JPEG frames the landmarks were enrolled from).
 //!
 //! Invariants: a buffer is converted and downscaled while it is dequeued and
 //! never escapes `next_frame`; a corrupt frame (driver error flag, empty
@@ -21,6 +23,7 @@ use tracing::{info, warn};
 use v4l::buffer::{Flags as BufferFlags, Type as BufferType};
 use v4l::capability::Flags as CapFlags;
 use v4l::format::FourCC;
+use v4l::format::quantization::Quantization;
 use v4l::frameinterval::FrameIntervalEnum;
 use v4l::framesize::FrameSizeEnum;
 use v4l::io::mmap::Stream;
@@ -31,7 +34,7 @@ use v4l::{Device, Format};
 
 use crate::capture::options::{CameraSpec, FormatChoice};
 use crate::capture::still::decode_jpeg_luma;
-use crate::capture::{CaptureError, FrameSource, should_warn, to_processing};
+use crate::capture::{CaptureError, FrameSource, luma_lut, should_warn, to_processing};
 use crate::frame::Frame;
 
 /// Packed YUV 4:2:2, Y0 U Y1 V.
@@ -260,6 +263,9 @@ pub struct V4l2Source {
     path: PathBuf,
     negotiated: Negotiated,
     stride: u32,
+    /// YUYV luma mapping: 16-235 -> 0-255 when the driver says the range is
+    /// limited, else the identity (JPEG is always full range).
+    yuyv_lut: [u8; 256],
     processing_width: u32,
     opened: Instant,
     seq: u64,
@@ -411,6 +417,9 @@ impl V4l2Source {
             height: actual.height,
             fps,
         };
+        // V4L2 reports the range; `Default` is left as is, since UVC webcams
+        // that report nothing mostly send full-range luma.
+        let yuyv_lut = luma_lut(!matches!(actual.quantization, Quantization::LimitedRange));
         let mut stream = Stream::with_buffers(&device, BufferType::VideoCapture, BUFFER_COUNT)
             .map_err(|e| open_error(path, e))?;
         stream.set_timeout(DEQUEUE_TIMEOUT);
@@ -422,6 +431,7 @@ impl V4l2Source {
             path: path.to_owned(),
             negotiated,
             stride: actual.stride,
+            yuyv_lut,
             processing_width: spec.processing_width,
             opened: Instant::now(),
             seq: 0,
@@ -465,7 +475,12 @@ impl FrameSource for V4l2Source {
                         self.negotiated.height,
                         self.stride,
                         data,
-                    ),
+                    )
+                    .map(|mut g| {
+                        let lut = &self.yuyv_lut;
+                        g.iter_mut().for_each(|v| *v = lut[usize::from(*v)]);
+                        g
+                    }),
                     PixelFormat::Mjpeg => decode_jpeg_luma(data),
                 }
             };

@@ -68,7 +68,7 @@ use tracing::{debug, warn};
 use crate::capture::avi::{AviError, AviReader};
 use crate::capture::h264::{SpsInfo, avcc_to_annexb, parse_sps};
 use crate::capture::still::decode_jpeg_luma;
-use crate::capture::{CaptureError, FrameSource, should_warn, to_processing};
+use crate::capture::{CaptureError, FrameSource, luma_lut, should_warn, to_processing};
 use crate::frame::Frame;
 
 /// What a video file holds, for logs and for the replay command.
@@ -542,7 +542,11 @@ impl Mp4H264 {
             }
             let index = self.next_sample;
             self.next_sample += 1;
-            let sample = match self.reader.read_sample(self.track_id, index) {
+            // The `mp4` crate walks untrusted sample tables: contain a panic.
+            let (reader, track_id) = (&mut self.reader, self.track_id);
+            let read = catch_unwind(AssertUnwindSafe(|| reader.read_sample(track_id, index)))
+                .unwrap_or_else(|_| Err(mp4::Error::InvalidData("malformed sample table")));
+            let sample = match read {
                 Ok(Some(s)) => s,
                 Ok(None) => return Step::Skipped(u64::from(index), "empty sample".to_owned()),
                 Err(e) => {
@@ -591,20 +595,6 @@ impl Mp4H264 {
             }
         }
     }
-}
-
-/// 16-235 -> 0-255 (rounded, clamped), or the identity for full range.
-fn luma_lut(full_range: bool) -> [u8; 256] {
-    let mut lut = [0u8; 256];
-    for (v, out) in lut.iter_mut().enumerate() {
-        *out = if full_range {
-            v as u8
-        } else {
-            let scaled = ((v as i32 - 16) * 255 * 2 + 219) / (219 * 2);
-            scaled.clamp(0, 255) as u8
-        };
-    }
-    lut
 }
 
 fn gray_from_decoded(picture: &DecodedYUV<'_>, lut: &[u8; 256]) -> GrayImage {
