@@ -317,3 +317,35 @@ fn dropping_the_handle_releases_a_blocked_producer() {
     drop(handle);
     assert!(start.elapsed() < Duration::from_secs(2));
 }
+
+#[test]
+fn a_missing_camera_device_is_reported_lost_not_failed() {
+    let spec = roomsense::capture::CaptureSpec {
+        backoff: BackoffSpec {
+            min: Duration::from_millis(1),
+            max: Duration::from_millis(2),
+        },
+        ..Default::default()
+    };
+    let kind = roomsense::capture::SourceKind::from_path(std::path::Path::new(
+        "/dev/video-roomsense-test-missing",
+    ));
+    let handle = CaptureHandle::open(&kind, &spec, Speed::Max).unwrap();
+    match handle.recv_timeout(Duration::from_secs(5)) {
+        Ok(CaptureEvent::Lost { cause }) => {
+            assert!(cause.is_transient());
+            assert!(
+                cause
+                    .to_string()
+                    .contains("/dev/video-roomsense-test-missing"),
+                "{cause}"
+            );
+        }
+        other => panic!("expected Lost, got {other:?}"),
+    }
+    // Still retrying, and no second Lost for the same outage.
+    assert!(matches!(
+        handle.recv_timeout(Duration::from_millis(30)),
+        Err(std::sync::mpsc::RecvTimeoutError::Timeout)
+    ));
+}

@@ -292,18 +292,21 @@ impl CaptureHandle {
 
     /// Start capturing from `kind`: a camera is opened (and reopened) by the
     /// thread; a file, folder or CSV is opened here, so that a file that
-    /// cannot be opened is an error now.
+    /// cannot be opened is an error now. `speed` applies to recordings; a
+    /// camera always runs newest-wins ([`Speed::Realtime`]): a live camera
+    /// that waits for its consumer only serves stale frames.
     pub fn open(
         kind: &SourceKind,
         spec: &CaptureSpec,
         speed: Speed,
     ) -> Result<CaptureHandle, CaptureError> {
-        let thread_spec = ThreadSpec {
+        let mut thread_spec = ThreadSpec {
             speed,
             backoff: spec.backoff,
         };
         match kind {
             SourceKind::Camera(_) => {
+                thread_spec.speed = Speed::Realtime;
                 let (kind, spec) = (kind.clone(), spec.clone());
                 Self::spawn(Box::new(move || open_source(&kind, &spec)), thread_spec)
             }

@@ -20,10 +20,11 @@
 //!   are far inside the budget (the recogniser takes a few frames per
 //!   second); on aarch64 OpenH264 builds its NEON kernels.
 //! - **Cross-building** for `aarch64-unknown-linux-gnu`: builds with
-//!   Debian's `g++-aarch64-linux-gnu` through `cc` (no nasm, no pkg-config),
-//!   and the aarch64 binary, run under `qemu-aarch64`, decodes the same
-//!   clip bit-exactly. It links `libstdc++.so.6` dynamically, which every
-//!   Debian board has.
+//!   Debian's `g++-aarch64-linux-gnu` through `cc` (no nasm, no pkg-config;
+//!   OpenH264's aarch64 NEON assembly is compiled by the same gcc). The
+//!   aarch64 build decodes the same clip bit-exactly under `qemu-aarch64`,
+//!   and `tests/capture_replay.rs` passes there too. It links
+//!   `libstdc++.so.6` dynamically, which every Debian board has.
 //! - **Runtime dependencies on the board.** In-process: none beyond
 //!   libstdc++. The ffmpeg design needs the `ffmpeg` package on the board:
 //!   its Debian 12 `Depends` closure is 302 packages, about 835 MiB
