@@ -17,9 +17,13 @@
 //! - Every source yields owned frames, already grey (BT.601 luma, full range)
 //!   and already resized with [`frame::resize_to_width`] to the processing
 //!   width: nothing downstream borrows a device buffer or a decoder picture.
-//! - A source's `seq` starts at 0 and counts the frames it yielded; a frame
-//!   that cannot be decoded is warned about, counted in
+//! - A source's `seq` starts at 0 and counts the frames it yielded (the
+//!   capture thread renumbers them so `seq` keeps rising across reopens); a
+//!   frame that cannot be decoded is warned about, counted in
 //!   [`FrameSource::skipped`] and skipped, never yielded and never fatal.
+//! - Full range means the JPEG convention 0-255: limited-range sources
+//!   (H.264 by default, YUYV the driver marks so) are expanded, so replayed
+//!   and live frames match the JPEG frames the landmarks were enrolled from.
 //! - A file that cannot be opened at all is an error naming it; only camera
 //!   failures are transient ([`CaptureError::is_transient`]).
 //! - Sources do no pacing: [`Speed::Realtime`] sleeps happen in the capture
