@@ -3,9 +3,11 @@
 //! container's presentation times.
 //!
 //! # Why in-process decoding (OpenH264 + `mp4` + our AVI reader), not `ffmpeg`
-//! Both designs were built and measured on the same x264 High-profile
-//! 640x360 clip (CABAC, 8x8 transform, 3 B-frames with pyramid, 306 frames,
-//! cut from ie-tower frames), against `ffmpeg -pix_fmt gray` as the reference:
+//! Both were measured on the same x264 High-profile 640x360 clip (CABAC,
+//! 8x8 transform, 3 B-frames with pyramid, 306 frames of ie-tower images):
+//! (a) through a prototype of this module and then this module itself,
+//! (b) as the very command that design would spawn, `ffmpeg -threads 1 -i
+//! IN -f rawvideo -pix_fmt gray -`, whose output is also the reference:
 //! - **Correctness.** OpenH264 2.7 (the `openh264` crate 0.9) decodes it
 //!   bit-exactly (mean abs diff 0.000 on every frame, after the 16-235 ->
 //!   0-255 expansion ffmpeg also applies), Constrained Baseline and High
@@ -16,9 +18,11 @@
 //!   at the end fixes it, and the tests here pin it with a B-frame clip.
 //! - **Speed** (user+sys CPU time per 640x360 frame, x86-64, one thread,
 //!   demuxing included): OpenH264 3.4 ms with its nasm kernels (4.2 ms when
-//!   built without nasm), ffmpeg/libavcodec 2.5 ms including the pipe. Both
-//!   are far inside the budget (the recogniser takes a few frames per
-//!   second); on aarch64 OpenH264 builds its NEON kernels.
+//!   built without nasm), ffmpeg/libavcodec 2.5 ms including the pipe. This
+//!   module end to end: 3.9 ms/frame wall (4.4 ms with the resize to 320);
+//!   MJPEG AVI 0.7 ms (luma-only JPEG decoding). All far inside the budget
+//!   (the recogniser takes a few frames per second); on aarch64 OpenH264
+//!   builds its NEON kernels.
 //! - **Cross-building** for `aarch64-unknown-linux-gnu`: builds with
 //!   Debian's `g++-aarch64-linux-gnu` through `cc` (no nasm, no pkg-config;
 //!   OpenH264's aarch64 NEON assembly is compiled by the same gcc). The
