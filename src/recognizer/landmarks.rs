@@ -78,6 +78,17 @@ pub struct SiteModel {
 }
 
 impl SiteModel {
+    /// The dense SIFT passes this model's descriptor needs, in order.
+    pub fn scales(&self) -> Vec<DsiftSpec> {
+        let step = self.dsift.step();
+        self.encoder
+            .spec()
+            .bins(self.dsift.bin_size())
+            .into_iter()
+            .filter_map(|bin_size| DsiftOptions { step, bin_size }.validate().ok())
+            .collect()
+    }
+
     /// Identifies the model: landmarks are only valid for the model they
     /// were computed with.
     pub fn fingerprint(&self) -> u64 {

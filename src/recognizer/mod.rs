@@ -5,4 +5,5 @@ pub mod binfile;
 pub mod filter;
 pub mod landmarks;
 pub mod matcher;
+pub mod recognize;
 pub mod svm;

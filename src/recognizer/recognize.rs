@@ -1,0 +1,213 @@
+//! One frame through the whole recognition: quality gate, dense SIFT,
+//! descriptor, correlation with every landmark, best score per place, and
+//! the temporal decision. The daemon's recognizer thread, `replay`, `enroll`
+//! and the sequence evaluation all go through this code, so what is measured
+//! is what runs.
+//!
+//! Invariant: no I/O and no threads; [`Recognizer::process`] cannot fail.
+
+use std::time::Instant;
+
+use image::GrayImage;
+
+use super::filter::{Decision, DecisionFilter, DecisionSpec, Evidence, Hierarchy};
+use super::landmarks::{Site, SiteModel};
+use super::matcher::{Gallery, class_scores};
+use crate::capture::quality::{FrameQuality, QualitySpec, assess};
+use crate::features::descriptor::EncodeWorkspace;
+use crate::features::dsift::DsiftSpec;
+use crate::features::local::{FrameFeatures, LocalWorkspace, describe};
+use crate::frame::Frame;
+
+/// Scratch for turning frames into descriptors with one model.
+#[derive(Debug, Default)]
+pub struct Describer {
+    local: LocalWorkspace,
+    features: FrameFeatures,
+    encode: EncodeWorkspace,
+}
+
+impl Describer {
+    /// The descriptor of `gray` (already at the model's processing width).
+    pub fn describe(
+        &mut self,
+        model: &SiteModel,
+        scales: &[DsiftSpec],
+        gray: &GrayImage,
+        out: &mut Vec<f32>,
+    ) {
+        describe(gray, scales, &mut self.local, &mut self.features);
+        model
+            .encoder
+            .encode(self.features.view(), &mut self.encode, out);
+    }
+}
+
+/// Seconds one frame spent in each stage.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FrameTimings {
+    pub quality: f64,
+    /// Dense SIFT and encoding.
+    pub describe: f64,
+    /// Correlation with every landmark, per-place scores, decision.
+    pub matching: f64,
+}
+
+impl FrameTimings {
+    pub fn total(&self) -> f64 {
+        self.quality + self.describe + self.matching
+    }
+}
+
+/// What one frame produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recognition {
+    pub seq: u64,
+    /// Seconds since the source started.
+    pub t: f64,
+    pub quality: FrameQuality,
+    /// The best-correlated place of this frame alone and its correlation
+    /// (None for an unusable frame or an empty site).
+    pub best: Option<(u32, f32)>,
+    /// The runner-up place and its correlation.
+    pub runner_up: Option<(u32, f32)>,
+    /// The temporal filter's state and what to say.
+    pub decision: Decision,
+    pub timings: FrameTimings,
+}
+
+/// A site's landmarks, ready to match, and the temporal decision.
+#[derive(Debug)]
+pub struct Recognizer {
+    site: Site,
+    scales: Vec<DsiftSpec>,
+    gallery: Gallery,
+    filter: DecisionFilter,
+    quality: QualitySpec,
+    describer: Describer,
+    descriptor: Vec<f32>,
+    scratch: Vec<f32>,
+    scores: Vec<f32>,
+    per_place: Vec<f32>,
+}
+
+impl Recognizer {
+    pub fn new(site: Site, decision: &DecisionSpec, quality: QualitySpec) -> Recognizer {
+        let scales = site.model.scales();
+        let gallery = site.gallery();
+        let labels: Vec<&str> = site.places.iter().map(|p| p.label.as_str()).collect();
+        let filter = DecisionFilter::new(decision, Hierarchy::from_labels(&labels));
+        Recognizer {
+            site,
+            scales,
+            gallery,
+            filter,
+            quality,
+            describer: Describer::default(),
+            descriptor: Vec::new(),
+            scratch: Vec::new(),
+            scores: Vec::new(),
+            per_place: Vec::new(),
+        }
+    }
+
+    pub fn site(&self) -> &Site {
+        &self.site
+    }
+
+    pub fn filter(&self) -> &DecisionFilter {
+        &self.filter
+    }
+
+    /// Swap in a reloaded site; the temporal belief starts afresh because
+    /// place indices may have changed.
+    pub fn replace_site(&mut self, site: Site, decision: &DecisionSpec) {
+        *self = Recognizer::new(site, decision, self.quality);
+    }
+
+    /// Forget the temporal belief (after the camera was lost).
+    pub fn reset(&mut self) {
+        self.filter.reset();
+    }
+
+    /// Recognise one frame.
+    pub fn process(&mut self, frame: &Frame) -> Recognition {
+        let t = frame.captured_at.as_secs_f64();
+        let t0 = Instant::now();
+        let quality = assess(&frame.gray, &self.quality);
+        let t1 = Instant::now();
+        let mut timings = FrameTimings {
+            quality: (t1 - t0).as_secs_f64(),
+            ..FrameTimings::default()
+        };
+        if !quality.is_ok() || self.gallery.is_empty() {
+            let decision = self.filter.update(t, Evidence::Unusable);
+            timings.matching = t1.elapsed().as_secs_f64();
+            return Recognition {
+                seq: frame.seq,
+                t,
+                quality,
+                best: None,
+                runner_up: None,
+                decision,
+                timings,
+            };
+        }
+        self.describer.describe(
+            &self.site.model,
+            &self.scales,
+            &frame.gray,
+            &mut self.descriptor,
+        );
+        let t2 = Instant::now();
+        self.gallery
+            .correlations(&self.descriptor, &mut self.scratch, &mut self.scores);
+        class_scores(
+            &self.scores,
+            self.gallery.classes(),
+            self.site.places.len(),
+            &mut self.per_place,
+        );
+        let (best, runner_up) = top_two(&self.per_place);
+        let decision = self.filter.update(t, Evidence::Scores(&self.per_place));
+        timings.describe = (t2 - t1).as_secs_f64();
+        timings.matching = t2.elapsed().as_secs_f64();
+        Recognition {
+            seq: frame.seq,
+            t,
+            quality,
+            best,
+            runner_up,
+            decision,
+            timings,
+        }
+    }
+}
+
+/// The two best (index, score) pairs.
+fn top_two(scores: &[f32]) -> (Option<(u32, f32)>, Option<(u32, f32)>) {
+    let mut best: Option<(u32, f32)> = None;
+    let mut second: Option<(u32, f32)> = None;
+    for (i, &s) in scores.iter().enumerate() {
+        let cand = (i as u32, s);
+        if best.is_none_or(|b| s > b.1) {
+            second = best;
+            best = Some(cand);
+        } else if second.is_none_or(|b| s > b.1) {
+            second = Some(cand);
+        }
+    }
+    (best, second)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn top_two_orders_scores() {
+        assert_eq!(top_two(&[0.1, 0.7, 0.3]), (Some((1, 0.7)), Some((2, 0.3))));
+        assert_eq!(top_two(&[0.5]), (Some((0, 0.5)), None));
+        assert_eq!(top_two(&[]), (None, None));
+    }
+}
