@@ -68,9 +68,9 @@ pub struct Recognition {
     pub quality: FrameQuality,
     /// The best-correlated place of this frame alone and its correlation
     /// (None for an unusable frame or an empty site).
-    pub best: Option<(u32, f32)>,
+    pub best: Option<Scored>,
     /// The runner-up place and its correlation.
-    pub runner_up: Option<(u32, f32)>,
+    pub runner_up: Option<Scored>,
     /// The temporal filter's state and what to say.
     pub decision: Decision,
     pub timings: FrameTimings,
@@ -184,10 +184,13 @@ impl Recognizer {
     }
 }
 
+/// A place index and its score.
+pub type Scored = (u32, f32);
+
 /// The two best (index, score) pairs.
-fn top_two(scores: &[f32]) -> (Option<(u32, f32)>, Option<(u32, f32)>) {
-    let mut best: Option<(u32, f32)> = None;
-    let mut second: Option<(u32, f32)> = None;
+fn top_two(scores: &[f32]) -> (Option<Scored>, Option<Scored>) {
+    let mut best: Option<Scored> = None;
+    let mut second: Option<Scored> = None;
     for (i, &s) in scores.iter().enumerate() {
         let cand = (i as u32, s);
         if best.is_none_or(|b| s > b.1) {
