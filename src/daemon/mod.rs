@@ -1,1 +1,2 @@
 //! The tokio orchestration of capture, recognition and speech.
+pub mod notify;
