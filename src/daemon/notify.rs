@@ -126,7 +126,8 @@ impl Notifier {
         self.target.is_some()
     }
 
-    /// Start-up is complete: `READY=1`.
+    /// Start-up (or a reload) is complete: `READY=1`. systemd arms the
+    /// watchdog from this moment; until then `TimeoutStartSec=` applies.
     pub fn ready(&self) {
         self.send(&[NotifyState::Ready]);
     }
