@@ -102,12 +102,22 @@ pub struct TrainCodebookArgs {
     /// Labels CSV(s) whose frames train the codebook.
     #[arg(long, required = true, num_args = 1..)]
     pub labels: Vec<PathBuf>,
-    /// Codebook size (the paper's K).
-    #[arg(long, default_value_t = roomsense::features::codebook::DEFAULT_K)]
-    pub k: usize,
+    /// Codebook size (default: the descriptor's, K = 260 for the paper's).
+    #[arg(long)]
+    pub k: Option<usize>,
     /// k-means seed: the same seed gives the same codebook on every machine.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Descriptor the site uses: "default" (what `eval --descriptor default`
+    /// measures) or any eval descriptor name, e.g. "cmd" or "vlad+root+k64".
+    #[arg(long, default_value = "default")]
+    pub descriptor: String,
+    /// Processing width frames are resized to.
+    #[arg(long, default_value_t = roomsense::features::DEFAULT_PROCESSING_WIDTH)]
+    pub width: u32,
+    /// Descriptors sampled to train the codebook.
+    #[arg(long, default_value_t = roomsense::features::codebook::DEFAULT_SAMPLE)]
+    pub sample: usize,
     /// Site folder to create or update.
     #[arg(long)]
     pub out: PathBuf,

@@ -153,6 +153,22 @@ impl FrameQuality {
     pub fn is_ok(&self) -> bool {
         matches!(self, FrameQuality::Ok)
     }
+
+    /// Stable lower-case name: ok, dark, covered, blurred.
+    pub fn name(&self) -> &'static str {
+        match self {
+            FrameQuality::Ok => "ok",
+            FrameQuality::Dark { .. } => "dark",
+            FrameQuality::Covered { .. } => "covered",
+            FrameQuality::Blurred { .. } => "blurred",
+        }
+    }
+}
+
+impl std::fmt::Display for FrameQuality {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// The three measures of one frame.

@@ -1,9 +1,12 @@
 //! One function per subcommand: glue from parsed arguments to the library,
 //! with `anyhow` context naming what failed.
 
+mod check_config;
 mod dsift;
 mod eval;
 mod progress;
+mod run;
+mod site;
 
 use crate::cli::Command;
 
@@ -11,6 +14,12 @@ pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Dsift(args) => dsift::run(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::Run(args) => run::run(&args),
+        Command::Replay(args) => run::replay(&args),
+        Command::TrainCodebook(args) => site::train_codebook(&args),
+        Command::Enroll(args) => site::enroll(&args),
+        Command::Landmarks(args) => site::landmarks(&args),
+        Command::CheckConfig(args) => check_config::run(&args),
         other => anyhow::bail!("{other:?} is not available yet"),
     }
 }

@@ -560,7 +560,7 @@ fn parse_landmarks(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     pub(crate) fn tiny_model() -> SiteModel {

@@ -93,6 +93,8 @@ pub enum UtteranceKind {
     Place,
     /// Only the coarse answer is known: "You are on the second floor".
     Floor,
+    /// Only the kind of area is known: "You are in a hallway".
+    Area,
     /// Nothing is confident enough: "I am not sure where you are".
     Unsure,
     /// The camera stopped delivering frames.
@@ -109,6 +111,7 @@ impl UtteranceKind {
         match self {
             UtteranceKind::Place => "place",
             UtteranceKind::Floor => "floor",
+            UtteranceKind::Area => "area",
             UtteranceKind::Unsure => "unsure",
             UtteranceKind::CameraLost => "camera-lost",
             UtteranceKind::CameraBack => "camera-back",

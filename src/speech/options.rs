@@ -71,6 +71,11 @@ pub struct SpeechOptions {
     /// What to say when only the floor is known; must contain `{floor}`.
     /// Default `"You are on {floor}"`.
     pub floor_template: String,
+    /// What to say when only the kind of area is known (the place could be
+    /// one of several alike hallways); must contain `{area}`, which is
+    /// spoken with its article ("a hallway", "an elevator").
+    /// Default `"You are in {area}"`.
+    pub area_template: String,
     /// What to say when nothing is confident. Default `"I am not sure where you are"`.
     pub unsure_template: String,
     /// What to say when the camera stops delivering frames.
@@ -93,6 +98,7 @@ impl Default for SpeechOptions {
             max_age_ms: 3000,
             template: "You are in {place}".into(),
             floor_template: "You are on {floor}".into(),
+            area_template: "You are in {area}".into(),
             unsure_template: "I am not sure where you are".into(),
             camera_lost_template: "Camera lost".into(),
             camera_back_template: "Camera back".into(),
@@ -202,6 +208,7 @@ impl SpeechOptions {
                 &self.floor_template,
                 &[Placeholder::Floor],
             )?,
+            area: Template::parse("area_template", &self.area_template, &[Placeholder::Area])?,
             unsure: Template::parse("unsure_template", &self.unsure_template, &[])?,
             camera_lost: Template::parse("camera_lost_template", &self.camera_lost_template, &[])?,
             camera_back: Template::parse("camera_back_template", &self.camera_back_template, &[])?,
@@ -251,15 +258,18 @@ pub enum Placeholder {
     Place,
     /// `{floor}`: the spoken name of the floor.
     Floor,
+    /// `{area}`: the kind of area, with its article ("a hallway").
+    Area,
 }
 
 impl Placeholder {
-    const ALL: [Placeholder; 2] = [Placeholder::Place, Placeholder::Floor];
+    const ALL: [Placeholder; 3] = [Placeholder::Place, Placeholder::Floor, Placeholder::Area];
 
     fn name(self) -> &'static str {
         match self {
             Placeholder::Place => "place",
             Placeholder::Floor => "floor",
+            Placeholder::Area => "area",
         }
     }
 }
@@ -384,6 +394,7 @@ impl Template {
 pub struct Templates {
     pub place: Template,
     pub floor: Template,
+    pub area: Template,
     pub unsure: Template,
     pub camera_lost: Template,
     pub camera_back: Template,
@@ -404,6 +415,7 @@ impl Templates {
         Templates {
             place: fixed("You are in ", Some(Placeholder::Place)),
             floor: fixed("You are on ", Some(Placeholder::Floor)),
+            area: fixed("You are in ", Some(Placeholder::Area)),
             unsure: fixed("I am not sure where you are", None),
             camera_lost: fixed("Camera lost", None),
             camera_back: fixed("Camera back", None),
@@ -428,6 +440,14 @@ impl Templates {
     pub fn floor(&self, floor: &str, frame: Option<u64>) -> Utterance {
         Utterance::new(UtteranceKind::Floor, self.floor.render(floor))
             .with_place(floor)
+            .with_frame(frame)
+    }
+
+    /// "You are in a hallway": the kind of area; `area` already carries
+    /// its article.
+    pub fn area(&self, area: &str, frame: Option<u64>) -> Utterance {
+        Utterance::new(UtteranceKind::Area, self.area.render(area))
+            .with_place(area)
             .with_frame(frame)
     }
 

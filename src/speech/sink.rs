@@ -41,6 +41,17 @@ pub enum Delivery {
     Text,
 }
 
+impl Delivery {
+    /// Stable name: played, no-audio-output, text.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Delivery::Played => "played",
+            Delivery::NoAudioOutput => "no-audio-output",
+            Delivery::Text => "text",
+        }
+    }
+}
+
 /// Something that can say an [`Utterance`].
 pub trait SpeechSink: Send {
     /// The backend's name, for logs.

@@ -1,0 +1,81 @@
+//! `run` (the service) and `replay` (the same pipeline on a recording).
+
+use anyhow::{Context, anyhow};
+use roomsense::capture::{SourceKind, Speed};
+use roomsense::config::{self, Config};
+use roomsense::daemon::{self, FrameInput, RunSpec, RunSummary};
+use roomsense::recognizer::landmarks::Site;
+
+use crate::cli::{ReplayArgs, RunArgs, SpeedArg};
+
+pub fn run(args: &RunArgs) -> anyhow::Result<()> {
+    let config = config::load(&args.config)?;
+    let site = Site::load(&config.site).with_context(|| {
+        format!(
+            "the site in {} (set [site] path in {})",
+            config.site.display(),
+            args.config.display()
+        )
+    })?;
+    let spec = RunSpec {
+        source: FrameInput::Kind(SourceKind::Camera(config.capture.camera.device.clone())),
+        control_socket: config.daemon.control_socket.clone(),
+        config,
+        site,
+        speed: Speed::Realtime,
+        events: None,
+        wav_dir: None,
+        echo: false,
+        speech_fallback: false,
+    };
+    let summary = daemon::run_blocking(spec)?;
+    tracing::info!(
+        frames = summary.frames,
+        said = summary.said.len(),
+        "stopped"
+    );
+    Ok(())
+}
+
+pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
+    let config = match &args.config {
+        Some(p) => config::load(p)?,
+        None => Config::defaults().map_err(|e| anyhow!("default config: {e}"))?,
+    };
+    let site = Site::load(&args.site)?;
+    let source = match (&args.video, &args.frames) {
+        (Some(v), _) => SourceKind::Video(v.clone()),
+        (None, Some(f)) => SourceKind::from_path(f),
+        (None, None) => anyhow::bail!("say what to replay: --video FILE or --frames CSV|DIR"),
+    };
+    let spec = RunSpec {
+        config,
+        site,
+        source: FrameInput::Kind(source),
+        speed: match args.speed {
+            SpeedArg::Max => Speed::Max,
+            SpeedArg::Realtime => Speed::Realtime,
+        },
+        events: args.events.clone(),
+        wav_dir: args.wav_dir.clone(),
+        control_socket: None,
+        echo: true,
+        speech_fallback: true,
+    };
+    let summary = daemon::run_blocking(spec)?;
+    print_summary(&summary);
+    Ok(())
+}
+
+pub fn print_summary(s: &RunSummary) {
+    println!(
+        "{} frames ({} unusable, {} dropped), {} announcements; recognition {:.1} ms per frame (p95 {:.1} ms); {:.1} s",
+        s.frames,
+        s.unusable_frames,
+        s.dropped_frames,
+        s.said.len(),
+        s.mean_ms,
+        s.p95_ms,
+        s.wall_seconds
+    );
+}

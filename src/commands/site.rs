@@ -1,0 +1,197 @@
+//! `train-codebook`, `enroll` and `landmarks`: making and editing a site.
+
+use std::str::FromStr;
+use std::time::Duration;
+
+use anyhow::{Context, anyhow, bail};
+use roomsense::capture::{self, SourceKind};
+use roomsense::config::Config;
+use roomsense::dataset::Dataset;
+use roomsense::enroll::{TrainSpec, enroll_labels, enroll_walk, train_model};
+use roomsense::features::codebook::KmeansOptions;
+use roomsense::features::dsift::DsiftOptions;
+use roomsense::features::{DescriptorSpec, daemon_default};
+use roomsense::recognizer::landmarks::Site;
+
+use crate::cli::{EnrollArgs, LandmarksAction, LandmarksArgs, TrainCodebookArgs};
+
+/// The descriptor named on the command line ("default" = the daemon's).
+pub fn descriptor_named(name: &str) -> anyhow::Result<DescriptorSpec> {
+    if name == "default" {
+        Ok(daemon_default())
+    } else {
+        DescriptorSpec::from_str(name).map_err(|e| anyhow!("--descriptor: {e}"))
+    }
+}
+
+pub fn train_codebook(args: &TrainCodebookArgs) -> anyhow::Result<()> {
+    let mut descriptor = descriptor_named(&args.descriptor)?;
+    if let Some(k) = args.k {
+        descriptor.k = k;
+    }
+    let dataset = Dataset::load_all(&args.labels)?;
+    let dsift = DsiftOptions::default()
+        .validate()
+        .map_err(|e| anyhow!("dense SIFT defaults: {e}"))?;
+    let spec = TrainSpec {
+        descriptor,
+        processing_width: args.width,
+        dsift,
+        kmeans: KmeansOptions {
+            seed: args.seed,
+            ..KmeansOptions::default()
+        },
+        sample: args.sample,
+    };
+    eprintln!(
+        "training a {} model on {} frames (this takes a while for large K)...",
+        descriptor,
+        dataset.frames.len()
+    );
+    let model = train_model(&dataset, &spec)?;
+    let site = Site::create(&args.out, model, args.force)?;
+    println!(
+        "site {}: descriptor {}, {} values per frame; enroll places with `roomsense enroll --site {}`",
+        site.dir.display(),
+        site.model.encoder.spec(),
+        site.model.encoder.len(),
+        site.dir.display()
+    );
+    Ok(())
+}
+
+pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
+    let mut site = Site::load(&args.site)?;
+    let before = site.landmarks.len();
+    if !args.labels.is_empty() {
+        let dataset = Dataset::load_all(&args.labels)?;
+        let n = enroll_labels(&mut site, &dataset, &args.label)?;
+        if let Some(name) = &args.name {
+            bail!(
+                "--name {name:?} applies to one --place; with --labels every place keeps its derived name (rename with `roomsense landmarks rename`)"
+            );
+        }
+        site.save_landmarks()?;
+        println!(
+            "enrolled {n} frames from {} file(s) into {}",
+            args.labels.len(),
+            site.dir.display()
+        );
+    } else {
+        let place = args
+            .place
+            .as_deref()
+            .ok_or_else(|| anyhow!("--place is required without --labels"))?;
+        let config = match &args.config {
+            Some(p) => roomsense::config::load(p)?,
+            None => Config::defaults().map_err(|e| anyhow!("default config: {e}"))?,
+        };
+        let mut cspec = config.capture.clone();
+        cspec.processing_width = site.model.processing_width;
+        cspec.camera.processing_width = site.model.processing_width;
+        let (kind, limit) = match (&args.images, &args.video, &args.camera) {
+            (Some(dir), _, _) => (SourceKind::Folder(dir.clone()), None),
+            (_, Some(video), _) => (SourceKind::Video(video.clone()), None),
+            (_, _, Some(dev)) => (
+                SourceKind::Camera(dev.clone()),
+                Some(Duration::from_secs_f64(args.seconds)),
+            ),
+            _ => bail!(
+                "say where the frames of {place:?} come from: --images DIR, --video FILE or --camera DEV"
+            ),
+        };
+        let mut source =
+            capture::open_source(&kind, &cspec).with_context(|| format!("cannot open {kind:?}"))?;
+        let report = enroll_walk(
+            &mut site,
+            source.as_mut(),
+            place,
+            args.name.as_deref(),
+            args.every,
+            limit,
+            &cspec.quality,
+        )?;
+        site.save_landmarks()?;
+        println!(
+            "enrolled {} frames of {place} into {} ({} unusable, {} thinned out by --every)",
+            report.enrolled,
+            site.dir.display(),
+            report.unusable,
+            report.thinned
+        );
+    }
+    println!(
+        "{} landmarks over {} places (was {before}); `systemctl reload roomsense` makes a running daemon use them",
+        site.landmarks.len(),
+        site.places.len()
+    );
+    Ok(())
+}
+
+pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
+    match &args.action {
+        LandmarksAction::List { site, all } => {
+            let site = Site::load(site)?;
+            let spec = site.model.encoder.spec();
+            println!(
+                "site {}: descriptor {} ({} values), processing width {}, {} places, {} landmarks",
+                site.dir.display(),
+                spec,
+                site.model.encoder.len(),
+                site.model.processing_width,
+                site.places.len(),
+                site.landmarks.len()
+            );
+            let counts = site.counts();
+            let w = site
+                .places
+                .iter()
+                .map(|p| p.label.len())
+                .max()
+                .unwrap_or(5)
+                .max(5);
+            println!("{:<w$}  {:>9}  spoken as", "place", "landmarks");
+            for (p, n) in site.places.iter().zip(&counts) {
+                println!("{:<w$}  {:>9}  \"{}\"", p.label, n, p.spoken);
+            }
+            if *all {
+                for l in &site.landmarks {
+                    println!("{}\t{}", site.places[l.place as usize].label, l.source);
+                }
+            }
+        }
+        LandmarksAction::Remove {
+            site,
+            place,
+            source,
+        } => {
+            let mut site = Site::load(site)?;
+            let n = site.remove(place, source.as_deref());
+            if n == 0 {
+                bail!(
+                    "no landmark of {place:?}{} in {}",
+                    source
+                        .as_ref()
+                        .map(|s| format!(" from {s:?}"))
+                        .unwrap_or_default(),
+                    site.dir.display()
+                );
+            }
+            site.save_landmarks()?;
+            println!(
+                "removed {n} landmarks of {place}; {} left",
+                site.landmarks.len()
+            );
+        }
+        LandmarksAction::Rename { site, place, name } => {
+            let mut site = Site::load(site)?;
+            if !site.places.iter().any(|p| &p.label == place) {
+                bail!("no place {place:?} in {}", site.dir.display());
+            }
+            site.place_index(place, Some(name));
+            site.save_landmarks()?;
+            println!("{place} is now spoken as \"{name}\"");
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,239 @@
+//! The recognizer thread: takes frames from the capture thread, runs each
+//! through [`Recognizer::process`], and hands the results to the daemon task.
+//!
+//! A named `std::thread` ("recognizer"), not a tokio task: the work is CPU
+//! bound and never finishes (tokio's `spawn_blocking` is for work that does).
+//! It holds the [`CaptureHandle`]; dropping the [`RecognizerThread`] stops
+//! and joins it, which in turn stops and joins the capture thread.
+//!
+//! Liveness: the loop bumps a heartbeat at least every [`POLL`], frames or
+//! not, so the daemon pets systemd's watchdog only while this loop turns.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{self, RecvTimeoutError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use tokio::sync::mpsc as tokio_mpsc;
+
+use crate::capture::{CaptureEvent, CaptureHandle};
+use crate::dataset::LabelledFrame;
+use crate::recognizer::filter::DecisionSpec;
+use crate::recognizer::landmarks::Site;
+use crate::recognizer::recognize::{Recognition, Recognizer};
+
+/// Longest wait for a frame before the loop turns anyway.
+pub const POLL: Duration = Duration::from_millis(250);
+
+/// What the recognizer thread reports.
+#[derive(Debug)]
+pub enum RecognizerMsg {
+    Recognition {
+        recognition: Box<Recognition>,
+        /// The labels row of the frame (labels CSV replay).
+        row: Option<Box<LabelledFrame>>,
+    },
+    CameraLost {
+        cause: String,
+        t: f64,
+    },
+    CameraBack {
+        t: f64,
+    },
+    /// The source failed for good.
+    Failed {
+        cause: String,
+    },
+    /// The recording ended (replay); nothing follows.
+    Ended,
+    /// A reloaded site is in use.
+    Reloaded {
+        places: usize,
+        landmarks: usize,
+    },
+}
+
+/// Counters shared with the daemon task.
+#[derive(Debug, Default)]
+pub struct Counters {
+    /// Milliseconds since the thread started, at the last loop turn.
+    pub heartbeat_ms: AtomicU64,
+    /// Frames the capture thread dropped because recognition was busy.
+    pub dropped: AtomicU64,
+    pub frames: AtomicU64,
+}
+
+/// Handle of the running thread.
+#[derive(Debug)]
+pub struct RecognizerThread {
+    reload: mpsc::Sender<Site>,
+    stop: Arc<AtomicBool>,
+    counters: Arc<Counters>,
+    started: Instant,
+    join: Option<JoinHandle<()>>,
+}
+
+impl RecognizerThread {
+    /// Start recognising `capture`'s frames; results go to `out`.
+    pub fn spawn(
+        capture: CaptureHandle,
+        recognizer: Recognizer,
+        decision: DecisionSpec,
+        out: tokio_mpsc::Sender<RecognizerMsg>,
+    ) -> std::io::Result<RecognizerThread> {
+        let (reload, reloads) = mpsc::channel();
+        let stop = Arc::new(AtomicBool::new(false));
+        let counters = Arc::new(Counters::default());
+        let started = Instant::now();
+        let worker = Worker {
+            capture,
+            recognizer,
+            decision,
+            out,
+            reloads,
+            stop: stop.clone(),
+            counters: counters.clone(),
+            started,
+            last_t: 0.0,
+        };
+        let join = std::thread::Builder::new()
+            .name("recognizer".into())
+            .spawn(move || worker.run())?;
+        Ok(RecognizerThread {
+            reload,
+            stop,
+            counters,
+            started,
+            join: Some(join),
+        })
+    }
+
+    /// Use `site` from the next frame on.
+    pub fn reload(&self, site: Site) {
+        let _ = self.reload.send(site);
+    }
+
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// How long ago the loop last turned.
+    pub fn since_heartbeat(&self) -> Duration {
+        let now = self.started.elapsed().as_millis() as u64;
+        Duration::from_millis(
+            now.saturating_sub(self.counters.heartbeat_ms.load(Ordering::Relaxed)),
+        )
+    }
+
+    /// True while the thread runs.
+    pub fn is_running(&self) -> bool {
+        self.join.as_ref().is_some_and(|j| !j.is_finished())
+    }
+}
+
+impl Drop for RecognizerThread {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(j) = self.join.take() {
+            let _ = j.join();
+        }
+    }
+}
+
+struct Worker {
+    capture: CaptureHandle,
+    recognizer: Recognizer,
+    decision: DecisionSpec,
+    out: tokio_mpsc::Sender<RecognizerMsg>,
+    reloads: mpsc::Receiver<Site>,
+    stop: Arc<AtomicBool>,
+    counters: Arc<Counters>,
+    started: Instant,
+    last_t: f64,
+}
+
+impl Worker {
+    fn run(mut self) {
+        while !self.stop.load(Ordering::Relaxed) {
+            self.beat();
+            if let Ok(site) = self.reloads.try_recv() {
+                let (places, landmarks) = (site.places.len(), site.landmarks.len());
+                self.recognizer.replace_site(site, &self.decision);
+                if !self.send(RecognizerMsg::Reloaded { places, landmarks }) {
+                    return;
+                }
+            }
+            let msg = match self.capture.recv_timeout(POLL) {
+                Ok(CaptureEvent::Frame(captured)) => {
+                    let recognition = self.recognizer.process(&captured.frame);
+                    self.last_t = recognition.t;
+                    tracing::trace!(
+                        frame = recognition.seq,
+                        quality = %recognition.quality,
+                        ms = recognition.timings.total() * 1e3,
+                        "recognised"
+                    );
+                    self.counters.frames.fetch_add(1, Ordering::Relaxed);
+                    self.counters
+                        .dropped
+                        .store(self.capture.dropped(), Ordering::Relaxed);
+                    RecognizerMsg::Recognition {
+                        recognition: Box::new(recognition),
+                        row: captured.row.map(Box::new),
+                    }
+                }
+                Ok(CaptureEvent::Lost { cause }) => {
+                    // The belief is about where the user was; after an outage
+                    // it says nothing about where they are.
+                    self.recognizer.reset();
+                    RecognizerMsg::CameraLost {
+                        cause: cause.to_string(),
+                        t: self.last_t,
+                    }
+                }
+                Ok(CaptureEvent::Back) => RecognizerMsg::CameraBack { t: self.last_t },
+                Ok(CaptureEvent::Failed(e)) => {
+                    let _ = self.send(RecognizerMsg::Failed {
+                        cause: e.to_string(),
+                    });
+                    return;
+                }
+                Err(RecvTimeoutError::Timeout) => continue,
+                Err(RecvTimeoutError::Disconnected) => {
+                    let _ = self.send(RecognizerMsg::Ended);
+                    return;
+                }
+            };
+            if !self.send(msg) {
+                return;
+            }
+        }
+    }
+
+    fn beat(&self) {
+        let ms = self.started.elapsed().as_millis() as u64;
+        self.counters.heartbeat_ms.store(ms, Ordering::Relaxed);
+    }
+
+    /// Hand a message to the daemon task (blocking while its queue is full:
+    /// in a replay every recognition must be recorded). False once the
+    /// daemon task is gone or a stop was requested.
+    fn send(&self, msg: RecognizerMsg) -> bool {
+        let mut msg = msg;
+        loop {
+            match self.out.try_send(msg) {
+                Ok(()) => return true,
+                Err(tokio_mpsc::error::TrySendError::Closed(_)) => return false,
+                Err(tokio_mpsc::error::TrySendError::Full(m)) => {
+                    if self.stop.load(Ordering::Relaxed) {
+                        return false;
+                    }
+                    self.beat();
+                    msg = m;
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+            }
+        }
+    }
+}

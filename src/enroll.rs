@@ -1,0 +1,173 @@
+//! Making and filling a site: train the model (codebook and the descriptor's
+//! learned parts) on labelled frames, and enroll landmarks from a labels CSV
+//! or from a helper's walk (a folder of images, a video, the camera).
+//!
+//! The same [`Describer`] turns frames into descriptors here, in the daemon
+//! and in the evaluation, so a landmark is exactly what the daemon will
+//! compare a live frame with.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use rayon::prelude::*;
+
+use crate::capture::quality::{QualitySpec, assess};
+use crate::capture::{CaptureError, FrameSource};
+use crate::dataset::{Dataset, DatasetError};
+use crate::eval::extract::{ExtractError, FrameFeatures, extract_all};
+use crate::features::DescriptorSpec;
+use crate::features::codebook::KmeansOptions;
+use crate::features::descriptor::{EncodeWorkspace, LocalFeatures};
+use crate::features::dsift::DsiftSpec;
+use crate::features::training::{TrainingError, build_encoder, train_codebook};
+use crate::recognizer::landmarks::{LandmarkError, Site, SiteModel};
+use crate::recognizer::recognize::Describer;
+
+#[derive(Debug, thiserror::Error)]
+pub enum EnrollError {
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    #[error(transparent)]
+    Extract(#[from] ExtractError),
+    #[error(transparent)]
+    Training(#[from] TrainingError),
+    #[error(transparent)]
+    Site(#[from] LandmarkError),
+    #[error(transparent)]
+    Capture(#[from] CaptureError),
+    #[error("{what} gave no usable frame to enroll (all {skipped} were dark, covered or blurred)")]
+    NothingUsable { what: String, skipped: usize },
+}
+
+/// How to train a site's model.
+#[derive(Debug, Clone)]
+pub struct TrainSpec {
+    pub descriptor: DescriptorSpec,
+    pub processing_width: u32,
+    pub dsift: DsiftSpec,
+    pub kmeans: KmeansOptions,
+    pub sample: usize,
+}
+
+/// Dense features of labelled frames at the bin sizes `spec` needs.
+fn features_of(
+    dataset: &Dataset,
+    processing_width: u32,
+    dsift: &DsiftSpec,
+    spec: &DescriptorSpec,
+) -> Result<Vec<FrameFeatures>, EnrollError> {
+    let paths: Vec<PathBuf> = dataset.frames.iter().map(|f| f.path.clone()).collect();
+    let bins = spec.bins(dsift.bin_size());
+    let (mut sets, _) = extract_all(&paths, processing_width, dsift.step(), &[bins], &|| {})?;
+    Ok(sets.pop().unwrap_or_default())
+}
+
+/// Train a model on the frames of `dataset`.
+pub fn train_model(dataset: &Dataset, spec: &TrainSpec) -> Result<SiteModel, EnrollError> {
+    let features = features_of(
+        dataset,
+        spec.processing_width,
+        &spec.dsift,
+        &spec.descriptor,
+    )?;
+    let views: Vec<LocalFeatures<'_>> = features.iter().map(FrameFeatures::view).collect();
+    let (codebook, report) = train_codebook(&views, &spec.descriptor, &spec.kmeans, spec.sample)?;
+    tracing::info!(
+        k = codebook.k(),
+        iterations = report.iterations,
+        frames = views.len(),
+        "codebook trained"
+    );
+    let encoder = build_encoder(&spec.descriptor, &codebook, &views, spec.kmeans.seed)?;
+    Ok(SiteModel {
+        processing_width: spec.processing_width,
+        dsift: spec.dsift,
+        encoder,
+    })
+}
+
+/// Enroll every row of `dataset` as a landmark of its `label` column
+/// (in memory; call [`Site::save_landmarks`] to commit). Returns the count.
+pub fn enroll_labels(
+    site: &mut Site,
+    dataset: &Dataset,
+    label: &str,
+) -> Result<usize, EnrollError> {
+    dataset.require_column(label)?;
+    let model = &site.model;
+    let features = features_of(
+        dataset,
+        model.processing_width,
+        &model.dsift,
+        model.encoder.spec(),
+    )?;
+    let descriptors: Vec<Vec<f32>> = features
+        .par_iter()
+        .map_init(EncodeWorkspace::default, |ws, f| {
+            let mut out = Vec::new();
+            model.encoder.encode(f.view(), ws, &mut out);
+            out
+        })
+        .collect();
+    for (row, d) in dataset.frames.iter().zip(descriptors) {
+        let source = format!("{}:{}", row.source.display(), row.line);
+        site.add(row.get(label).unwrap_or(""), None, source, d)?;
+    }
+    Ok(dataset.frames.len())
+}
+
+/// What a walk enrolment did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct WalkReport {
+    pub enrolled: usize,
+    /// Frames the quality gate refused.
+    pub unusable: usize,
+    /// Frames skipped by `every`.
+    pub thinned: usize,
+}
+
+/// Enroll frames of a walk through one place: every `every`-th usable
+/// frame, for at most `limit` of source time (camera). Unusable frames are
+/// never enrolled.
+pub fn enroll_walk(
+    site: &mut Site,
+    source: &mut dyn FrameSource,
+    place: &str,
+    spoken: Option<&str>,
+    every: usize,
+    limit: Option<Duration>,
+    quality: &QualitySpec,
+) -> Result<WalkReport, EnrollError> {
+    let scales = site.model.scales();
+    let mut describer = Describer::default();
+    let mut report = WalkReport::default();
+    let started = Instant::now();
+    let what = source.describe();
+    let mut n = 0usize;
+    while let Some(frame) = source.next_frame()? {
+        if limit.is_some_and(|l| started.elapsed() >= l) {
+            break;
+        }
+        if !assess(&frame.gray, quality).is_ok() {
+            report.unusable += 1;
+            continue;
+        }
+        n += 1;
+        if (n - 1) % every.max(1) != 0 {
+            report.thinned += 1;
+            continue;
+        }
+        let mut d = Vec::new();
+        describer.describe(&site.model, &scales, &frame.gray, &mut d);
+        let source_name = format!("{what}#{}", frame.seq);
+        site.add(place, spoken, source_name, d)?;
+        report.enrolled += 1;
+    }
+    if report.enrolled == 0 {
+        return Err(EnrollError::NothingUsable {
+            what,
+            skipped: report.unusable,
+        });
+    }
+    Ok(report)
+}
