@@ -260,6 +260,13 @@ pub struct EvalArgs {
     /// SVM cost C.
     #[arg(long, default_value_t = roomsense::recognizer::svm::DEFAULT_C)]
     pub svm_c: f64,
+    /// Sequence protocol: take the [decision] settings from this config
+    /// (default: the built-in defaults).
+    #[arg(long, value_name = "FILE")]
+    pub decision_config: Option<PathBuf>,
+    /// Sequence protocol: precision the calibration must reach.
+    #[arg(long, default_value_t = roomsense::eval::sequence::TARGET_PRECISION)]
+    pub target_precision: f64,
     /// Write the results as JSON.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,

@@ -11,6 +11,7 @@ use roomsense::features::codebook::KmeansOptions;
 use roomsense::features::{DescriptorSpec, daemon_default};
 
 use roomsense::features::dsift::DsiftOptions;
+use roomsense::recognizer::filter::DecisionOptions;
 use roomsense::recognizer::svm::SvmSpec;
 
 use super::progress::Bars;
@@ -139,5 +140,10 @@ fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
             c: args.svm_c,
             ..SvmSpec::default()
         },
+        decision: match &args.decision_config {
+            Some(p) => roomsense::config::load(p)?.raw.decision,
+            None => DecisionOptions::default(),
+        },
+        target_precision: args.target_precision,
     })
 }

@@ -6,6 +6,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
+use crate::capture::quality::{QualitySpec, assess};
 use crate::capture::still::{StillError, decode_gray_file};
 use crate::features::dsift::{DenseDescriptors, DsiftOptions, DsiftWorkspace, compute_gray};
 pub use crate::features::local::FrameFeatures;
@@ -17,6 +18,9 @@ pub struct StageTimes {
     pub decode: f64,
     /// Dense SIFT at every bin size any descriptor needs.
     pub dsift: f64,
+    /// Whether the frame passed the daemon's quality gate (not dark,
+    /// covered or blurred); unusable frames bring no evidence in sequences.
+    pub usable: bool,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -63,6 +67,7 @@ pub fn extract_all(
                 let gray = resize_to_width(&decode_gray_file(path)?, processing_width);
                 let t1 = Instant::now();
                 let (width, height) = gray.dimensions();
+                let usable = assess(&gray, &QualitySpec::default()).is_ok();
                 let mut per_bin = Vec::with_capacity(specs.len());
                 for spec in &specs {
                     if spec.keypoint_count(width, height) == 0 {
@@ -97,6 +102,7 @@ pub fn extract_all(
                 let times = StageTimes {
                     decode: (t1 - t0).as_secs_f64(),
                     dsift: (t2 - t1).as_secs_f64(),
+                    usable,
                 };
                 Ok((sets, times))
             })();

@@ -15,6 +15,7 @@ pub mod npy;
 pub mod plots;
 pub mod protocol;
 pub mod report;
+pub mod sequence;
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -27,6 +28,7 @@ use crate::features::codebook::{Codebook, KmeansOptions};
 use crate::features::descriptor::{DescriptorSpec, EncodeWorkspace, Encoder, LocalFeatures};
 use crate::features::dsift::DsiftSpec;
 use crate::features::training::{TrainingError, build_encoder, train_codebook};
+use crate::recognizer::filter::{DecisionOptions, Hierarchy};
 use crate::recognizer::matcher::{Gallery, Match, knn_vote, rank_scores};
 use crate::recognizer::svm::{LinearSvm, SvmSpec};
 use extract::{ExtractError, FrameFeatures, StageTimes, extract_all};
@@ -100,6 +102,10 @@ pub struct EvalSpec {
     pub codebook: KmeansOptions,
     pub codebook_sample: usize,
     pub svm: SvmSpec,
+    /// Decision options for the sequence protocol (and the calibration's base).
+    pub decision: DecisionOptions,
+    /// Precision the sequence calibration must reach.
+    pub target_precision: f64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -112,8 +118,8 @@ pub enum EvalError {
     Extract(#[from] ExtractError),
     #[error("training failed: {0}")]
     Training(#[from] TrainingError),
-    #[error("the sequence protocol is run by `eval_sequence`, not the frame classifier")]
-    SequenceProtocol,
+    #[error("the sequence protocol needs `floor__area` place labels in a `place` column")]
+    NoPlaceColumn,
 }
 
 /// Progress callbacks, so the CLI can draw bars and tests stay quiet.
@@ -161,6 +167,18 @@ pub struct CellResult {
     pub classify_seconds_per_query: f64,
 }
 
+/// The sequence protocol's outcome for one descriptor.
+#[derive(Debug, Clone)]
+pub struct SequenceResult {
+    pub descriptor: String,
+    /// With the given decision options.
+    pub fixed: sequence::SequenceCounts,
+    /// With options calibrated by nested leave-one-clip-out.
+    pub calibrated: sequence::SequenceCounts,
+    /// How often each calibrated setting was chosen.
+    pub chosen: BTreeMap<String, usize>,
+}
+
 /// Everything an evaluation measured.
 #[derive(Debug)]
 pub struct EvalOutput {
@@ -172,6 +190,9 @@ pub struct EvalOutput {
     pub classes: Vec<String>,
     pub frames: Vec<LabelledFrame>,
     pub cells: Vec<CellResult>,
+    /// Sequence protocol results, per descriptor.
+    pub sequences: Vec<SequenceResult>,
+    pub target_precision: f64,
     pub timing: Timing,
     pub runs: usize,
     pub k: usize,
@@ -255,18 +276,27 @@ pub fn plan(data: &EvalData, label: &str) -> Result<(Dataset, Plan, String), Eva
 
 /// Run the frame-classification evaluation (Table 1).
 pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalError> {
-    if matches!(
+    let is_sequence = matches!(
         spec.data,
         EvalData::Protocol {
             protocol: Protocol::Sequence,
             ..
         }
-    ) {
-        return Err(EvalError::SequenceProtocol);
-    }
+    );
     let started = Instant::now();
     let (dataset, plan, protocol_name) = plan(&spec.data, &spec.label)?;
     let (classes, truth) = class_index(&dataset.frames, &spec.label);
+    // Sequences are always about places: the decision's fallback levels
+    // (floor, kind of area) come from `floor__area` place labels.
+    let (places, place_of) = if is_sequence {
+        if !dataset.columns.iter().any(|c| c == "place") {
+            return Err(EvalError::NoPlaceColumn);
+        }
+        class_index(&dataset.frames, "place")
+    } else {
+        (Vec::new(), Vec::new())
+    };
+    let hierarchy = Hierarchy::from_labels(&places);
     let paths: Vec<PathBuf> = dataset.frames.iter().map(|f| f.path.clone()).collect();
 
     progress.stage("dense SIFT", paths.len() as u64);
@@ -301,6 +331,7 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
     };
 
     let mut cells: Vec<CellResult> = Vec::new();
+    let mut sequences: Vec<SequenceResult> = Vec::new();
     let runs = spec.runs.max(1);
     for run in 0..runs {
         let seed = spec.seed.wrapping_add(run as u64);
@@ -342,6 +373,39 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
             let (descriptors, seconds) = encode_all(&encoder, views, progress);
             progress.finish_stage();
             *timing.encode.entry(choice.name.clone()).or_default() += seconds / runs as f64;
+            if is_sequence {
+                progress.stage(&format!("run {}/{runs}: {} sequences", run + 1, choice.name), 1);
+                let usable: Vec<bool> = times.iter().map(|t| t.usable).collect();
+                let clips = sequence::clip_scores(
+                    &plan,
+                    &dataset.frames,
+                    &place_of,
+                    places.len(),
+                    &descriptors,
+                    encoder.len(),
+                    &usable,
+                );
+                let fixed = sequence::replay_all(&clips, &spec.decision, &hierarchy);
+                let (calibrated, chosen) =
+                    sequence::cross_validated(&clips, &spec.decision, &hierarchy, spec.target_precision);
+                progress.finish_stage();
+                match sequences.iter_mut().find(|s: &&mut SequenceResult| s.descriptor == choice.name) {
+                    Some(s) => {
+                        s.fixed.merge(&fixed);
+                        s.calibrated.merge(&calibrated);
+                        for (k, v) in chosen {
+                            *s.chosen.entry(k).or_default() += v;
+                        }
+                    }
+                    None => sequences.push(SequenceResult {
+                        descriptor: choice.name.clone(),
+                        fixed,
+                        calibrated,
+                        chosen,
+                    }),
+                }
+                continue;
+            }
             for &classifier in &spec.classifiers {
                 let t = Instant::now();
                 let outcomes = classify(
@@ -389,6 +453,8 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
         classes,
         frames: dataset.frames,
         cells,
+        sequences,
+        target_precision: spec.target_precision,
         timing,
         runs: spec.runs.max(1),
         k: spec.k,

@@ -15,7 +15,55 @@ pub struct JsonReport {
     pub queries: usize,
     pub classes: usize,
     pub results: Vec<JsonCell>,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub sequence: Vec<JsonSequence>,
     pub ms_per_frame: JsonTiming,
+}
+
+#[derive(Debug, Serialize)]
+pub struct JsonSequence {
+    pub descriptor: String,
+    pub fixed: JsonSequenceCounts,
+    pub calibrated: JsonSequenceCounts,
+    pub target_precision: f64,
+    pub chosen: std::collections::BTreeMap<String, usize>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct JsonSequenceCounts {
+    pub clips: usize,
+    pub frames: usize,
+    pub announcements: usize,
+    pub place_announcements: usize,
+    pub group_announcements: usize,
+    pub unsure_announcements: usize,
+    pub place_precision: f64,
+    pub precision: f64,
+    pub place_coverage: f64,
+    pub coverage: f64,
+    pub median_delay_seconds: Option<f64>,
+    pub median_place_delay_seconds: Option<f64>,
+    pub clips_with_right_announcement: usize,
+}
+
+impl JsonSequenceCounts {
+    fn new(c: &super::sequence::SequenceCounts) -> JsonSequenceCounts {
+        JsonSequenceCounts {
+            clips: c.clips,
+            frames: c.frames,
+            announcements: c.place_announcements + c.group_announcements + c.unsure_announcements,
+            place_announcements: c.place_announcements,
+            group_announcements: c.group_announcements,
+            unsure_announcements: c.unsure_announcements,
+            place_precision: c.place_precision(),
+            precision: c.precision(),
+            place_coverage: c.place_coverage(),
+            coverage: c.coverage(),
+            median_delay_seconds: c.median_delay(),
+            median_place_delay_seconds: c.median_place_delay(),
+            clips_with_right_announcement: c.delays.len(),
+        }
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -88,6 +136,17 @@ impl JsonReport {
             queries: out.queries,
             classes: out.classes.len(),
             results,
+            sequence: out
+                .sequences
+                .iter()
+                .map(|q| JsonSequence {
+                    descriptor: q.descriptor.clone(),
+                    fixed: JsonSequenceCounts::new(&q.fixed),
+                    calibrated: JsonSequenceCounts::new(&q.calibrated),
+                    target_precision: out.target_precision,
+                    chosen: q.chosen.clone(),
+                })
+                .collect(),
             ms_per_frame: JsonTiming {
                 decode: out.timing.decode * 1e3,
                 dsift: out.timing.dsift * 1e3,
@@ -114,9 +173,60 @@ fn pct(v: f64) -> String {
     format!("{:.1}", v * 100.0)
 }
 
+fn render_sequences(out: &EvalOutput, s: &mut String) {
+    let _ = writeln!(
+        s,
+        "\nSequence protocol: {} held-out clips replayed through the decision filter, {} run(s)",
+        out.folds, out.runs
+    );
+    let _ = writeln!(
+        s,
+        "precision = right announcements / announcements naming something; coverage = frames whose last announcement was right;"
+    );
+    let _ = writeln!(s, "place = exact place only, any = place, floor or kind of area; delay = median s to the first right one\n");
+    let _ = writeln!(
+        s,
+        "{:<28}{:<12}{:>7}{:>7}{:>7}{:>9}{:>8}{:>9}{:>8}{:>9}{:>9}",
+        "descriptor", "decision", "place", "group", "unsure", "prec.pl", "prec", "cov.pl", "cov", "delay.pl", "delay"
+    );
+    let fmt_delay = |d: Option<f64>| d.map_or("-".to_owned(), |v| format!("{v:.0}"));
+    for q in &out.sequences {
+        for (name, c) in [("defaults", &q.fixed), ("calibrated", &q.calibrated)] {
+            let _ = writeln!(
+                s,
+                "{:<28}{:<12}{:>7}{:>7}{:>7}{:>9}{:>8}{:>9}{:>8}{:>9}{:>9}",
+                q.descriptor,
+                name,
+                c.place_announcements,
+                c.group_announcements,
+                c.unsure_announcements,
+                pct(c.place_precision()),
+                pct(c.precision()),
+                pct(c.place_coverage()),
+                pct(c.coverage()),
+                fmt_delay(c.median_place_delay()),
+                fmt_delay(c.median_delay()),
+            );
+        }
+        let _ = writeln!(
+            s,
+            "  calibrated (target precision {:.0}%) chose, per held-out clip:",
+            out.target_precision * 100.0
+        );
+        for (k, v) in &q.chosen {
+            let _ = writeln!(s, "    {v:>3} x {k}");
+        }
+    }
+}
+
 /// The human-readable report: Table 1, precision at N, per-class accuracy, timings.
 pub fn render(out: &EvalOutput) -> String {
     let mut s = String::new();
+    if !out.sequences.is_empty() {
+        render_sequences(out, &mut s);
+        render_timing(out, &mut s);
+        return s;
+    }
     let descriptors: Vec<&str> = {
         let mut d: Vec<&str> = Vec::new();
         for c in &out.cells {
@@ -242,7 +352,11 @@ pub fn render(out: &EvalOutput) -> String {
         let _ = write!(s, "{:>12}", pct(cell.confusion.balanced_accuracy()));
     }
     let _ = writeln!(s);
+    render_timing(out, &mut s);
+    s
+}
 
+fn render_timing(out: &EvalOutput, s: &mut String) {
     let t = &out.timing;
     let _ = writeln!(
         s,
@@ -265,5 +379,4 @@ pub fn render(out: &EvalOutput) -> String {
         "Codebook training: {:.1} s per run; whole evaluation {:.1} s",
         t.codebook_training_seconds, t.total_seconds
     );
-    s
 }

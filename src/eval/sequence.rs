@@ -1,0 +1,385 @@
+//! The sequence protocol: each held-out clip (a second visit to a known
+//! place) is replayed in frame order through the daemon's own decision code
+//! ([`DecisionFilter`]), and what it *says* is scored.
+//!
+//! - **precision**: announcements that named the truth, over announcements
+//!   that named anything ("not sure" names nothing). Reported for exact
+//!   places and for all levels (a floor or a kind of area is right when the
+//!   true place is on that floor / of that kind).
+//! - **coverage**: frames during which the last announcement named the
+//!   truth (exact place; and at any level).
+//! - **delay**: seconds from the clip's first frame to its first right
+//!   announcement (median over the clips that got one).
+//!
+//! Each clip starts with a fresh belief (the walker has just arrived, with no
+//! prior), and its frames are one second apart (the data is cut at 1 fps).
+//!
+//! Calibration: decision parameters are chosen by nested leave-one-clip-out
+//! cross-validation. For each clip, a grid of parameters is scored on the
+//! *other* clips, the one with the highest coverage among those reaching the
+//! target precision is kept, and it is applied to the held-out clip. The
+//! reported numbers are therefore for parameters that never saw the clip.
+
+use std::collections::BTreeMap;
+
+use crate::dataset::LabelledFrame;
+use crate::recognizer::filter::{DecisionFilter, DecisionOptions, Evidence, Hierarchy, Target};
+use crate::recognizer::matcher::{Gallery, class_scores};
+
+use super::protocol::Plan;
+
+/// Seconds between two frames of a clip.
+pub const FRAME_INTERVAL: f64 = 1.0;
+/// The precision calibration must reach before coverage counts.
+pub const TARGET_PRECISION: f64 = 0.95;
+
+/// One held-out clip, ready to replay: per-frame per-place scores.
+#[derive(Debug, Clone)]
+pub struct ClipScores {
+    pub name: String,
+    /// The true place (index into the place list).
+    pub truth: u32,
+    /// Per frame, in order: per-place best correlation, or None (unusable frame).
+    pub frames: Vec<Option<Vec<f32>>>,
+}
+
+/// Build the clips of every fold: frames sorted by `frame`, scored against
+/// the fold's gallery. `usable[i]` says whether frame i passed the quality gate.
+pub fn clip_scores(
+    plan: &Plan,
+    frames: &[LabelledFrame],
+    place_of: &[u32],
+    n_places: usize,
+    descriptors: &[f32],
+    dim: usize,
+    usable: &[bool],
+) -> Vec<ClipScores> {
+    let row = |i: usize| &descriptors[i * dim..(i + 1) * dim];
+    plan.folds
+        .iter()
+        .map(|fold| {
+            let mut gallery = Gallery::new(dim);
+            for &i in &fold.gallery {
+                gallery.push(row(i), place_of[i]);
+            }
+            let mut order = fold.queries.clone();
+            order.sort_by_key(|&i| frames[i].frame_index());
+            let (mut scratch, mut scores, mut per_place) = (Vec::new(), Vec::new(), Vec::new());
+            let scored = order
+                .iter()
+                .map(|&i| {
+                    if !usable[i] {
+                        return None;
+                    }
+                    gallery.correlations(row(i), &mut scratch, &mut scores);
+                    class_scores(&scores, gallery.classes(), n_places, &mut per_place);
+                    Some(per_place.clone())
+                })
+                .collect();
+            ClipScores {
+                name: fold.name.clone(),
+                truth: order.first().map_or(0, |&i| place_of[i]),
+                frames: scored,
+            }
+        })
+        .collect()
+}
+
+/// Counts over one or more replayed clips.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SequenceCounts {
+    pub clips: usize,
+    pub frames: usize,
+    /// Announcements naming a place / a floor or area / "not sure".
+    pub place_announcements: usize,
+    pub group_announcements: usize,
+    pub unsure_announcements: usize,
+    pub right_places: usize,
+    pub right_groups: usize,
+    /// Frames during which the last announcement named the true place.
+    pub covered_place: usize,
+    /// ... or named it at any level.
+    pub covered_any: usize,
+    /// Seconds to the first right announcement (any level), per clip that got one.
+    pub delays: Vec<f64>,
+    /// Seconds to the first right exact-place announcement.
+    pub place_delays: Vec<f64>,
+}
+
+impl SequenceCounts {
+    pub fn merge(&mut self, o: &SequenceCounts) {
+        self.clips += o.clips;
+        self.frames += o.frames;
+        self.place_announcements += o.place_announcements;
+        self.group_announcements += o.group_announcements;
+        self.unsure_announcements += o.unsure_announcements;
+        self.right_places += o.right_places;
+        self.right_groups += o.right_groups;
+        self.covered_place += o.covered_place;
+        self.covered_any += o.covered_any;
+        self.delays.extend_from_slice(&o.delays);
+        self.place_delays.extend_from_slice(&o.place_delays);
+    }
+
+    /// Right exact-place announcements over exact-place announcements (1 if none).
+    pub fn place_precision(&self) -> f64 {
+        ratio(self.right_places, self.place_announcements)
+    }
+
+    /// Right announcements over all that named something (1 if none).
+    pub fn precision(&self) -> f64 {
+        ratio(self.right_places + self.right_groups, self.place_announcements + self.group_announcements)
+    }
+
+    pub fn place_coverage(&self) -> f64 {
+        frac(self.covered_place, self.frames)
+    }
+
+    pub fn coverage(&self) -> f64 {
+        frac(self.covered_any, self.frames)
+    }
+
+    pub fn median_delay(&self) -> Option<f64> {
+        median(&self.delays)
+    }
+
+    pub fn median_place_delay(&self) -> Option<f64> {
+        median(&self.place_delays)
+    }
+}
+
+fn ratio(a: usize, b: usize) -> f64 {
+    if b == 0 { 1.0 } else { a as f64 / b as f64 }
+}
+
+fn frac(a: usize, b: usize) -> f64 {
+    if b == 0 { 0.0 } else { a as f64 / b as f64 }
+}
+
+fn median(v: &[f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    Some(if s.len() % 2 == 1 {
+        s[s.len() / 2]
+    } else {
+        (s[s.len() / 2 - 1] + s[s.len() / 2]) / 2.0
+    })
+}
+
+/// Is `target` right for the true place `truth`? (None: names nothing.)
+fn right(target: &Target, truth: u32, h: &Hierarchy) -> Option<bool> {
+    let (floor, area) = h.of_place[truth as usize];
+    match target {
+        Target::Place(p) => Some(*p == truth),
+        Target::Floor(f) => Some(*f == floor),
+        Target::Area(a) => Some(*a == area),
+        Target::Unsure => None,
+    }
+}
+
+/// Replay one clip through a fresh filter.
+pub fn replay_clip(clip: &ClipScores, options: &DecisionOptions, hierarchy: &Hierarchy) -> SequenceCounts {
+    let mut counts = SequenceCounts {
+        clips: 1,
+        frames: clip.frames.len(),
+        ..SequenceCounts::default()
+    };
+    let Ok(spec) = options.validate() else {
+        return counts;
+    };
+    let mut filter = DecisionFilter::new(&spec, hierarchy.clone());
+    let mut last: Option<Target> = None;
+    let (mut got_any, mut got_place) = (false, false);
+    for (i, f) in clip.frames.iter().enumerate() {
+        let t = i as f64 * FRAME_INTERVAL;
+        let ev = f.as_deref().map_or(Evidence::Unusable, Evidence::Scores);
+        let d = filter.update(t, ev);
+        if let Some(a) = d.announce {
+            match (&a, right(&a, clip.truth, hierarchy)) {
+                (Target::Place(_), Some(ok)) => {
+                    counts.place_announcements += 1;
+                    counts.right_places += usize::from(ok);
+                }
+                (_, Some(ok)) => {
+                    counts.group_announcements += 1;
+                    counts.right_groups += usize::from(ok);
+                }
+                (_, None) => counts.unsure_announcements += 1,
+            }
+            if right(&a, clip.truth, hierarchy) == Some(true) {
+                if !got_any {
+                    counts.delays.push(t);
+                    got_any = true;
+                }
+                if matches!(a, Target::Place(_)) && !got_place {
+                    counts.place_delays.push(t);
+                    got_place = true;
+                }
+            }
+            last = Some(a);
+        }
+        if let Some(l) = &last {
+            if *l == Target::Place(clip.truth) {
+                counts.covered_place += 1;
+            }
+            if right(l, clip.truth, hierarchy) == Some(true) {
+                counts.covered_any += 1;
+            }
+        }
+    }
+    counts
+}
+
+/// Replay every clip with the same options.
+pub fn replay_all(clips: &[ClipScores], options: &DecisionOptions, hierarchy: &Hierarchy) -> SequenceCounts {
+    let mut total = SequenceCounts::default();
+    for c in clips {
+        total.merge(&replay_clip(c, options, hierarchy));
+    }
+    total
+}
+
+/// The calibration grid around `base`.
+pub fn grid(base: &DecisionOptions) -> Vec<DecisionOptions> {
+    let mut out = Vec::new();
+    for sharpness in [10.0, 20.0, 40.0, 80.0, 160.0] {
+        for announce_probability in [0.8, 0.9, 0.95, 0.99] {
+            for stable_seconds in [1.0, 2.0, 4.0] {
+                for dwell_seconds in [10.0, 30.0, 90.0] {
+                    out.push(DecisionOptions {
+                        sharpness,
+                        announce_probability,
+                        stable_seconds,
+                        dwell_seconds,
+                        ..base.clone()
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Pick from `grid` the options with the best coverage (at any level, then
+/// exact) among those whose precision reaches `target` on `clips`; the most
+/// precise if none does.
+pub fn choose(clips: &[ClipScores], grid: &[DecisionOptions], hierarchy: &Hierarchy, target: f64) -> Option<DecisionOptions> {
+    let scored: Vec<(f64, f64, f64, &DecisionOptions)> = grid
+        .iter()
+        .map(|o| {
+            let c = replay_all(clips, o, hierarchy);
+            (c.precision(), c.coverage(), c.place_coverage(), o)
+        })
+        .collect();
+    let ok = scored.iter().filter(|s| s.0 >= target).max_by(|a, b| a.1.total_cmp(&b.1).then(a.2.total_cmp(&b.2)));
+    ok.or_else(|| scored.iter().max_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1))))
+        .map(|s| s.3.clone())
+}
+
+/// Nested leave-one-clip-out: for each clip, calibrate on the others and
+/// replay it with what they chose. Returns the totals and how often each
+/// parameter setting was chosen.
+pub fn cross_validated(
+    clips: &[ClipScores],
+    base: &DecisionOptions,
+    hierarchy: &Hierarchy,
+    target: f64,
+) -> (SequenceCounts, BTreeMap<String, usize>) {
+    let g = grid(base);
+    let mut total = SequenceCounts::default();
+    let mut chosen: BTreeMap<String, usize> = BTreeMap::new();
+    for i in 0..clips.len() {
+        let others: Vec<ClipScores> = clips
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, c)| c.clone())
+            .collect();
+        let options = choose(&others, &g, hierarchy, target).unwrap_or_else(|| base.clone());
+        *chosen.entry(describe(&options)).or_default() += 1;
+        total.merge(&replay_clip(&clips[i], &options, hierarchy));
+    }
+    (total, chosen)
+}
+
+/// The calibrated parameters, as config keys.
+pub fn describe(o: &DecisionOptions) -> String {
+    format!(
+        "sharpness={} announce_probability={} stable_seconds={} dwell_seconds={}",
+        o.sharpness, o.announce_probability, o.stable_seconds, o.dwell_seconds
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hierarchy() -> Hierarchy {
+        Hierarchy::from_labels(&["f1__hall", "f1__lift", "f2__hall"])
+    }
+
+    fn clip(truth: u32, frames: Vec<Option<Vec<f32>>>) -> ClipScores {
+        ClipScores {
+            name: "c".into(),
+            truth,
+            frames,
+        }
+    }
+
+    #[test]
+    fn a_clear_clip_is_announced_right_and_covered() {
+        let c = clip(1, vec![Some(vec![0.2, 0.9, 0.2]); 10]);
+        let n = replay_clip(&c, &DecisionOptions::default(), &hierarchy());
+        assert_eq!((n.place_announcements, n.right_places), (1, 1));
+        assert_eq!(n.place_precision(), 1.0);
+        // Announced at t = 2 s (stable_seconds): frames 2..9 are covered.
+        assert_eq!(n.covered_place, 8);
+        assert_eq!(n.place_delays, vec![2.0]);
+    }
+
+    #[test]
+    fn a_wrong_clip_counts_against_precision() {
+        let c = clip(0, vec![Some(vec![0.2, 0.9, 0.2]); 10]);
+        let n = replay_clip(&c, &DecisionOptions::default(), &hierarchy());
+        assert_eq!((n.place_announcements, n.right_places), (1, 0));
+        assert_eq!(n.covered_any, 0);
+        assert!(n.delays.is_empty());
+    }
+
+    #[test]
+    fn a_right_area_counts_at_the_any_level_only() {
+        // Truth f2__hall; the two halls tie: the area "hall" is certain.
+        let c = clip(2, vec![Some(vec![0.9, 0.2, 0.9]); 10]);
+        let n = replay_clip(&c, &DecisionOptions::default(), &hierarchy());
+        assert_eq!((n.group_announcements, n.right_groups), (1, 1));
+        assert_eq!(n.covered_place, 0);
+        assert!(n.covered_any > 0);
+        assert_eq!(n.precision(), 1.0);
+    }
+
+    #[test]
+    fn calibration_prefers_precise_settings() {
+        // Noisy clips: a permissive filter announces wrong places.
+        let mut clips = Vec::new();
+        for k in 0..6u32 {
+            let truth = k % 3;
+            let frames = (0..12)
+                .map(|i| {
+                    let mut s = vec![0.5f32; 3];
+                    // Mostly right, with a wrong burst at the start.
+                    let p = if i < 2 { (truth + 1) % 3 } else { truth };
+                    s[p as usize] = 0.6;
+                    Some(s)
+                })
+                .collect();
+            clips.push(clip(truth, frames));
+        }
+        let (total, chosen) = cross_validated(&clips, &DecisionOptions::default(), &hierarchy(), 0.95);
+        assert_eq!(total.clips, 6);
+        assert!(total.precision() >= 0.95, "{total:?}");
+        assert!(!chosen.is_empty());
+    }
+}
