@@ -57,15 +57,15 @@ use crate::config::InvalidValue;
 /// Mean luma below which a frame is Dark: under every darkened x0.1 frame
 /// (max 17.9) with margin for noise, and under every real frame but one
 /// black one (real min 9.07, next 35.3).
-pub const DEFAULT_DARK_MEAN: f32 = 25.0;
+pub const DEFAULT_DARK_MEAN: f64 = 25.0;
 /// Relative contrast (`std / mean`) below which a frame is Covered: over
 /// every synthetic hand brighter than `dark_mean` (max 0.082), under all
 /// real frames but two blank close-ups (0.061 and 0.0996).
-pub const DEFAULT_COVERED_CONTRAST: f32 = 0.10;
+pub const DEFAULT_COVERED_CONTRAST: f64 = 0.10;
 /// Sharpness (`sqrt(var(Laplacian)) / std`) below which a frame is Blurred:
 /// over the blurred frames' p99 (0.113; the few above are Covered or Dark),
 /// under all but 9 real frames (real p0.5 is 0.165).
-pub const DEFAULT_BLUR_SHARPNESS: f32 = 0.15;
+pub const DEFAULT_BLUR_SHARPNESS: f64 = 0.15;
 
 /// Accepted range of `dark_mean` (luma levels).
 pub const DARK_MEAN_RANGE: (f64, f64) = (0.0, 255.0);
@@ -90,9 +90,9 @@ pub struct QualityOptions {
 impl Default for QualityOptions {
     fn default() -> Self {
         QualityOptions {
-            dark_mean: f64::from(DEFAULT_DARK_MEAN),
-            covered_contrast: f64::from(DEFAULT_COVERED_CONTRAST),
-            blur_sharpness: f64::from(DEFAULT_BLUR_SHARPNESS),
+            dark_mean: DEFAULT_DARK_MEAN,
+            covered_contrast: DEFAULT_COVERED_CONTRAST,
+            blur_sharpness: DEFAULT_BLUR_SHARPNESS,
         }
     }
 }
@@ -124,9 +124,9 @@ pub struct QualitySpec {
 impl Default for QualitySpec {
     fn default() -> Self {
         QualitySpec {
-            dark_mean: DEFAULT_DARK_MEAN,
-            covered_contrast: DEFAULT_COVERED_CONTRAST,
-            blur_sharpness: DEFAULT_BLUR_SHARPNESS,
+            dark_mean: DEFAULT_DARK_MEAN as f32,
+            covered_contrast: DEFAULT_COVERED_CONTRAST as f32,
+            blur_sharpness: DEFAULT_BLUR_SHARPNESS as f32,
         }
     }
 }

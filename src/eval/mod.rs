@@ -374,7 +374,10 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
             progress.finish_stage();
             *timing.encode.entry(choice.name.clone()).or_default() += seconds / runs as f64;
             if is_sequence {
-                progress.stage(&format!("run {}/{runs}: {} sequences", run + 1, choice.name), 1);
+                progress.stage(
+                    &format!("run {}/{runs}: {} sequences", run + 1, choice.name),
+                    1,
+                );
                 let usable: Vec<bool> = times.iter().map(|t| t.usable).collect();
                 let clips = sequence::clip_scores(
                     &plan,
@@ -386,10 +389,17 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
                     &usable,
                 );
                 let fixed = sequence::replay_all(&clips, &spec.decision, &hierarchy);
-                let (calibrated, chosen) =
-                    sequence::cross_validated(&clips, &spec.decision, &hierarchy, spec.target_precision);
+                let (calibrated, chosen) = sequence::cross_validated(
+                    &clips,
+                    &spec.decision,
+                    &hierarchy,
+                    spec.target_precision,
+                );
                 progress.finish_stage();
-                match sequences.iter_mut().find(|s: &&mut SequenceResult| s.descriptor == choice.name) {
+                match sequences
+                    .iter_mut()
+                    .find(|s: &&mut SequenceResult| s.descriptor == choice.name)
+                {
                     Some(s) => {
                         s.fixed.merge(&fixed);
                         s.calibrated.merge(&calibrated);

@@ -183,11 +183,24 @@ fn render_sequences(out: &EvalOutput, s: &mut String) {
         s,
         "precision = right announcements / announcements naming something; coverage = frames whose last announcement was right;"
     );
-    let _ = writeln!(s, "place = exact place only, any = place, floor or kind of area; delay = median s to the first right one\n");
+    let _ = writeln!(
+        s,
+        "place = exact place only, any = place, floor or kind of area; delay = median s to the first right one\n"
+    );
     let _ = writeln!(
         s,
         "{:<28}{:<12}{:>7}{:>7}{:>7}{:>9}{:>8}{:>9}{:>8}{:>9}{:>9}",
-        "descriptor", "decision", "place", "group", "unsure", "prec.pl", "prec", "cov.pl", "cov", "delay.pl", "delay"
+        "descriptor",
+        "decision",
+        "place",
+        "group",
+        "unsure",
+        "prec.pl",
+        "prec",
+        "cov.pl",
+        "cov",
+        "delay.pl",
+        "delay"
     );
     let fmt_delay = |d: Option<f64>| d.map_or("-".to_owned(), |v| format!("{v:.0}"));
     for q in &out.sequences {

@@ -128,7 +128,10 @@ impl SequenceCounts {
 
     /// Right announcements over all that named something (1 if none).
     pub fn precision(&self) -> f64 {
-        ratio(self.right_places + self.right_groups, self.place_announcements + self.group_announcements)
+        ratio(
+            self.right_places + self.right_groups,
+            self.place_announcements + self.group_announcements,
+        )
     }
 
     pub fn place_coverage(&self) -> f64 {
@@ -181,7 +184,11 @@ fn right(target: &Target, truth: u32, h: &Hierarchy) -> Option<bool> {
 }
 
 /// Replay one clip through a fresh filter.
-pub fn replay_clip(clip: &ClipScores, options: &DecisionOptions, hierarchy: &Hierarchy) -> SequenceCounts {
+pub fn replay_clip(
+    clip: &ClipScores,
+    options: &DecisionOptions,
+    hierarchy: &Hierarchy,
+) -> SequenceCounts {
     let mut counts = SequenceCounts {
         clips: 1,
         frames: clip.frames.len(),
@@ -234,7 +241,11 @@ pub fn replay_clip(clip: &ClipScores, options: &DecisionOptions, hierarchy: &Hie
 }
 
 /// Replay every clip with the same options.
-pub fn replay_all(clips: &[ClipScores], options: &DecisionOptions, hierarchy: &Hierarchy) -> SequenceCounts {
+pub fn replay_all(
+    clips: &[ClipScores],
+    options: &DecisionOptions,
+    hierarchy: &Hierarchy,
+) -> SequenceCounts {
     let mut total = SequenceCounts::default();
     for c in clips {
         total.merge(&replay_clip(c, options, hierarchy));
@@ -266,7 +277,12 @@ pub fn grid(base: &DecisionOptions) -> Vec<DecisionOptions> {
 /// Pick from `grid` the options with the best coverage (at any level, then
 /// exact) among those whose precision reaches `target` on `clips`; the most
 /// precise if none does.
-pub fn choose(clips: &[ClipScores], grid: &[DecisionOptions], hierarchy: &Hierarchy, target: f64) -> Option<DecisionOptions> {
+pub fn choose(
+    clips: &[ClipScores],
+    grid: &[DecisionOptions],
+    hierarchy: &Hierarchy,
+    target: f64,
+) -> Option<DecisionOptions> {
     let scored: Vec<(f64, f64, f64, &DecisionOptions)> = grid
         .iter()
         .map(|o| {
@@ -274,9 +290,16 @@ pub fn choose(clips: &[ClipScores], grid: &[DecisionOptions], hierarchy: &Hierar
             (c.precision(), c.coverage(), c.place_coverage(), o)
         })
         .collect();
-    let ok = scored.iter().filter(|s| s.0 >= target).max_by(|a, b| a.1.total_cmp(&b.1).then(a.2.total_cmp(&b.2)));
-    ok.or_else(|| scored.iter().max_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1))))
-        .map(|s| s.3.clone())
+    let ok = scored
+        .iter()
+        .filter(|s| s.0 >= target)
+        .max_by(|a, b| a.1.total_cmp(&b.1).then(a.2.total_cmp(&b.2)));
+    ok.or_else(|| {
+        scored
+            .iter()
+            .max_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)))
+    })
+    .map(|s| s.3.clone())
 }
 
 /// Nested leave-one-clip-out: for each clip, calibrate on the others and
@@ -377,7 +400,8 @@ mod tests {
                 .collect();
             clips.push(clip(truth, frames));
         }
-        let (total, chosen) = cross_validated(&clips, &DecisionOptions::default(), &hierarchy(), 0.95);
+        let (total, chosen) =
+            cross_validated(&clips, &DecisionOptions::default(), &hierarchy(), 0.95);
         assert_eq!(total.clips, 6);
         assert!(total.precision() >= 0.95, "{total:?}");
         assert!(!chosen.is_empty());
