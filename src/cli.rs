@@ -206,7 +206,8 @@ pub struct EvalArgs {
     #[arg(long, num_args = 1.., conflicts_with_all = ["gallery", "queries"])]
     pub data: Vec<PathBuf>,
     /// source-split (the CSV's split column), cross-clip (leave one clip out),
-    /// or sequence (held-out clips replayed through the decision logic).
+    /// sequence (held-out clips replayed through the decision logic), or
+    /// sequence-source (the source split's queries replayed clip by clip).
     #[arg(long, default_value = "source-split")]
     pub protocol: String,
     /// Gallery CSV(s): every row is enrolled (split ignored).
@@ -267,6 +268,10 @@ pub struct EvalArgs {
     /// Sequence protocol: precision the calibration must reach.
     #[arg(long, default_value_t = roomsense::eval::sequence::TARGET_PRECISION)]
     pub target_precision: f64,
+    /// Sequence protocol: dump each clip's per-frame place scores (JSON)
+    /// into this folder, for offline analysis.
+    #[arg(long, value_name = "DIR")]
+    pub dump_scores: Option<PathBuf>,
     /// Write the results as JSON.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,

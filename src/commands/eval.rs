@@ -145,5 +145,6 @@ fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
             None => DecisionOptions::default(),
         },
         target_precision: args.target_precision,
+        dump_scores: args.dump_scores.clone(),
     })
 }

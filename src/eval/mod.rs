@@ -28,6 +28,9 @@ use crate::features::codebook::{Codebook, KmeansOptions};
 use crate::features::descriptor::{DescriptorSpec, EncodeWorkspace, Encoder, LocalFeatures};
 use crate::features::dsift::DsiftSpec;
 use crate::features::training::{TrainingError, build_encoder, train_codebook};
+use crate::features::verify::{
+    DEFAULT_MAX_KEYPOINTS, KeypointSet, VerifySpec, VerifyWorkspace, inliers, select,
+};
 use crate::recognizer::filter::{DecisionOptions, Hierarchy};
 use crate::recognizer::matcher::{Gallery, Match, knn_vote, rank_scores};
 use crate::recognizer::svm::{LinearSvm, SvmSpec};
@@ -106,6 +109,9 @@ pub struct EvalSpec {
     pub decision: DecisionOptions,
     /// Precision the sequence calibration must reach.
     pub target_precision: f64,
+    /// Sequence protocol: write each clip's per-frame place scores (JSON)
+    /// into this folder, for offline analysis of the decision.
+    pub dump_scores: Option<PathBuf>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -120,6 +126,12 @@ pub enum EvalError {
     Training(#[from] TrainingError),
     #[error("the sequence protocol needs `floor__area` place labels in a `place` column")]
     NoPlaceColumn,
+    #[error("cannot write scores to {path}: {source}")]
+    Dump {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// Progress callbacks, so the CLI can draw bars and tests stay quiet.
@@ -237,7 +249,7 @@ pub fn plan(data: &EvalData, label: &str) -> Result<(Dataset, Plan, String), Eva
             let d = Dataset::load_all(csvs)?;
             d.require_column(label)?;
             let plan = match protocol {
-                Protocol::SourceSplit => {
+                Protocol::SourceSplit | Protocol::SequenceSource => {
                     d.require_column(crate::dataset::SPLIT_COLUMN)?;
                     protocol::source_split(&d)?
                 }
@@ -279,7 +291,7 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
     let is_sequence = matches!(
         spec.data,
         EvalData::Protocol {
-            protocol: Protocol::Sequence,
+            protocol: Protocol::Sequence | Protocol::SequenceSource,
             ..
         }
     );
@@ -388,6 +400,9 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
                     encoder.len(),
                     &usable,
                 );
+                if let Some(dir) = &spec.dump_scores {
+                    sequence::dump(dir, &choice.name, run, &places, &clips)?;
+                }
                 let fixed = sequence::replay_all(&clips, &spec.decision, &hierarchy);
                 let (calibrated, chosen) = sequence::cross_validated(
                     &clips,
@@ -416,6 +431,13 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
                 }
                 continue;
             }
+            let keypoints: Vec<KeypointSet> = match choice.spec.verify {
+                Some(_) => views
+                    .par_iter()
+                    .map(|v| select(*v, DEFAULT_MAX_KEYPOINTS))
+                    .collect(),
+                None => Vec::new(),
+            };
             for &classifier in &spec.classifiers {
                 let t = Instant::now();
                 let outcomes = classify(
@@ -427,6 +449,7 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
                     &plan,
                     spec,
                     seed,
+                    choice.spec.verify.map(|n| (n, keypoints.as_slice())),
                 );
                 let per_query = t.elapsed().as_secs_f64() / outcomes.len().max(1) as f64;
                 if classifier == Classifier::Knn {
@@ -476,6 +499,28 @@ fn mean(values: impl Iterator<Item = f64>) -> f64 {
     if n == 0 { 0.0 } else { s / n as f64 }
 }
 
+/// Re-rank the `n` best matches of query `q` by geometric verification:
+/// most inliers first, correlation breaking ties.
+fn rerank(ranked: &mut [Match], n: usize, q: usize, gallery: &[usize], sets: &[KeypointSet]) {
+    let n = n.min(ranked.len());
+    let mut ws = VerifyWorkspace::default();
+    let spec = VerifySpec::default();
+    let mut scored: Vec<(usize, Match)> = ranked[..n]
+        .iter()
+        .map(|m| {
+            let g = gallery[m.index];
+            (
+                inliers(&sets[q], &sets[g], &spec, (q * 7919 + g) as u64, &mut ws),
+                *m,
+            )
+        })
+        .collect();
+    scored.sort_by(|a, b| b.0.cmp(&a.0).then(b.1.score.total_cmp(&a.1.score)));
+    for (slot, (_, m)) in ranked[..n].iter_mut().zip(scored) {
+        *slot = m;
+    }
+}
+
 /// Encode every frame (parallel); returns the row-major descriptors and the
 /// mean seconds per frame one core spent.
 fn encode_all(
@@ -508,6 +553,7 @@ fn classify(
     plan: &Plan,
     spec: &EvalSpec,
     seed: u64,
+    verify: Option<(usize, &[KeypointSet])>,
 ) -> Vec<QueryOutcome> {
     let row = |i: usize| &descriptors[i * dim..(i + 1) * dim];
     let top_n = PRECISION_AT[PRECISION_AT.len() - 1];
@@ -526,7 +572,10 @@ fn classify(
                         || (Vec::new(), Vec::new()),
                         |(scratch, scores), &q| {
                             gallery.correlations(row(q), scratch, scores);
-                            let ranked = rank_scores(scores, gallery.classes());
+                            let mut ranked = rank_scores(scores, gallery.classes());
+                            if let Some((n, sets)) = verify {
+                                rerank(&mut ranked, n, q, &fold.gallery, sets);
+                            }
                             let vote = knn_vote(&ranked, spec.k);
                             let predicted = vote.map_or(u32::MAX, |v| v.class);
                             QueryOutcome {

@@ -23,13 +23,17 @@ pub enum Protocol {
     CrossClip,
     /// Held-out clips replayed in order through the daemon's decision logic.
     Sequence,
+    /// The source split's queries, clip by clip in frame order, through the
+    /// decision logic: walking a route that was enrolled.
+    SequenceSource,
 }
 
 impl Protocol {
-    pub const ALL: [Protocol; 3] = [
+    pub const ALL: [Protocol; 4] = [
         Protocol::SourceSplit,
         Protocol::CrossClip,
         Protocol::Sequence,
+        Protocol::SequenceSource,
     ];
 
     pub fn name(self) -> &'static str {
@@ -37,6 +41,7 @@ impl Protocol {
             Protocol::SourceSplit => "source-split",
             Protocol::CrossClip => "cross-clip",
             Protocol::Sequence => "sequence",
+            Protocol::SequenceSource => "sequence-source",
         }
     }
 }
@@ -54,7 +59,8 @@ impl FromStr for Protocol {
             .into_iter()
             .find(|p| p.name() == s)
             .ok_or_else(|| {
-                format!("unknown protocol {s:?} (known: source-split, cross-clip, sequence)")
+                let names: Vec<_> = Protocol::ALL.iter().map(|p| p.name()).collect();
+                format!("unknown protocol {s:?} (known: {})", names.join(", "))
             })
     }
 }

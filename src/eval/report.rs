@@ -176,8 +176,12 @@ fn pct(v: f64) -> String {
 fn render_sequences(out: &EvalOutput, s: &mut String) {
     let _ = writeln!(
         s,
-        "\nSequence protocol: {} held-out clips replayed through the decision filter, {} run(s)",
-        out.folds, out.runs
+        "\nSequence protocol ({}): {} clips replayed through the decision filter, {} run(s)",
+        out.protocol,
+        out.sequences
+            .first()
+            .map_or(0, |q| q.fixed.clips / out.runs.max(1)),
+        out.runs
     );
     let _ = writeln!(
         s,

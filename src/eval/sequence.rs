@@ -39,12 +39,16 @@ pub struct ClipScores {
     pub name: String,
     /// The true place (index into the place list).
     pub truth: u32,
-    /// Per frame, in order: per-place best correlation, or None (unusable frame).
-    pub frames: Vec<Option<Vec<f32>>>,
+    /// Per frame, in order: its time (seconds from the clip's first frame)
+    /// and per-place best correlation, or None (unusable frame).
+    pub frames: Vec<(f64, Option<Vec<f32>>)>,
 }
 
-/// Build the clips of every fold: frames sorted by `frame`, scored against
-/// the fold's gallery. `usable[i]` says whether frame i passed the quality gate.
+/// Build the clips of every fold: each fold's queries grouped by clip, in
+/// frame order, scored against the fold's gallery. Frames are
+/// [`FRAME_INTERVAL`] times their index apart (every fifth frame of the
+/// source split is 5 s after the previous query). `usable[i]` says whether
+/// frame i passed the quality gate.
 pub fn clip_scores(
     plan: &Plan,
     frames: &[LabelledFrame],
@@ -55,34 +59,67 @@ pub fn clip_scores(
     usable: &[bool],
 ) -> Vec<ClipScores> {
     let row = |i: usize| &descriptors[i * dim..(i + 1) * dim];
-    plan.folds
-        .iter()
-        .map(|fold| {
-            let mut gallery = Gallery::new(dim);
-            for &i in &fold.gallery {
-                gallery.push(row(i), place_of[i]);
-            }
-            let mut order = fold.queries.clone();
+    let mut out = Vec::new();
+    for fold in &plan.folds {
+        let mut gallery = Gallery::new(dim);
+        for &i in &fold.gallery {
+            gallery.push(row(i), place_of[i]);
+        }
+        let mut by_clip: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+        for &i in &fold.queries {
+            by_clip.entry(frames[i].clip()).or_default().push(i);
+        }
+        let (mut scratch, mut scores, mut per_place) = (Vec::new(), Vec::new(), Vec::new());
+        for (clip, mut order) in by_clip {
             order.sort_by_key(|&i| frames[i].frame_index());
-            let (mut scratch, mut scores, mut per_place) = (Vec::new(), Vec::new(), Vec::new());
+            let first = order.first().map_or(0, |&i| frames[i].frame_index());
             let scored = order
                 .iter()
                 .map(|&i| {
+                    let t = (frames[i].frame_index() - first) as f64 * FRAME_INTERVAL;
                     if !usable[i] {
-                        return None;
+                        return (t, None);
                     }
                     gallery.correlations(row(i), &mut scratch, &mut scores);
                     class_scores(&scores, gallery.classes(), n_places, &mut per_place);
-                    Some(per_place.clone())
+                    (t, Some(per_place.clone()))
                 })
                 .collect();
-            ClipScores {
-                name: fold.name.clone(),
+            out.push(ClipScores {
+                name: clip,
                 truth: order.first().map_or(0, |&i| place_of[i]),
                 frames: scored,
-            }
-        })
-        .collect()
+            });
+        }
+    }
+    out
+}
+
+/// Write the clips' scores as JSON (`<dir>/<descriptor>.run<N>.json`):
+/// `{"places": [...], "clips": [{"name", "truth", "frames": [[score per place] | null]}]}`.
+pub fn dump(
+    dir: &std::path::Path,
+    descriptor: &str,
+    run: usize,
+    places: &[String],
+    clips: &[ClipScores],
+) -> Result<(), super::EvalError> {
+    let path = dir.join(format!(
+        "{}.run{run}.json",
+        descriptor.replace(['+', '/'], "_")
+    ));
+    let json = serde_json::json!({
+        "places": places,
+        "clips": clips.iter().map(|c| serde_json::json!({
+            "name": c.name,
+            "truth": c.truth,
+            "t": c.frames.iter().map(|f| f.0).collect::<Vec<_>>(),
+            "frames": c.frames.iter().map(|f| f.1.clone()).collect::<Vec<_>>(),
+        })).collect::<Vec<_>>(),
+    });
+    std::fs::create_dir_all(dir)
+        .and_then(|()| std::fs::write(&path, json.to_string()))
+        .map_err(|source| super::EvalError::Dump { path, source })
 }
 
 /// Counts over one or more replayed clips.
@@ -200,8 +237,8 @@ pub fn replay_clip(
     let mut filter = DecisionFilter::new(&spec, hierarchy.clone());
     let mut last: Option<Target> = None;
     let (mut got_any, mut got_place) = (false, false);
-    for (i, f) in clip.frames.iter().enumerate() {
-        let t = i as f64 * FRAME_INTERVAL;
+    for (t, f) in &clip.frames {
+        let t = *t;
         let ev = f.as_deref().map_or(Evidence::Unusable, Evidence::Scores);
         let d = filter.update(t, ev);
         if let Some(a) = d.announce {
@@ -256,9 +293,9 @@ pub fn replay_all(
 /// The calibration grid around `base`.
 pub fn grid(base: &DecisionOptions) -> Vec<DecisionOptions> {
     let mut out = Vec::new();
-    for sharpness in [10.0, 20.0, 40.0, 80.0, 160.0] {
-        for announce_probability in [0.8, 0.9, 0.95, 0.99] {
-            for stable_seconds in [1.0, 2.0, 4.0] {
+    for sharpness in [5.0, 10.0, 20.0, 40.0, 80.0, 160.0] {
+        for announce_probability in [0.9, 0.95, 0.99, 0.995, 0.999] {
+            for stable_seconds in [0.0, 1.0, 2.0, 4.0] {
                 for dwell_seconds in [10.0, 30.0, 90.0] {
                     out.push(DecisionOptions {
                         sharpness,
@@ -348,7 +385,11 @@ mod tests {
         ClipScores {
             name: "c".into(),
             truth,
-            frames,
+            frames: frames
+                .into_iter()
+                .enumerate()
+                .map(|(i, f)| (i as f64, f))
+                .collect(),
         }
     }
 

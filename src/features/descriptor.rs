@@ -34,6 +34,8 @@
 //! - `pca<D>`: PCA whitening to `D` dimensions learned on the enrolled
 //!   frames (Jégou & Chum, ECCV 2012), then L2.
 //! - `k<N>`: codebook size (default the paper's 260).
+//! - `gv<N>`: re-rank the N best landmarks by geometric verification of
+//!   local feature matches ([`super::verify`]).
 //!
 //! Invariants: an [`Encoder`] never fails once built; every descriptor it
 //! writes has length [`Encoder::len`] and only finite values. A frame without
@@ -141,6 +143,8 @@ pub struct DescriptorSpec {
     pub whiten: Option<usize>,
     /// Dense SIFT at bin sizes b, 1.5 b and 2 b instead of b alone.
     pub multiscale: bool,
+    /// Re-rank this many best landmarks by geometric verification.
+    pub verify: Option<usize>,
     pub cmd: CmdSpec,
 }
 
@@ -157,6 +161,7 @@ impl DescriptorSpec {
             pyramid: 1,
             whiten: None,
             multiscale: false,
+            verify: None,
             cmd: CmdSpec::default(),
         }
     }
@@ -212,6 +217,9 @@ impl fmt::Display for DescriptorSpec {
         if let Some(d) = self.whiten {
             write!(f, "+pca{d}")?;
         }
+        if let Some(n) = self.verify {
+            write!(f, "+gv{n}")?;
+        }
         Ok(())
     }
 }
@@ -234,11 +242,12 @@ impl FromStr for DescriptorSpec {
                 "ms" => spec.multiscale = true,
                 "contrast" => spec.local.min_mass = CONTRAST_THRESHOLD,
                 o if o.starts_with("pca") => spec.whiten = Some(number("pca")?),
+                o if o.starts_with("gv") => spec.verify = Some(number("gv")?),
                 o if o.starts_with("sp") => spec.pyramid = number("sp")? as u32,
                 o if o.starts_with('k') => spec.k = number("k")?,
                 _ => {
                     return Err(format!(
-                        "unknown descriptor option {opt:?} in {s:?} (known: ms, root, contrast, k<N>, sp<L>, pca<D>)"
+                        "unknown descriptor option {opt:?} in {s:?} (known: ms, root, contrast, k<N>, sp<L>, pca<D>, gv<N>)"
                     ));
                 }
             }

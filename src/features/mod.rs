@@ -12,6 +12,7 @@ pub mod dsift;
 pub mod kernels;
 pub mod local;
 pub mod training;
+pub mod verify;
 pub mod whiten;
 
 pub use descriptor::DescriptorSpec;
@@ -21,7 +22,26 @@ pub use descriptor::DescriptorSpec;
 /// recognition within a wearable board's budget.
 pub const DEFAULT_PROCESSING_WIDTH: u32 = 320;
 
-/// What the daemon uses (`--descriptor default`): the paper's CMD.
+/// What the daemon uses (`--descriptor default`): VLAD of multi-scale
+/// RootSIFT (flat patches dropped) on 128 words, PCA-whitened to 512.
+/// Chosen by measurement on the benchmark tower (README, "Beyond the
+/// paper"): 66 % floor top-1 on the source split against 20-34 % for the
+/// paper's HBOF/MDT/CMD, within the per-frame budget of a wearable board.
 pub fn daemon_default() -> DescriptorSpec {
-    DescriptorSpec::paper(descriptor::DescriptorKind::Cmd)
+    DescriptorSpec {
+        multiscale: true,
+        local: descriptor::LocalSpec {
+            root_sift: true,
+            min_mass: descriptor::CONTRAST_THRESHOLD,
+        },
+        k: DEFAULT_VLAD_K,
+        whiten: Some(DEFAULT_WHITENED_DIMS),
+        ..DescriptorSpec::paper(descriptor::DescriptorKind::Vlad)
+    }
 }
+
+/// VLAD words of the default descriptor: 256 gains 1 point of floor accuracy
+/// for twice the distance table; 64 loses 5 points.
+pub const DEFAULT_VLAD_K: usize = 128;
+/// Whitened dimensions of the default descriptor: 384 loses 2 points.
+pub const DEFAULT_WHITENED_DIMS: usize = 512;

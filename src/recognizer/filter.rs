@@ -33,6 +33,12 @@ pub const DEFAULT_DWELL_SECONDS: f64 = 20.0;
 /// Likelihood sharpness: correlation differences of ~0.05 between places are
 /// typical of a clear match, and exp(40 * 0.05) ~ 7x evidence per frame.
 pub const DEFAULT_SHARPNESS: f64 = 40.0;
+/// Frames closer than this are not independent evidence (a 15 fps camera
+/// sees nearly the same picture 15 times a second): each frame's evidence is
+/// weighted by `min(1, dt / evidence_seconds)`, so the belief gains the same
+/// evidence per second at any frame rate. One second is the spacing of the
+/// clips the decision was calibrated on.
+pub const DEFAULT_EVIDENCE_SECONDS: f64 = 1.0;
 pub const DEFAULT_ANNOUNCE_PROBABILITY: f64 = 0.9;
 pub const DEFAULT_STABLE_SECONDS: f64 = 2.0;
 pub const DEFAULT_MIN_INTERVAL_SECONDS: f64 = 4.0;
@@ -57,6 +63,8 @@ pub struct DecisionOptions {
     pub dwell_seconds: f64,
     /// Likelihood exp(sharpness * correlation) per frame.
     pub sharpness: f64,
+    /// Seconds of video that count as one independent frame of evidence.
+    pub evidence_seconds: f64,
     /// Posterior a place (or floor / area) needs before it is said.
     pub announce_probability: f64,
     /// How long it must hold that posterior.
@@ -77,6 +85,7 @@ impl Default for DecisionOptions {
         DecisionOptions {
             dwell_seconds: DEFAULT_DWELL_SECONDS,
             sharpness: DEFAULT_SHARPNESS,
+            evidence_seconds: DEFAULT_EVIDENCE_SECONDS,
             announce_probability: DEFAULT_ANNOUNCE_PROBABILITY,
             stable_seconds: DEFAULT_STABLE_SECONDS,
             min_interval_seconds: DEFAULT_MIN_INTERVAL_SECONDS,
@@ -116,6 +125,7 @@ impl DecisionOptions {
         };
         positive("dwell_seconds", self.dwell_seconds, 3600.0)?;
         positive("sharpness", self.sharpness, 1000.0)?;
+        positive("evidence_seconds", self.evidence_seconds, 60.0)?;
         if !(self.announce_probability > 0.5 && self.announce_probability < 1.0) {
             return Err(InvalidValue::new(
                 "announce_probability",
@@ -274,7 +284,8 @@ impl DecisionFilter {
         self.last_t = Some(t);
         self.predict(dt);
         if let Evidence::Scores(scores) = evidence {
-            self.correct(scores);
+            let weight = (dt / self.spec.evidence_seconds).min(1.0);
+            self.correct(scores, weight);
         }
         let (best, probability, runner_up_probability) = self.top_two();
         let certain = self.certain_target(best, probability);
@@ -298,16 +309,16 @@ impl DecisionFilter {
         }
     }
 
-    /// Bayes: multiply by exp(sharpness · score), normalise (in log space
-    /// relative to the best score, so no overflow).
-    fn correct(&mut self, scores: &[f32]) {
+    /// Bayes: multiply by exp(weight · sharpness · score), normalise (in log
+    /// space relative to the best score, so no overflow).
+    fn correct(&mut self, scores: &[f32], weight: f64) {
         let max = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
         if !max.is_finite() {
             return;
         }
         let mut total = 0.0;
         for (p, &s) in self.posterior.iter_mut().zip(scores) {
-            *p *= (self.spec.sharpness * f64::from(s - max)).exp();
+            *p *= (weight * self.spec.sharpness * f64::from(s - max)).exp();
             total += *p;
         }
         if total > 0.0 && total.is_finite() {
@@ -572,6 +583,21 @@ mod tests {
         let said = feed(&mut f, 0.0, &frames);
         assert_eq!(said.first().map(|s| s.1.clone()), Some(Target::Place(1)));
         assert_eq!(said.last().map(|s| s.1.clone()), Some(Target::Unsure));
+    }
+
+    #[test]
+    fn evidence_per_second_does_not_depend_on_the_frame_rate() {
+        let mut slow = filter(DecisionOptions::default());
+        let mut fast = filter(DecisionOptions::default());
+        let s = scores(2, 0.8, 0.75);
+        for i in 0..=4 {
+            slow.update(f64::from(i), Evidence::Scores(&s));
+        }
+        for i in 0..=60 {
+            fast.update(f64::from(i) / 15.0, Evidence::Scores(&s));
+        }
+        let (a, b) = (slow.posterior()[2], fast.posterior()[2]);
+        assert!((a - b).abs() < 0.02, "1 fps {a} vs 15 fps {b}");
     }
 
     #[test]

@@ -238,6 +238,7 @@ impl SiteModel {
             pyramid,
             whiten: whitening.as_ref().map(Whitening::dims),
             multiscale,
+            verify: None,
             cmd: cmd_spec,
         };
         if let Some(w) = &whitening

@@ -1,0 +1,241 @@
+//! A walk through three real places of the benchmark tower, encoded as an
+//! H.264 MP4 with ffmpeg (as a phone would record it), replayed through the
+//! daemon's whole pipeline against a site enrolled from *other* clips of the
+//! same floors. The announcements must match the golden file
+//! `tests/data/replay/walk.golden.jsonl`; `REGENERATE=1` rewrites it.
+//!
+//! Needs `../shared/data/ie-tower` (or `$ROOMSENSE_DATA/ie-tower`) and
+//! `ffmpeg` with libx264; fails, saying which, when either is missing.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use roomsense::capture::{SourceKind, Speed};
+use roomsense::config::Config;
+use roomsense::daemon::{FrameInput, RunSpec, run_blocking};
+use roomsense::dataset::{Dataset, LabelledFrame};
+use roomsense::enroll::{TrainSpec, enroll_labels, train_model};
+use roomsense::features::codebook::KmeansOptions;
+use roomsense::features::daemon_default;
+use roomsense::features::dsift::DsiftOptions;
+use roomsense::recognizer::landmarks::Site;
+
+/// The floors the site covers, and the walk (clips replayed, in order).
+const FLOORS: [&str; 4] = ["floor4", "floor14", "floor18", "floor22"];
+const WALK: [&str; 3] = ["f14_hallway_left", "f22_central_main", "f18_hallway_alt"];
+
+fn data_dir() -> PathBuf {
+    let root = std::env::var_os("ROOMSENSE_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
+    let dir = root.join("ie-tower");
+    assert!(
+        dir.join("labels.csv").exists(),
+        "benchmark data not found at {} (set ROOMSENSE_DATA to the folder holding ie-tower/)",
+        dir.display()
+    );
+    dir
+}
+
+fn write_csv(path: &Path, rows: &[&LabelledFrame]) {
+    let mut w = csv::Writer::from_path(path).unwrap();
+    w.write_record(["path", "place", "clip", "frame"]).unwrap();
+    for r in rows {
+        w.write_record([
+            r.path.to_str().unwrap(),
+            r.get("place").unwrap(),
+            r.get("clip").unwrap(),
+            r.get("frame").unwrap(),
+        ])
+        .unwrap();
+    }
+    w.flush().unwrap();
+}
+
+/// Encode frames (in order) to H.264 High profile at 1 fps, as the data was cut.
+fn encode_mp4(frames: &[&LabelledFrame], dir: &Path) -> PathBuf {
+    let list = dir.join("frames");
+    std::fs::create_dir_all(&list).unwrap();
+    for (i, f) in frames.iter().enumerate() {
+        std::os::unix::fs::symlink(&f.path, list.join(format!("{i:05}.jpg"))).unwrap();
+    }
+    let out = dir.join("walk.mp4");
+    let status = Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-y", "-framerate", "1", "-i"])
+        .arg(list.join("%05d.jpg"))
+        .args([
+            "-c:v",
+            "libx264",
+            "-profile:v",
+            "high",
+            "-pix_fmt",
+            "yuv420p",
+            "-crf",
+            "18",
+        ])
+        .arg(&out)
+        .status()
+        .expect("ffmpeg not found: apt-get install ffmpeg");
+    assert!(status.success(), "ffmpeg failed to encode the walk");
+    out
+}
+
+#[test]
+fn a_walk_through_three_places_says_the_golden_announcements() {
+    let data = Dataset::load(&data_dir().join("labels.csv")).unwrap();
+    let on_floors = |f: &&LabelledFrame| FLOORS.contains(&f.get("floor").unwrap_or(""));
+    let enrolled: Vec<&LabelledFrame> = data
+        .frames
+        .iter()
+        .filter(on_floors)
+        .filter(|f| !WALK.contains(&f.get("clip").unwrap_or("")))
+        .collect();
+    let walk: Vec<&LabelledFrame> = WALK
+        .iter()
+        .flat_map(|clip| {
+            let mut frames: Vec<&LabelledFrame> = data
+                .frames
+                .iter()
+                .filter(|f| f.get("clip") == Some(*clip))
+                .collect();
+            frames.sort_by_key(|f| f.frame_index());
+            frames
+        })
+        .collect();
+
+    let tmp = tempfile::tempdir().unwrap();
+    let site_csv = tmp.path().join("site.csv");
+    write_csv(&site_csv, &enrolled);
+    let site_data = Dataset::load(&site_csv).unwrap();
+    let spec = TrainSpec {
+        descriptor: daemon_default(),
+        processing_width: roomsense::features::DEFAULT_PROCESSING_WIDTH,
+        dsift: DsiftOptions::default().validate().unwrap(),
+        kmeans: KmeansOptions::default(),
+        sample: 60_000,
+    };
+    let model = train_model(&site_data, &spec).unwrap();
+    let mut site = Site::create(&tmp.path().join("site"), model, false).unwrap();
+    enroll_labels(&mut site, &site_data, "place").unwrap();
+    site.save_landmarks().unwrap();
+    let site = Site::load(&tmp.path().join("site")).unwrap();
+
+    let video = encode_mp4(&walk, tmp.path());
+    let mut config = Config::defaults().unwrap();
+    // Real espeak-ng synthesis into WAV files; no sound card needed.
+    config.speech.audio_device = "null".into();
+    let events = tmp.path().join("events.jsonl");
+    let wav_dir = tmp.path().join("wav");
+    let summary = run_blocking(RunSpec {
+        config,
+        site,
+        source: FrameInput::Kind(SourceKind::Video(video)),
+        speed: Speed::Max,
+        events: Some(events.clone()),
+        wav_dir: Some(wav_dir.clone()),
+        control_socket: None,
+        echo: false,
+        speech_fallback: false,
+    })
+    .unwrap();
+    assert_eq!(
+        summary.frames as usize,
+        walk.len(),
+        "every frame of the walk is recognised"
+    );
+
+    // The announcements, as decided (deterministic), one JSON object a line.
+    let text = std::fs::read_to_string(&events).unwrap();
+    let lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let said: Vec<String> = lines
+        .iter()
+        .filter(|l| l["type"] == "utterance")
+        .map(|l| {
+            serde_json::json!({"frame": l["frame"], "place": l["place"], "text": l["text"]})
+                .to_string()
+        })
+        .collect();
+    let recognitions = lines.iter().filter(|l| l["type"] == "recognition").count();
+    assert_eq!(recognitions, walk.len());
+
+    // What the walk's truth makes of them (printed for the notes).
+    let truth: Vec<&str> = walk.iter().map(|f| f.get("place").unwrap()).collect();
+    report(&lines, &truth);
+
+    let spoken = lines
+        .iter()
+        .filter(|l| l["type"] == "speech" && l["outcome"] == "spoken")
+        .count();
+    let wavs = std::fs::read_dir(&wav_dir).map(|d| d.count()).unwrap_or(0);
+    assert_eq!(wavs, spoken, "one WAV per spoken announcement");
+
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/replay/walk.golden.jsonl");
+    let got = said.join("\n") + "\n";
+    if std::env::var_os("REGENERATE").is_some() {
+        std::fs::create_dir_all(golden.parent().unwrap()).unwrap();
+        std::fs::write(&golden, &got).unwrap();
+    }
+    let want = std::fs::read_to_string(&golden)
+        .unwrap_or_else(|_| panic!("no golden file {}; run with REGENERATE=1", golden.display()));
+    assert_eq!(
+        got,
+        want,
+        "announcements differ from {} (REGENERATE=1 rewrites it)",
+        golden.display()
+    );
+}
+
+/// Print how right the announcements were: counted per announcement and per
+/// frame (the last announcement naming the truth), at the exact-place level
+/// and at any level (floor or kind of area).
+fn report(lines: &[serde_json::Value], truth: &[&str]) {
+    let right = |named: &str, t: &str| -> bool {
+        match named.split_once(':') {
+            Some(("floor", f)) => t.split("__").next() == Some(f),
+            Some(("area", a)) => t.rsplit("__").next() == Some(a),
+            _ => named == t,
+        }
+    };
+    let (mut named, mut right_named, mut exact, mut right_exact) = (0, 0, 0, 0);
+    let mut last: Option<String> = None;
+    let (mut cov_exact, mut cov_any) = (0, 0);
+    let mut ms = Vec::new();
+    for l in lines {
+        match l["type"].as_str() {
+            Some("utterance") => {
+                let frame = l["frame"].as_u64().unwrap_or(0) as usize;
+                if let Some(p) = l["place"].as_str() {
+                    named += 1;
+                    right_named += usize::from(right(p, truth[frame]));
+                    if !p.contains(':') {
+                        exact += 1;
+                        right_exact += usize::from(p == truth[frame]);
+                    }
+                    last = Some(p.to_owned());
+                } else if l["kind"] == "unsure" {
+                    last = None;
+                }
+            }
+            Some("recognition") => {
+                let frame = l["frame"].as_u64().unwrap_or(0) as usize;
+                ms.push(l["ms"].as_f64().unwrap_or(0.0));
+                if let Some(p) = &last {
+                    cov_exact += usize::from(p == truth[frame]);
+                    cov_any += usize::from(right(p, truth[frame]));
+                }
+            }
+            _ => {}
+        }
+    }
+    ms.sort_by(f64::total_cmp);
+    println!(
+        "walk of {} frames: {right_named}/{named} announcements right ({right_exact}/{exact} exact places); \
+         right place announced for {cov_exact} frames, right at some level for {cov_any}; \
+         recognition {:.1} ms per frame (median)",
+        truth.len(),
+        ms.get(ms.len() / 2).copied().unwrap_or(0.0)
+    );
+}
