@@ -1,5 +1,8 @@
 //! The shipped config file and `check-config`.
 
+// Test code: a failed unwrap is the report.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::Path;
 use std::process::Command;
 

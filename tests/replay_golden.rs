@@ -7,6 +7,9 @@
 //! Needs `../shared/data/ie-tower` (or `$ROOMSENSE_DATA/ie-tower`) and
 //! `ffmpeg` with libx264; fails, saying which, when either is missing.
 
+// Test code: a failed unwrap is the report.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
