@@ -10,6 +10,7 @@ pub mod capture;
 pub mod config;
 pub mod daemon;
 pub mod dataset;
+pub mod demo;
 pub mod eval;
 pub mod features;
 pub mod frame;
