@@ -345,7 +345,10 @@ fn check_label(label: &str) -> Result<(), DemoError> {
     {
         return bad("may hold only a-z, 0-9 and _ (it names a folder and is spoken)");
     }
-    if label.split("__").any(|part| part.is_empty()) {
+    if label
+        .split("__")
+        .any(|part| part.is_empty() || part.starts_with('_') || part.ends_with('_'))
+    {
         return bad("has an empty level (levels are separated by exactly two underscores)");
     }
     Ok(())
@@ -2342,7 +2345,9 @@ mod tests {
         check_invalid(|s| s.rooms.clear(), "no rooms");
         check_invalid(|s| s.rooms[0].label = "Floor1__x".into(), "a-z");
         check_invalid(|s| s.rooms[0].label = "floor1___x".into(), "empty level");
-        check_invalid(|s| s.rooms[0].label = "".into(), "empty");
+        check_invalid(|s| s.rooms[0].label = "floor1__".into(), "empty level");
+        check_invalid(|s| s.rooms[0].label = "_floor1".into(), "empty level");
+        check_invalid(|s| s.rooms[0].label = "".into(), "is empty");
         check_invalid(
             |s| s.rooms[1].label = s.rooms[0].label.clone(),
             "appears twice",
