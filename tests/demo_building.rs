@@ -215,5 +215,6 @@ fn generating_is_fast() {
     let b = generate(&BuildingSpec::default()).unwrap();
     let took = started.elapsed();
     assert!(!b.walk.is_empty());
+    eprintln!("generated the default building in {took:?}");
     assert!(took < Duration::from_secs(3), "generating took {took:?}");
 }
