@@ -2,7 +2,7 @@
 //! the main command runs on a fresh clone with no camera, no sound card and
 //! no data from outside the repository.
 //!
-//! [`generate`] draws every room of a [`BuildingSpec`] as a wide grey
+//! [`generate()`] draws every room of a [`BuildingSpec`] as a wide grey
 //! panorama of one wall ([`PANORAMA_WIDTH`] x [`PANORAMA_HEIGHT`]: ceiling,
 //! wall with furniture, doors, windows, posters, shelves, glyph-like text,
 //! skirting, floor, and the light pools of the ceiling lamps), then films it
@@ -13,8 +13,9 @@
 //! take, at evenly spaced offsets, and the **walk** of the wearer, panning
 //! through the rooms in the spec's route, one frame per `frame_interval`,
 //! with a few frames in the middle where a hand covers the lens.
-//! [`write`] stores both as JPEG files and labels CSVs that
-//! [`crate::dataset::Dataset::load`] reads.
+//! [`write()`] stores both as JPEG files and labels CSVs that
+//! [`crate::dataset::Dataset::load`] reads, and the panoramas for people
+//! to look at.
 //!
 //! Rooms of one [`RoomKind`] share the building's fittings for that kind
 //! (palette, floor, lamps and, for hallways, the doors), drawn from the seed
@@ -24,9 +25,11 @@
 //! ("a hallway").
 //!
 //! Invariants:
-//! - Pure and deterministic: the same spec gives bit-identical images on
-//!   every machine (ChaCha8 streams keyed by seed and purpose, no floating
-//!   point that depends on thread scheduling); only [`write`] touches files.
+//! - Pure and deterministic: the same spec gives identical images on every
+//!   run, whatever the number of threads (every room, view and frame draws
+//!   from its own ChaCha8 stream keyed by seed and purpose). Across
+//!   platforms the math library's `exp` and `sin_cos` may differ in the last
+//!   bit, which can move a pixel by one level. Only [`write()`] touches files.
 //! - Every view is `VIEW_WIDTH` x `VIEW_HEIGHT` and samples only inside its
 //!   room's panorama (offsets stay [`VIEW_MARGIN`] from the ends).
 //! - A walk view is never an enrolment view: its offset keeps at least
@@ -137,7 +140,7 @@ impl RoomSpec {
     }
 }
 
-/// What to generate. [`generate`] checks it ([`BuildingSpec::validate`]).
+/// What to generate. [`generate()`] checks it ([`BuildingSpec::validate`]).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct BuildingSpec {
     /// Every image is a function of this seed (and the rest of the spec).
@@ -223,7 +226,7 @@ impl WalkFrame {
     }
 }
 
-/// Everything [`generate`] makes.
+/// Everything [`generate()`] makes.
 #[derive(Debug, Clone)]
 pub struct Building {
     pub rooms: Vec<Room>,
@@ -233,7 +236,7 @@ pub struct Building {
     pub walk: Vec<WalkFrame>,
 }
 
-/// The files [`write`] made.
+/// The files [`write()`] made.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct DemoFiles {
     pub dir: PathBuf,
@@ -243,7 +246,9 @@ pub struct DemoFiles {
     /// `dir/walk.csv`: the same columns, one row per walk frame in time
     /// order (`clip` is `walk`; frame `i` is at `i * frame_interval`).
     pub walk_csv: PathBuf,
-    /// Images written (enrolment and walk).
+    /// `dir/rooms`: each room's panorama as `<label>.jpg`.
+    pub panoramas: PathBuf,
+    /// Frames written (enrolment and walk; panoramas not counted).
     pub images: usize,
 }
 
@@ -503,6 +508,7 @@ pub fn write(building: &Building, dir: &Path) -> Result<DemoFiles, DemoError> {
         dir: dir.to_owned(),
         enroll_csv,
         walk_csv,
+        panoramas: rooms_dir,
         images: enrol_rows.len() + walk_rows.len(),
     })
 }

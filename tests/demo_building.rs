@@ -171,6 +171,11 @@ fn written_files_load_as_labelled_data_sets() {
     let took = started.elapsed();
     assert!(took < Duration::from_secs(5), "writing took {took:?}");
     assert_eq!(files.images, b.enrolment.len() + b.walk.len());
+    for room in &b.rooms {
+        let pano = files.panoramas.join(format!("{}.jpg", room.label));
+        let back = roomsense::capture::still::decode_gray_file(&pano).unwrap();
+        assert_eq!(back.dimensions(), room.panorama.dimensions());
+    }
 
     let enroll = Dataset::load(&files.enroll_csv).unwrap();
     for column in ["place", "floor", "area", "clip", "frame", "covered"] {
