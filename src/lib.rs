@@ -11,6 +11,7 @@ pub mod config;
 pub mod daemon;
 pub mod dataset;
 pub mod enroll;
+pub mod demo;
 pub mod eval;
 pub mod features;
 pub mod frame;
