@@ -95,6 +95,10 @@ pub struct DemoArgs {
     /// Keep every announcement as a WAV file here.
     #[arg(long, value_name = "DIR")]
     pub wav_dir: Option<PathBuf>,
+    /// `realtime` walks at one frame a second, so every announcement is
+    /// heard in turn; `max` (default) as fast as recognition goes.
+    #[arg(long, value_enum, default_value = "max")]
+    pub speed: SpeedArg,
 }
 
 #[derive(Debug, Args)]

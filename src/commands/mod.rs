@@ -2,6 +2,7 @@
 //! with `anyhow` context naming what failed.
 
 mod check_config;
+mod demo;
 mod dsift;
 mod eval;
 mod progress;
@@ -20,6 +21,6 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Enroll(args) => site::enroll(&args),
         Command::Landmarks(args) => site::landmarks(&args),
         Command::CheckConfig(args) => check_config::run(&args),
-        other => anyhow::bail!("{other:?} is not available yet"),
+        Command::Demo(args) => demo::run(&args),
     }
 }
