@@ -140,7 +140,7 @@ fn covered_frames_are_dark_and_the_rest_are_fit_to_recognise() {
     assert_eq!(covered.len(), BuildingSpec::default().covered_frames);
     for f in &covered {
         assert!(f.visible_place().is_none());
-        assert!(mean_luma(&f.image) < f64::from(DEFAULT_DARK_MEAN));
+        assert!(mean_luma(&f.image) < DEFAULT_DARK_MEAN);
         let small = resize_to_width(&f.image, DEFAULT_PROCESSING_WIDTH);
         assert!(matches!(assess(&small, &spec), FrameQuality::Dark { .. }));
     }
