@@ -23,8 +23,11 @@ use roomsense::features::daemon_default;
 use roomsense::features::dsift::DsiftOptions;
 use roomsense::recognizer::landmarks::Site;
 
-/// The floors the site covers, and the walk (clips replayed, in order).
-const FLOORS: [&str; 4] = ["floor4", "floor14", "floor18", "floor22"];
+/// The floors the site covers (enough frames for the default descriptor's
+/// 512-dimensional whitening), and the walk (clips replayed, in order).
+const FLOORS: [&str; 8] = [
+    "floor4", "floor9", "floor10", "floor12", "floor14", "floor16", "floor18", "floor22",
+];
 const WALK: [&str; 3] = ["f14_hallway_left", "f22_central_main", "f18_hallway_alt"];
 
 fn data_dir() -> PathBuf {

@@ -35,7 +35,10 @@ pub const DEFAULT_REGULARISER: f64 = 0.1;
 
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum WhitenError {
-    #[error("PCA to {dims} dimensions needs more than {dims} training frames, got {frames}")]
+    #[error(
+        "PCA to {dims} dimensions needs more than {dims} training frames, got {frames}: train on more frames, or choose a descriptor with fewer whitened dimensions (e.g. +pca{})",
+        (frames.saturating_sub(1)).next_power_of_two() / 2
+    )]
     TooFewFrames { dims: usize, frames: usize },
     #[error("PCA to {dims} dimensions of {len}-dimensional descriptors")]
     TooManyDims { dims: usize, len: usize },
