@@ -189,6 +189,9 @@ pub struct SequenceResult {
     pub calibrated: sequence::SequenceCounts,
     /// How often each calibrated setting was chosen.
     pub chosen: BTreeMap<String, usize>,
+    /// The setting calibrated on every clip at once (first run), with its
+    /// counts: where the daemon's defaults come from. Not a held-out number.
+    pub on_all: Option<(DecisionOptions, sequence::SequenceCounts)>,
 }
 
 /// Everything an evaluation measured.
@@ -242,6 +245,15 @@ fn class_index(frames: &[LabelledFrame], label: &str) -> (Vec<String>, Vec<u32>)
     (names, ids)
 }
 
+/// The column whose values are places: `place` if the CSV has it.
+fn place_column<'a>(d: &Dataset, label: &'a str) -> &'a str {
+    if d.columns.iter().any(|c| c == "place") {
+        "place"
+    } else {
+        label
+    }
+}
+
 /// Load the frames and plan the folds of `data`.
 pub fn plan(data: &EvalData, label: &str) -> Result<(Dataset, Plan, String), EvalError> {
     let (dataset, plan, name) = match data {
@@ -254,12 +266,14 @@ pub fn plan(data: &EvalData, label: &str) -> Result<(Dataset, Plan, String), Eva
                     protocol::source_split(&d)?
                 }
                 Protocol::CrossClip | Protocol::Sequence => {
-                    let place = if d.columns.iter().any(|c| c == "place") {
-                        "place"
-                    } else {
-                        label
-                    };
-                    protocol::cross_clip(&d, place, *protocol)?
+                    protocol::cross_clip(&d, place_column(&d, label), *protocol)?
+                }
+                Protocol::SequenceAll => {
+                    d.require_column(crate::dataset::SPLIT_COLUMN)?;
+                    protocol::merge(
+                        protocol::source_split(&d)?,
+                        protocol::cross_clip(&d, place_column(&d, label), *protocol)?,
+                    )
                 }
             };
             (d, plan, protocol.name().to_owned())
@@ -291,7 +305,7 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
     let is_sequence = matches!(
         spec.data,
         EvalData::Protocol {
-            protocol: Protocol::Sequence | Protocol::SequenceSource,
+            protocol: Protocol::Sequence | Protocol::SequenceSource | Protocol::SequenceAll,
             ..
         }
     );
@@ -410,6 +424,16 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
                     &hierarchy,
                     spec.target_precision,
                 );
+                let on_all = (run == 0)
+                    .then(|| {
+                        sequence::calibrated_on_all(
+                            &clips,
+                            &spec.decision,
+                            &hierarchy,
+                            spec.target_precision,
+                        )
+                    })
+                    .flatten();
                 progress.finish_stage();
                 match sequences
                     .iter_mut()
@@ -427,6 +451,7 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
                         fixed,
                         calibrated,
                         chosen,
+                        on_all,
                     }),
                 }
                 continue;

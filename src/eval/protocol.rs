@@ -26,14 +26,18 @@ pub enum Protocol {
     /// The source split's queries, clip by clip in frame order, through the
     /// decision logic: walking a route that was enrolled.
     SequenceSource,
+    /// Both sequence protocols together: what the daemon's decision
+    /// defaults are calibrated on (both situations happen to a wearer).
+    SequenceAll,
 }
 
 impl Protocol {
-    pub const ALL: [Protocol; 4] = [
+    pub const ALL: [Protocol; 5] = [
         Protocol::SourceSplit,
         Protocol::CrossClip,
         Protocol::Sequence,
         Protocol::SequenceSource,
+        Protocol::SequenceAll,
     ];
 
     pub fn name(self) -> &'static str {
@@ -42,6 +46,7 @@ impl Protocol {
             Protocol::CrossClip => "cross-clip",
             Protocol::Sequence => "sequence",
             Protocol::SequenceSource => "sequence-source",
+            Protocol::SequenceAll => "sequence-all",
         }
     }
 }
@@ -157,6 +162,20 @@ pub fn cross_clip(
         })
         .collect();
     finish(protocol, folds, " (no place has two or more clips)")
+}
+
+/// Two plans as one: all folds of both, training on what every fold's
+/// gallery holds.
+pub fn merge(a: Plan, b: Plan) -> Plan {
+    let mut folds = a.folds;
+    folds.extend(b.folds);
+    let keep: BTreeSet<usize> = b.training.into_iter().collect();
+    let training = a
+        .training
+        .into_iter()
+        .filter(|i| keep.contains(i))
+        .collect();
+    Plan { folds, training }
 }
 
 /// Every row of `gallery` against every row of `queries` (indices follow

@@ -233,6 +233,17 @@ fn render_sequences(out: &EvalOutput, s: &mut String) {
         for (k, v) in &q.chosen {
             let _ = writeln!(s, "    {v:>3} x {k}");
         }
+        if let Some((o, c)) = &q.on_all {
+            let _ = writeln!(
+                s,
+                "  calibrated on all clips at once (not held out; the source of the daemon's defaults): {}\n    precision {} (places {}), coverage {} (places {})",
+                super::sequence::describe(o),
+                pct(c.precision()),
+                pct(c.place_precision()),
+                pct(c.coverage()),
+                pct(c.place_coverage())
+            );
+        }
     }
 }
 

@@ -290,25 +290,99 @@ pub fn replay_all(
     total
 }
 
-/// The calibration grid around `base`.
+/// The calibration grid around `base`: likelihood sharpness, the posterior
+/// bar, stability, dwell, and the evidence margin gate.
 pub fn grid(base: &DecisionOptions) -> Vec<DecisionOptions> {
     let mut out = Vec::new();
-    for sharpness in [5.0, 10.0, 20.0, 40.0, 80.0, 160.0] {
-        for announce_probability in [0.9, 0.95, 0.99, 0.995, 0.999] {
-            for stable_seconds in [0.0, 1.0, 2.0, 4.0] {
+    for sharpness in [10.0, 20.0, 40.0, 80.0] {
+        for announce_probability in [0.9, 0.95, 0.99, 0.999] {
+            for stable_seconds in [0.0, 1.0, 2.0] {
                 for dwell_seconds in [10.0, 30.0, 90.0] {
-                    out.push(DecisionOptions {
-                        sharpness,
-                        announce_probability,
-                        stable_seconds,
-                        dwell_seconds,
-                        ..base.clone()
-                    });
+                    for (min_margin, full_margin) in [
+                        (0.0, 0.15),
+                        (0.05, 0.2),
+                        (0.05, 0.3),
+                        (0.08, 0.2),
+                        (0.08, 0.3),
+                        (0.12, 0.3),
+                    ] {
+                        out.push(DecisionOptions {
+                            sharpness,
+                            announce_probability,
+                            stable_seconds,
+                            dwell_seconds,
+                            min_margin,
+                            full_margin,
+                            ..base.clone()
+                        });
+                    }
                 }
             }
         }
     }
     out
+}
+
+/// Per grid point, the counts of every clip (one replay per clip and point).
+fn per_clip(
+    clips: &[ClipScores],
+    grid: &[DecisionOptions],
+    hierarchy: &Hierarchy,
+) -> Vec<Vec<SequenceCounts>> {
+    use rayon::prelude::*;
+    grid.par_iter()
+        .map(|o| clips.iter().map(|c| replay_clip(c, o, hierarchy)).collect())
+        .collect()
+}
+
+/// Among grid points with totals `totals`, the best coverage (any level, then
+/// exact) among those reaching `target` precision; the most precise if none.
+fn best_index(totals: &[SequenceCounts], target: f64) -> Option<usize> {
+    let cmp_cov = |a: &SequenceCounts, b: &SequenceCounts| {
+        a.coverage()
+            .total_cmp(&b.coverage())
+            .then(a.place_coverage().total_cmp(&b.place_coverage()))
+    };
+    let ok = (0..totals.len())
+        .filter(|&i| totals[i].precision() >= target)
+        .max_by(|&a, &b| cmp_cov(&totals[a], &totals[b]).then(b.cmp(&a)));
+    ok.or_else(|| {
+        (0..totals.len()).max_by(|&a, &b| {
+            totals[a]
+                .precision()
+                .total_cmp(&totals[b].precision())
+                .then(cmp_cov(&totals[a], &totals[b]))
+                .then(b.cmp(&a))
+        })
+    })
+}
+
+fn subtract(total: &SequenceCounts, part: &SequenceCounts) -> SequenceCounts {
+    let mut delays = total.delays.clone();
+    for d in &part.delays {
+        if let Some(i) = delays.iter().position(|x| x == d) {
+            delays.remove(i);
+        }
+    }
+    let mut place_delays = total.place_delays.clone();
+    for d in &part.place_delays {
+        if let Some(i) = place_delays.iter().position(|x| x == d) {
+            place_delays.remove(i);
+        }
+    }
+    SequenceCounts {
+        clips: total.clips - part.clips,
+        frames: total.frames - part.frames,
+        place_announcements: total.place_announcements - part.place_announcements,
+        group_announcements: total.group_announcements - part.group_announcements,
+        unsure_announcements: total.unsure_announcements - part.unsure_announcements,
+        right_places: total.right_places - part.right_places,
+        right_groups: total.right_groups - part.right_groups,
+        covered_place: total.covered_place - part.covered_place,
+        covered_any: total.covered_any - part.covered_any,
+        delays,
+        place_delays,
+    }
 }
 
 /// Pick from `grid` the options with the best coverage (at any level, then
@@ -320,28 +394,22 @@ pub fn choose(
     hierarchy: &Hierarchy,
     target: f64,
 ) -> Option<DecisionOptions> {
-    let scored: Vec<(f64, f64, f64, &DecisionOptions)> = grid
+    let per = per_clip(clips, grid, hierarchy);
+    let totals: Vec<SequenceCounts> = per
         .iter()
-        .map(|o| {
-            let c = replay_all(clips, o, hierarchy);
-            (c.precision(), c.coverage(), c.place_coverage(), o)
+        .map(|cs| {
+            let mut t = SequenceCounts::default();
+            cs.iter().for_each(|c| t.merge(c));
+            t
         })
         .collect();
-    let ok = scored
-        .iter()
-        .filter(|s| s.0 >= target)
-        .max_by(|a, b| a.1.total_cmp(&b.1).then(a.2.total_cmp(&b.2)));
-    ok.or_else(|| {
-        scored
-            .iter()
-            .max_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)))
-    })
-    .map(|s| s.3.clone())
+    best_index(&totals, target).map(|i| grid[i].clone())
 }
 
 /// Nested leave-one-clip-out: for each clip, calibrate on the others and
 /// replay it with what they chose. Returns the totals and how often each
-/// parameter setting was chosen.
+/// parameter setting was chosen. Counts add up over clips, so every grid
+/// point is replayed once per clip and the others' totals are differences.
 pub fn cross_validated(
     clips: &[ClipScores],
     base: &DecisionOptions,
@@ -349,27 +417,57 @@ pub fn cross_validated(
     target: f64,
 ) -> (SequenceCounts, BTreeMap<String, usize>) {
     let g = grid(base);
+    let per = per_clip(clips, &g, hierarchy);
+    let totals: Vec<SequenceCounts> = per
+        .iter()
+        .map(|cs| {
+            let mut t = SequenceCounts::default();
+            cs.iter().for_each(|c| t.merge(c));
+            t
+        })
+        .collect();
     let mut total = SequenceCounts::default();
     let mut chosen: BTreeMap<String, usize> = BTreeMap::new();
     for i in 0..clips.len() {
-        let others: Vec<ClipScores> = clips
+        let others: Vec<SequenceCounts> = totals
             .iter()
-            .enumerate()
-            .filter(|(j, _)| *j != i)
-            .map(|(_, c)| c.clone())
+            .zip(&per)
+            .map(|(t, cs)| subtract(t, &cs[i]))
             .collect();
-        let options = choose(&others, &g, hierarchy, target).unwrap_or_else(|| base.clone());
+        let k = best_index(&others, target);
+        let options = k.map_or_else(|| base.clone(), |k| g[k].clone());
         *chosen.entry(describe(&options)).or_default() += 1;
-        total.merge(&replay_clip(&clips[i], &options, hierarchy));
+        total.merge(&match k {
+            Some(k) => per[k][i].clone(),
+            None => replay_clip(&clips[i], &options, hierarchy),
+        });
     }
     (total, chosen)
+}
+
+/// The setting calibrated on all clips (what the daemon's defaults come from).
+pub fn calibrated_on_all(
+    clips: &[ClipScores],
+    base: &DecisionOptions,
+    hierarchy: &Hierarchy,
+    target: f64,
+) -> Option<(DecisionOptions, SequenceCounts)> {
+    let g = grid(base);
+    let o = choose(clips, &g, hierarchy, target)?;
+    let c = replay_all(clips, &o, hierarchy);
+    Some((o, c))
 }
 
 /// The calibrated parameters, as config keys.
 pub fn describe(o: &DecisionOptions) -> String {
     format!(
-        "sharpness={} announce_probability={} stable_seconds={} dwell_seconds={}",
-        o.sharpness, o.announce_probability, o.stable_seconds, o.dwell_seconds
+        "sharpness={} announce_probability={} stable_seconds={} dwell_seconds={} min_margin={} full_margin={}",
+        o.sharpness,
+        o.announce_probability,
+        o.stable_seconds,
+        o.dwell_seconds,
+        o.min_margin,
+        o.full_margin
     )
 }
 
@@ -399,9 +497,11 @@ mod tests {
         let n = replay_clip(&c, &DecisionOptions::default(), &hierarchy());
         assert_eq!((n.place_announcements, n.right_places), (1, 1));
         assert_eq!(n.place_precision(), 1.0);
-        // Announced at t = 2 s (stable_seconds): frames 2..9 are covered.
-        assert_eq!(n.covered_place, 8);
-        assert_eq!(n.place_delays, vec![2.0]);
+        // Certain from frame 0, announced once it has held for
+        // stable_seconds; from then on every frame is covered.
+        let stable = crate::recognizer::filter::DEFAULT_STABLE_SECONDS;
+        assert_eq!(n.covered_place, 10 - stable as usize);
+        assert_eq!(n.place_delays, vec![stable]);
     }
 
     #[test]

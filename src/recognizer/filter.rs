@@ -4,34 +4,40 @@
 //! A blind user acts on what they hear, so a wrong room said with confidence
 //! is the worst failure. The filter therefore
 //!
-//! 1. fuses evidence over frames with a hidden Markov model over places
-//!    (forward filtering): between frames `dt` apart the user stays put with
-//!    probability `exp(-dt / dwell)` and otherwise moves to any place; each
-//!    frame's likelihood of place `p` is `exp(sharpness · s_p)`, with `s_p` the
-//!    best Pearson correlation of the frame with `p`'s landmarks. A frame that
-//!    is dark, covered or blurred brings no evidence; time still passes, so the
-//!    belief fades back towards "anywhere";
-//! 2. names a place only when its posterior has stayed at or above
-//!    `announce_probability` for `stable_seconds`;
-//! 3. otherwise falls back to what is certain: the floor or the kind of area
-//!    (the first and last parts of a `floor10__hallway` label), when their
-//!    summed posterior clears the same bar;
+//! 1. fuses evidence over frames with hidden Markov models (forward
+//!    filtering) over places, over floors and over kinds of area (the first
+//!    and last parts of a `floor10__hallway` label): between frames `dt`
+//!    apart the user stays put with probability `exp(-dt / dwell)` and
+//!    otherwise moves anywhere; a frame's likelihood of class `c` is
+//!    `exp(w · sharpness · s_c)`, with `s_c` the best Pearson correlation of
+//!    the frame with `c`'s landmarks;
+//! 2. weighs each frame's evidence `w` by time (frames closer than
+//!    `evidence_seconds` share one frame's worth) and, per level, by the
+//!    margin between the best and second-best class: weak margins bring
+//!    nothing, so many frames weakly agreeing on a wrong alike room never add
+//!    up to a confident wrong announcement. A frame that is dark, covered or
+//!    blurred brings no evidence; time still passes, so the belief fades back
+//!    towards "anywhere";
+//! 3. names a place only when its posterior has stayed at or above
+//!    `announce_probability` for `stable_seconds`, and otherwise falls back
+//!    to what is certain: the floor, else the kind of area;
 //! 4. speaks on change only, never twice within `min_interval_seconds`, and
 //!    says it is unsure (if configured) when nothing has been certain for
 //!    `unsure_after_seconds`, at most every `unsure_repeat_seconds`.
 //!
 //! Invariants: no I/O, no clock: the caller passes each frame's timestamp, so
-//! tests control time exactly. The posterior always sums to 1.
+//! tests control time exactly. Every posterior always sums to 1.
 
 use serde::{Deserialize, Serialize};
 
 use crate::config::InvalidValue;
 
 /// Expected time in one place before moving on: a room or a stretch of
-/// hallway takes tens of seconds to walk through.
-pub const DEFAULT_DWELL_SECONDS: f64 = 20.0;
-/// Likelihood sharpness: correlation differences of ~0.05 between places are
-/// typical of a clear match, and exp(40 * 0.05) ~ 7x evidence per frame.
+/// hallway takes tens of seconds to a minute or two to walk through.
+/// Calibrated (see [`DecisionOptions`]).
+pub const DEFAULT_DWELL_SECONDS: f64 = 90.0;
+/// Likelihood sharpness: a frame whose best place leads by a correlation of
+/// 0.2 multiplies its odds by exp(40 * 0.2) ~ 3000. Calibrated.
 pub const DEFAULT_SHARPNESS: f64 = 40.0;
 /// Frames closer than this are not independent evidence (a 15 fps camera
 /// sees nearly the same picture 15 times a second): each frame's evidence is
@@ -39,8 +45,21 @@ pub const DEFAULT_SHARPNESS: f64 = 40.0;
 /// evidence per second at any frame rate. One second is the spacing of the
 /// clips the decision was calibrated on.
 pub const DEFAULT_EVIDENCE_SECONDS: f64 = 1.0;
-pub const DEFAULT_ANNOUNCE_PROBABILITY: f64 = 0.9;
-pub const DEFAULT_STABLE_SECONDS: f64 = 2.0;
+/// A frame whose best place beats the runner-up by less than this brings no
+/// evidence, and one beating it by `full_margin` or more brings all of it
+/// (linear in between). Measured on the benchmark: frames with a margin under
+/// 0.05 name the right place 30 % of the time on an enrolled route and 10 % on
+/// a second visit the other way; above 0.2, 97 % on the route. Many weak
+/// frames agreeing on a wrong alike place is how a confident wrong room
+/// arises; the gate stops them adding up.
+pub const DEFAULT_MIN_MARGIN: f64 = 0.05;
+pub const DEFAULT_FULL_MARGIN: f64 = 0.2;
+/// Calibrated: lower bars name more places but more of them wrongly.
+pub const DEFAULT_ANNOUNCE_PROBABILITY: f64 = 0.999;
+/// The calibration preferred 0 (the posterior's own inertia is enough at 1
+/// frame per second); one second more guards a live camera's correlated
+/// frames at no measured cost in precision.
+pub const DEFAULT_STABLE_SECONDS: f64 = 1.0;
 pub const DEFAULT_MIN_INTERVAL_SECONDS: f64 = 4.0;
 pub const DEFAULT_UNSURE_AFTER_SECONDS: f64 = 10.0;
 pub const DEFAULT_UNSURE_REPEAT_SECONDS: f64 = 30.0;
@@ -65,6 +84,11 @@ pub struct DecisionOptions {
     pub sharpness: f64,
     /// Seconds of video that count as one independent frame of evidence.
     pub evidence_seconds: f64,
+    /// Correlation margin (best place minus runner-up) below which a frame
+    /// brings no evidence.
+    pub min_margin: f64,
+    /// Margin from which a frame brings its full evidence.
+    pub full_margin: f64,
     /// Posterior a place (or floor / area) needs before it is said.
     pub announce_probability: f64,
     /// How long it must hold that posterior.
@@ -86,6 +110,8 @@ impl Default for DecisionOptions {
             dwell_seconds: DEFAULT_DWELL_SECONDS,
             sharpness: DEFAULT_SHARPNESS,
             evidence_seconds: DEFAULT_EVIDENCE_SECONDS,
+            min_margin: DEFAULT_MIN_MARGIN,
+            full_margin: DEFAULT_FULL_MARGIN,
             announce_probability: DEFAULT_ANNOUNCE_PROBABILITY,
             stable_seconds: DEFAULT_STABLE_SECONDS,
             min_interval_seconds: DEFAULT_MIN_INTERVAL_SECONDS,
@@ -126,6 +152,17 @@ impl DecisionOptions {
         positive("dwell_seconds", self.dwell_seconds, 3600.0)?;
         positive("sharpness", self.sharpness, 1000.0)?;
         positive("evidence_seconds", self.evidence_seconds, 60.0)?;
+        non_negative("min_margin", self.min_margin, 2.0)?;
+        non_negative("full_margin", self.full_margin, 2.0)?;
+        if self.full_margin <= self.min_margin {
+            return Err(InvalidValue::new(
+                "full_margin",
+                format!(
+                    "is {}, must be above min_margin ({})",
+                    self.full_margin, self.min_margin
+                ),
+            ));
+        }
         if !(self.announce_probability > 0.5 && self.announce_probability < 1.0) {
             return Err(InvalidValue::new(
                 "announce_probability",
@@ -225,110 +262,60 @@ pub struct Decision {
     pub announce: Option<Target>,
 }
 
-/// HMM forward filter plus the speaking policy.
+/// A forward-filtered belief over the classes of one level.
 #[derive(Debug, Clone)]
-pub struct DecisionFilter {
-    spec: DecisionOptions,
-    hierarchy: Hierarchy,
+struct Belief {
     posterior: Vec<f64>,
-    last_t: Option<f64>,
-    candidate: Option<(Target, f64)>,
-    announced: Option<Target>,
-    last_announcement_t: Option<f64>,
-    uncertain_since: Option<f64>,
+    /// Scratch: this frame's score per class.
+    scores: Vec<f32>,
 }
 
-impl DecisionFilter {
-    pub fn new(spec: &DecisionSpec, hierarchy: Hierarchy) -> DecisionFilter {
-        let n = hierarchy.of_place.len().max(1);
-        DecisionFilter {
-            spec: spec.0.clone(),
-            hierarchy,
+impl Belief {
+    fn uniform(n: usize) -> Belief {
+        let n = n.max(1);
+        Belief {
             posterior: vec![1.0 / n as f64; n],
-            last_t: None,
-            candidate: None,
-            announced: None,
-            last_announcement_t: None,
-            uncertain_since: None,
+            scores: vec![0.0; n],
         }
     }
 
-    pub fn posterior(&self) -> &[f64] {
-        &self.posterior
-    }
-
-    pub fn hierarchy(&self) -> &Hierarchy {
-        &self.hierarchy
-    }
-
-    /// What was last announced (for a "where am I?" request).
-    pub fn announced(&self) -> Option<&Target> {
-        self.announced.as_ref()
-    }
-
-    /// Forget everything (e.g. after the camera was lost).
-    pub fn reset(&mut self) {
-        let n = self.posterior.len();
-        self.posterior.iter_mut().for_each(|p| *p = 1.0 / n as f64);
-        self.last_t = None;
-        self.candidate = None;
-        self.announced = None;
-        self.uncertain_since = None;
-    }
-
-    /// Fold in one frame at time `t` (seconds, non-decreasing).
-    pub fn update(&mut self, t: f64, evidence: Evidence<'_>) -> Decision {
-        let dt = self
-            .last_t
-            .map_or(f64::INFINITY, |last| (t - last).max(0.0));
-        self.last_t = Some(t);
-        self.predict(dt);
-        if let Evidence::Scores(scores) = evidence {
-            let weight = (dt / self.spec.evidence_seconds).min(1.0);
-            self.correct(scores, weight);
-        }
-        let (best, probability, runner_up_probability) = self.top_two();
-        let certain = self.certain_target(best, probability);
-        let announce = self.policy(t, &certain);
-        Decision {
-            best,
-            probability,
-            runner_up_probability,
-            certain,
-            announce,
-        }
-    }
-
-    /// Transition: stay with probability exp(-dt/dwell), else uniform.
-    fn predict(&mut self, dt: f64) {
+    fn reset(&mut self) {
         let n = self.posterior.len() as f64;
-        let stay = (-dt / self.spec.dwell_seconds).exp();
-        let moved = (1.0 - stay) / n;
+        self.posterior.iter_mut().for_each(|p| *p = 1.0 / n);
+    }
+
+    /// Transition: stay with probability `stay`, else move anywhere.
+    fn predict(&mut self, stay: f64) {
+        let moved = (1.0 - stay) / self.posterior.len() as f64;
         for p in &mut self.posterior {
             *p = stay * *p + moved;
         }
     }
 
-    /// Bayes: multiply by exp(weight · sharpness · score), normalise (in log
-    /// space relative to the best score, so no overflow).
-    fn correct(&mut self, scores: &[f32], weight: f64) {
-        let max = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        if !max.is_finite() {
+    /// Bayes with the likelihood exp(weight · sharpness · score), computed
+    /// relative to the best score so nothing overflows.
+    fn correct(&mut self, weight: f64, sharpness: f64) {
+        let max = self
+            .scores
+            .iter()
+            .copied()
+            .fold(f32::NEG_INFINITY, f32::max);
+        if !max.is_finite() || weight <= 0.0 {
             return;
         }
         let mut total = 0.0;
-        for (p, &s) in self.posterior.iter_mut().zip(scores) {
-            *p *= (weight * self.spec.sharpness * f64::from(s - max)).exp();
+        for (p, &s) in self.posterior.iter_mut().zip(&self.scores) {
+            *p *= (weight * sharpness * f64::from(s - max)).exp();
             total += *p;
         }
         if total > 0.0 && total.is_finite() {
             self.posterior.iter_mut().for_each(|p| *p /= total);
         } else {
-            let n = self.posterior.len() as f64;
-            self.posterior.iter_mut().for_each(|p| *p = 1.0 / n);
+            self.reset();
         }
     }
 
+    /// Best class, its posterior, and the runner-up's posterior.
     fn top_two(&self) -> (u32, f64, f64) {
         let mut best = (0usize, f64::NEG_INFINITY);
         let mut second = f64::NEG_INFINITY;
@@ -342,6 +329,148 @@ impl DecisionFilter {
         }
         (best.0 as u32, best.1, second.max(0.0))
     }
+}
+
+/// The margin between this frame's best and second-best score.
+fn margin(scores: &[f32]) -> f64 {
+    let (mut best, mut second) = (f32::NEG_INFINITY, f32::NEG_INFINITY);
+    for &s in scores {
+        if s > best {
+            second = best;
+            best = s;
+        } else if s > second {
+            second = s;
+        }
+    }
+    if second.is_finite() {
+        f64::from(best - second)
+    } else {
+        1.0
+    }
+}
+
+/// HMM forward filters (places, floors, kinds of area) plus the speaking
+/// policy. Each level has its own belief, fed the frame's best correlation
+/// per class of that level and gated by that level's margin: a frame that
+/// cannot tell two alike hallways apart still says "hallway" clearly, and
+/// only that reaches the area belief.
+#[derive(Debug, Clone)]
+pub struct DecisionFilter {
+    spec: DecisionOptions,
+    hierarchy: Hierarchy,
+    places: Belief,
+    floors: Belief,
+    areas: Belief,
+    last_t: Option<f64>,
+    candidate: Option<(Target, f64)>,
+    announced: Option<Target>,
+    last_announcement_t: Option<f64>,
+    uncertain_since: Option<f64>,
+}
+
+impl DecisionFilter {
+    pub fn new(spec: &DecisionSpec, hierarchy: Hierarchy) -> DecisionFilter {
+        DecisionFilter {
+            spec: spec.0.clone(),
+            places: Belief::uniform(hierarchy.of_place.len()),
+            floors: Belief::uniform(hierarchy.floors.len()),
+            areas: Belief::uniform(hierarchy.areas.len()),
+            hierarchy,
+            last_t: None,
+            candidate: None,
+            announced: None,
+            last_announcement_t: None,
+            uncertain_since: None,
+        }
+    }
+
+    /// The belief over places.
+    pub fn posterior(&self) -> &[f64] {
+        &self.places.posterior
+    }
+
+    /// The belief over floors (in [`Hierarchy::floors`] order).
+    pub fn floor_posterior(&self) -> &[f64] {
+        &self.floors.posterior
+    }
+
+    /// The belief over kinds of area (in [`Hierarchy::areas`] order).
+    pub fn area_posterior(&self) -> &[f64] {
+        &self.areas.posterior
+    }
+
+    pub fn hierarchy(&self) -> &Hierarchy {
+        &self.hierarchy
+    }
+
+    /// What was last announced (for a "where am I?" request).
+    pub fn announced(&self) -> Option<&Target> {
+        self.announced.as_ref()
+    }
+
+    /// Forget everything (e.g. after the camera was lost).
+    pub fn reset(&mut self) {
+        self.places.reset();
+        self.floors.reset();
+        self.areas.reset();
+        self.last_t = None;
+        self.candidate = None;
+        self.announced = None;
+        self.uncertain_since = None;
+    }
+
+    /// Fold in one frame at time `t` (seconds, non-decreasing).
+    pub fn update(&mut self, t: f64, evidence: Evidence<'_>) -> Decision {
+        let dt = self
+            .last_t
+            .map_or(f64::INFINITY, |last| (t - last).max(0.0));
+        self.last_t = Some(t);
+        let stay = (-dt / self.spec.dwell_seconds).exp();
+        for b in [&mut self.places, &mut self.floors, &mut self.areas] {
+            b.predict(stay);
+        }
+        if let Evidence::Scores(scores) = evidence {
+            let time_weight = (dt / self.spec.evidence_seconds).min(1.0);
+            self.places.scores.clear();
+            self.places.scores.extend_from_slice(scores);
+            self.places
+                .scores
+                .resize(self.hierarchy.of_place.len().max(1), f32::NEG_INFINITY);
+            self.floors
+                .scores
+                .iter_mut()
+                .for_each(|v| *v = f32::NEG_INFINITY);
+            self.areas
+                .scores
+                .iter_mut()
+                .for_each(|v| *v = f32::NEG_INFINITY);
+            for (&s, &(f, a)) in scores.iter().zip(&self.hierarchy.of_place) {
+                let fs = &mut self.floors.scores[f as usize];
+                *fs = fs.max(s);
+                let a_s = &mut self.areas.scores[a as usize];
+                *a_s = a_s.max(s);
+            }
+            let (sharpness, lo, hi) = (
+                self.spec.sharpness,
+                self.spec.min_margin,
+                self.spec.full_margin,
+            );
+            for b in [&mut self.places, &mut self.floors, &mut self.areas] {
+                let gate = ((margin(&b.scores) - lo) / (hi - lo)).clamp(0.0, 1.0);
+                b.correct(time_weight * gate, sharpness);
+            }
+        }
+        let (best, probability, runner_up_probability) = self.places.top_two();
+        let certain = self.certain_target(best, probability);
+        let announce = self.policy(t, &certain);
+        Decision {
+            best,
+            probability,
+            runner_up_probability,
+            certain,
+            announce,
+        }
+    }
 
     fn certain_target(&self, best: u32, probability: f64) -> Target {
         let bar = self.spec.announce_probability;
@@ -349,28 +478,14 @@ impl DecisionFilter {
             return Target::Place(best);
         }
         if self.spec.fallback {
-            let h = &self.hierarchy;
-            let mut floors = vec![0.0; h.floors.len()];
-            let mut areas = vec![0.0; h.areas.len()];
-            for (p, &(f, a)) in self.posterior.iter().zip(&h.of_place) {
-                floors[f as usize] += p;
-                areas[a as usize] += p;
-            }
-            let argmax = |v: &[f64]| {
-                v.iter()
-                    .enumerate()
-                    .fold((0usize, f64::NEG_INFINITY), |b, (i, &x)| {
-                        if x > b.1 { (i, x) } else { b }
-                    })
-            };
-            let (f, pf) = argmax(&floors);
-            let (a, pa) = argmax(&areas);
             // A floor says more than a kind of area in a tower of alike floors.
-            if pf >= bar && h.floors.len() > 1 {
-                return Target::Floor(f as u32);
+            let (f, pf, _) = self.floors.top_two();
+            if pf >= bar && self.hierarchy.floors.len() > 1 {
+                return Target::Floor(f);
             }
-            if pa >= bar && h.areas.len() > 1 {
-                return Target::Area(a as u32);
+            let (a, pa, _) = self.areas.top_two();
+            if pa >= bar && self.hierarchy.areas.len() > 1 {
+                return Target::Area(a);
             }
         }
         Target::Unsure
@@ -503,10 +618,19 @@ mod tests {
         assert!(said[1].0 - said[0].0 >= 6.0);
     }
 
+    /// No margin gate: tests of the fallback feed exact ties.
+    fn ungated() -> DecisionOptions {
+        DecisionOptions {
+            min_margin: 0.0,
+            full_margin: 1e-6,
+            ..DecisionOptions::default()
+        }
+    }
+
     #[test]
     fn ambiguous_places_fall_back_to_the_floor() {
         // floor2's hallway and stairs look the same; floor 1 clearly not.
-        let mut f = filter(DecisionOptions::default());
+        let mut f = filter(ungated());
         let frames = vec![Some(vec![0.5, 0.5, 0.9, 0.9]); 10];
         let said = feed(&mut f, 0.0, &frames);
         let floor2 = f
@@ -523,7 +647,7 @@ mod tests {
 
     #[test]
     fn ambiguous_floors_fall_back_to_the_area() {
-        let mut f = filter(DecisionOptions::default());
+        let mut f = filter(ungated());
         let frames = vec![Some(vec![0.9, 0.5, 0.9, 0.5]); 10];
         let said = feed(&mut f, 0.0, &frames);
         let hallway = f
@@ -542,7 +666,7 @@ mod tests {
     fn no_fallback_means_unsure() {
         let opts = DecisionOptions {
             fallback: false,
-            ..DecisionOptions::default()
+            ..ungated()
         };
         let mut f = filter(opts);
         let frames = vec![Some(vec![0.9, 0.5, 0.9, 0.5]); 15];
@@ -601,6 +725,29 @@ mod tests {
     }
 
     #[test]
+    fn weak_margins_bring_no_evidence_however_many() {
+        // 30 frames that all favour place 3, each by only 0.02: a
+        // consistent but weak lead, as an alike room on another floor gives.
+        // At the default bar the HMM's leak alone keeps such a lead below
+        // 0.999; at a laxer bar only the gate does.
+        let lax = DecisionOptions {
+            announce_probability: 0.99,
+            ..DecisionOptions::default()
+        };
+        let mut f = filter(lax);
+        let frames = vec![Some(vec![0.50, 0.50, 0.50, 0.52]); 30];
+        let said = feed(&mut f, 0.0, &frames);
+        assert!(said.iter().all(|s| s.1 == Target::Unsure), "{said:?}");
+        // Without the gate the same frames make a confident (wrong) room.
+        let mut g = filter(DecisionOptions {
+            announce_probability: 0.99,
+            ..ungated()
+        });
+        let said = feed(&mut g, 0.0, &frames);
+        assert!(said.iter().any(|s| s.1 == Target::Place(3)), "{said:?}");
+    }
+
+    #[test]
     fn thresholds_are_validated_with_their_key() {
         let bad = DecisionOptions {
             announce_probability: 0.4,
@@ -612,6 +759,11 @@ mod tests {
             ..DecisionOptions::default()
         };
         assert_eq!(bad.validate().unwrap_err().key, "dwell_seconds");
+        let bad = DecisionOptions {
+            full_margin: 0.05,
+            ..DecisionOptions::default()
+        };
+        assert_eq!(bad.validate().unwrap_err().key, "full_margin");
     }
 
     proptest! {
@@ -626,8 +778,10 @@ mod tests {
                 t += g;
                 let ev = s.as_deref().map_or(Evidence::Unusable, Evidence::Scores);
                 let d = f.update(t, ev);
-                let sum: f64 = f.posterior().iter().sum();
-                prop_assert!((sum - 1.0).abs() < 1e-9);
+                for post in [f.posterior(), f.floor_posterior(), f.area_posterior()] {
+                    let sum: f64 = post.iter().sum();
+                    prop_assert!((sum - 1.0).abs() < 1e-9);
+                }
                 prop_assert!(d.probability >= d.runner_up_probability);
             }
         }
