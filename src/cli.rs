@@ -210,8 +210,9 @@ pub struct EvalArgs {
     #[arg(long, num_args = 1.., conflicts_with_all = ["gallery", "queries"])]
     pub data: Vec<PathBuf>,
     /// source-split (the CSV's split column), cross-clip (leave one clip out),
-    /// sequence (held-out clips replayed through the decision logic), or
-    /// sequence-source (the source split's queries replayed clip by clip).
+    /// sequence (held-out clips replayed through the decision logic),
+    /// sequence-source (the source split's queries replayed clip by clip), or
+    /// sequence-all (both: what the decision defaults are calibrated on).
     #[arg(long, default_value = "source-split")]
     pub protocol: String,
     /// Gallery CSV(s): every row is enrolled (split ignored).

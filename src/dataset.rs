@@ -222,8 +222,70 @@ impl Dataset {
     }
 }
 
+/// Natural order of labels: runs of digits compare as numbers, the rest as
+/// text (`floor3__hallway` < `floor10__central` < `floor10__hallway`).
+pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
+    use std::cmp::Ordering;
+    let (mut a, mut b) = (a, b);
+    loop {
+        let (Some(ca), Some(cb)) = (a.chars().next(), b.chars().next()) else {
+            return a.len().cmp(&b.len());
+        };
+        if ca.is_ascii_digit() && cb.is_ascii_digit() {
+            let da = a.len() - a.trim_start_matches(|c: char| c.is_ascii_digit()).len();
+            let db = b.len() - b.trim_start_matches(|c: char| c.is_ascii_digit()).len();
+            let (na, nb) = (
+                a[..da].trim_start_matches('0'),
+                b[..db].trim_start_matches('0'),
+            );
+            // Longer (leading zeros stripped) is larger; then digit by digit;
+            // then fewer leading zeros first, so the order stays total.
+            let order = na
+                .len()
+                .cmp(&nb.len())
+                .then_with(|| na.cmp(nb))
+                .then_with(|| da.cmp(&db));
+            if order != Ordering::Equal {
+                return order;
+            }
+            (a, b) = (&a[da..], &b[db..]);
+        } else {
+            if ca != cb {
+                return ca.cmp(&cb);
+            }
+            (a, b) = (&a[ca.len_utf8()..], &b[cb.len_utf8()..]);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn natural_order_compares_numbers_as_numbers() {
+        let mut v = vec![
+            "floor10__hallway",
+            "floor3__stairs",
+            "floor10__central",
+            "basement2__lift",
+            "floor03__x",
+            "floor3__hallway",
+        ];
+        v.sort_by(|a, b| super::natural_cmp(a, b));
+        assert_eq!(
+            v,
+            [
+                "basement2__lift",
+                "floor3__hallway",
+                "floor3__stairs",
+                "floor03__x",
+                "floor10__central",
+                "floor10__hallway",
+            ]
+        );
+        assert_eq!(super::natural_cmp("a2", "a2"), std::cmp::Ordering::Equal);
+        assert_eq!(super::natural_cmp("a", "a1"), std::cmp::Ordering::Less);
+    }
+
     use super::*;
     use std::io::Write;
 

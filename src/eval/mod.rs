@@ -226,22 +226,19 @@ pub struct Timing {
     pub total_seconds: f64,
 }
 
-/// Labels as class indices (sorted label names).
+/// Labels as class indices, names in natural order (`floor3` before
+/// `floor10`, so a floor's places stay together in tables and plots).
 fn class_index(frames: &[LabelledFrame], label: &str) -> (Vec<String>, Vec<u32>) {
-    let mut names: Vec<String> = frames
-        .iter()
-        .map(|f| f.get(label).unwrap_or("").to_owned())
-        .collect();
-    names.sort();
+    let label_of = |f: &LabelledFrame| f.get(label).unwrap_or("").to_owned();
+    let mut names: Vec<String> = frames.iter().map(label_of).collect();
+    names.sort_by(|a, b| crate::dataset::natural_cmp(a, b));
     names.dedup();
-    let ids = frames
+    let index: std::collections::HashMap<&str, u32> = names
         .iter()
-        .map(|f| {
-            names
-                .binary_search(&f.get(label).unwrap_or("").to_owned())
-                .unwrap_or(0) as u32
-        })
+        .enumerate()
+        .map(|(i, n)| (n.as_str(), i as u32))
         .collect();
+    let ids = frames.iter().map(|f| index[label_of(f).as_str()]).collect();
     (names, ids)
 }
 
