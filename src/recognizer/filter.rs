@@ -56,9 +56,11 @@ pub const DEFAULT_MIN_MARGIN: f64 = 0.05;
 pub const DEFAULT_FULL_MARGIN: f64 = 0.2;
 /// Calibrated: lower bars name more places but more of them wrongly.
 pub const DEFAULT_ANNOUNCE_PROBABILITY: f64 = 0.999;
-/// The calibration preferred 0 (the posterior's own inertia is enough at 1
-/// frame per second); one second more guards a live camera's correlated
-/// frames at no measured cost in precision.
+/// The calibration, which maximises coverage only, chose 0. One second is
+/// kept: without it the floor (certain a frame earlier) is said and the place
+/// follows `min_interval_seconds` later. Measured on sequence-all (default
+/// descriptor): 110 announcements instead of 195 over 132 walks, precision
+/// 96.7 % instead of 95.5 %, for coverage 53 % of frames instead of 69 %.
 pub const DEFAULT_STABLE_SECONDS: f64 = 1.0;
 pub const DEFAULT_MIN_INTERVAL_SECONDS: f64 = 4.0;
 pub const DEFAULT_UNSURE_AFTER_SECONDS: f64 = 10.0;
