@@ -22,7 +22,7 @@ use image::GrayImage;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use roomsense::capture::quality::QualitySpec;
-use roomsense::features::cmd::CmdModel;
+use roomsense::features::cmd::{CmdBlock, CmdModel};
 use roomsense::features::codebook::Codebook;
 use roomsense::features::descriptor::{DescriptorSpec, Encoder};
 use roomsense::features::dsift::{DESCRIPTOR_LEN, DsiftOptions};
@@ -78,12 +78,29 @@ fn site_for(spec: DescriptorSpec, dir: &Path) -> Site {
         let projection: Vec<f32> = (0..d).flat_map(|_| random_unit(&mut rng, len)).collect();
         Whitening::from_parts(vec![0.0; len], projection, vec![1.0; d]).unwrap()
     });
-    let encoder = Encoder::new(
-        spec,
-        codebook,
-        CmdModel::per_frame(spec.cmd, spec.k),
-        whitening,
-    );
+    // CMD's learned reading: one symmetric block per sub-part.
+    let mut blocks = Vec::new();
+    let mut start = 0;
+    while start < spec.k {
+        let n = spec.cmd.part_len.min(spec.k - start);
+        let w: Vec<f32> = (0..n * n)
+            .map(|i| {
+                let (r, c) = (i / n, i % n);
+                if r == c {
+                    1.0
+                } else {
+                    0.01 * ((r + c) % 7) as f32
+                }
+            })
+            .collect();
+        blocks.push(CmdBlock {
+            mean: vec![0.0; n],
+            whitening: w,
+        });
+        start += n;
+    }
+    let cmd = CmdModel::from_parts(spec.cmd, spec.k, blocks).unwrap();
+    let encoder = Encoder::new(spec, codebook, cmd, whitening);
     let model = SiteModel {
         processing_width: DEFAULT_PROCESSING_WIDTH,
         dsift: DsiftOptions::default().validate().unwrap(),

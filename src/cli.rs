@@ -254,8 +254,9 @@ pub struct EvalArgs {
     /// Dense SIFT bin size (pixels; a patch is 4 bins wide).
     #[arg(long, default_value_t = 4)]
     pub bin: u32,
-    /// CMD reading for the cmd column: per-frame (literal) or learned.
-    #[arg(long, default_value = "per-frame")]
+    /// CMD reading for the cmd column: learned (the covariance of each
+    /// sub-part over the gallery) or per-frame (the literal rank-one one).
+    #[arg(long, default_value = "learned")]
     pub cmd_reading: String,
     /// CMD sub-part length (Fig. 1).
     #[arg(long, default_value_t = roomsense::features::cmd::DEFAULT_PART_LEN)]

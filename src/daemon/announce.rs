@@ -103,8 +103,46 @@ impl Announcer {
     }
 }
 
-/// "hallway" -> "a hallway", "elevator" -> "an elevator".
-pub fn with_article(noun: &str) -> String {
+/// Words that name a kind of place on their own ("a hallway"); any other
+/// last word is a qualifier and gets "area" ("central" -> "a central area").
+const PLACE_NOUNS: &[&str] = &[
+    "area",
+    "room",
+    "hall",
+    "hallway",
+    "corridor",
+    "lobby",
+    "office",
+    "kitchen",
+    "stairs",
+    "staircase",
+    "lounge",
+    "classroom",
+    "cafeteria",
+    "auditorium",
+    "entrance",
+    "elevator",
+    "lift",
+    "toilet",
+    "bathroom",
+    "library",
+    "shop",
+    "store",
+    "garage",
+    "garden",
+    "terrace",
+    "space",
+];
+
+/// The spoken kind of area: "hallway" -> "a hallway", "elevator" -> "an
+/// elevator", "central" -> "a central area".
+pub fn with_article(name: &str) -> String {
+    let last = name.rsplit(' ').next().unwrap_or("").to_lowercase();
+    let noun = if PLACE_NOUNS.contains(&last.as_str()) {
+        name.to_owned()
+    } else {
+        format!("{name} area")
+    };
     let vowel = noun
         .chars()
         .next()
@@ -174,5 +212,9 @@ mod tests {
     fn articles() {
         assert_eq!(with_article("hallway"), "a hallway");
         assert_eq!(with_article("open area"), "an open area");
+        assert_eq!(with_article("elevator"), "an elevator");
+        assert_eq!(with_article("central"), "a central area");
+        assert_eq!(with_article("back"), "a back area");
+        assert_eq!(with_article("printer room"), "a printer room");
     }
 }

@@ -38,8 +38,12 @@
 //!
 //! `mean` and `std` in the gain are taken over the part (MATLAB's `std`, with
 //! `n - 1`); the gain is optional ([`CmdGain`]) so its effect is measurable.
-//! Which reading and part length the daemon uses is a measured choice: see
-//! the README's evaluation section.
+//! Measured (floor top-1, source split, k-NN, README "CMD: which reading"):
+//! the literal reading 19.0 % (below MDT's 26.8 %), 27.4 % without the
+//! per-part gain (parts of 13: 17.2 %, of 52: 25.6 %); the learned
+//! reading 36.7 % (37.4 % without the gain), above MDT and HBOF as the paper
+//! reports. `cmd` therefore means the learned reading with the printed gain
+//! and parts of 20; the literal one stays selectable (`--cmd-reading`).
 //!
 //! Invariants: [`CmdModel::apply`] writes exactly `K` finite values; the
 //! whitening matrices are symmetric and positive definite.
@@ -84,7 +88,9 @@ pub struct CmdSpec {
 impl Default for CmdSpec {
     fn default() -> Self {
         CmdSpec {
-            reading: CmdReading::PerFrame,
+            // Measured: 36.7 % floor top-1 against 19.0 % for the literal
+            // reading (README, "CMD: which reading").
+            reading: CmdReading::Learned,
             part_len: DEFAULT_PART_LEN,
             epsilon: PAPER_EPSILON,
             gain: CmdGain::Paper,

@@ -395,10 +395,17 @@ impl Encoder {
         }
     }
 
-    /// The paper's descriptor of `kind` (CMD with its per-frame reading).
+    /// The paper's descriptor of `kind` without training beyond the
+    /// codebook (CMD in its literal, per-frame reading).
     pub fn untrained(kind: DescriptorKind, codebook: Codebook) -> Encoder {
-        let cmd = CmdModel::per_frame(CmdSpec::default(), codebook.k());
-        Encoder::new(DescriptorSpec::paper(kind), codebook, cmd, None)
+        let cmd_spec = CmdSpec {
+            reading: super::cmd::CmdReading::PerFrame,
+            ..CmdSpec::default()
+        };
+        let cmd = CmdModel::per_frame(cmd_spec, codebook.k());
+        let mut spec = DescriptorSpec::paper(kind);
+        spec.cmd = cmd_spec;
+        Encoder::new(spec, codebook, cmd, None)
     }
 
     pub fn spec(&self) -> &DescriptorSpec {
