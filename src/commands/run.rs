@@ -68,8 +68,9 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
 }
 
 pub fn print_summary(s: &RunSummary) {
+    let memory = peak_resident_mb().map_or(String::new(), |mb| format!("; peak memory {mb:.0} MB"));
     println!(
-        "{} frames ({} unusable, {} dropped), {} announcements; recognition {:.1} ms per frame (p95 {:.1} ms); {:.1} s",
+        "{} frames ({} unusable, {} dropped), {} announcements; recognition {:.1} ms per frame (p95 {:.1} ms); {:.1} s{memory}",
         s.frames,
         s.unusable_frames,
         s.dropped_frames,
@@ -78,4 +79,12 @@ pub fn print_summary(s: &RunSummary) {
         s.p95_ms,
         s.wall_seconds
     );
+}
+
+/// The process's peak resident memory (VmHWM, Linux), in MB.
+fn peak_resident_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
 }

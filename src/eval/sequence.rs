@@ -335,6 +335,17 @@ fn per_clip(
         .collect()
 }
 
+/// Per grid point, the counts summed over clips.
+fn grid_totals(per: &[Vec<SequenceCounts>]) -> Vec<SequenceCounts> {
+    per.iter()
+        .map(|cs| {
+            let mut t = SequenceCounts::default();
+            cs.iter().for_each(|c| t.merge(c));
+            t
+        })
+        .collect()
+}
+
 /// Among grid points with totals `totals`, the best coverage (any level, then
 /// exact) among those reaching `target` precision; the most precise if none.
 fn best_index(totals: &[SequenceCounts], target: f64) -> Option<usize> {
@@ -358,18 +369,18 @@ fn best_index(totals: &[SequenceCounts], target: f64) -> Option<usize> {
 }
 
 fn subtract(total: &SequenceCounts, part: &SequenceCounts) -> SequenceCounts {
-    let mut delays = total.delays.clone();
-    for d in &part.delays {
-        if let Some(i) = delays.iter().position(|x| x == d) {
-            delays.remove(i);
+    // Multiset difference: each of the part's delays taken out once.
+    let without = |all: &[f64], some: &[f64]| {
+        let mut left = all.to_vec();
+        for d in some {
+            if let Some(i) = left.iter().position(|x| x == d) {
+                left.remove(i);
+            }
         }
-    }
-    let mut place_delays = total.place_delays.clone();
-    for d in &part.place_delays {
-        if let Some(i) = place_delays.iter().position(|x| x == d) {
-            place_delays.remove(i);
-        }
-    }
+        left
+    };
+    let delays = without(&total.delays, &part.delays);
+    let place_delays = without(&total.place_delays, &part.place_delays);
     SequenceCounts {
         clips: total.clips - part.clips,
         frames: total.frames - part.frames,
@@ -394,15 +405,7 @@ pub fn choose(
     hierarchy: &Hierarchy,
     target: f64,
 ) -> Option<DecisionOptions> {
-    let per = per_clip(clips, grid, hierarchy);
-    let totals: Vec<SequenceCounts> = per
-        .iter()
-        .map(|cs| {
-            let mut t = SequenceCounts::default();
-            cs.iter().for_each(|c| t.merge(c));
-            t
-        })
-        .collect();
+    let totals = grid_totals(&per_clip(clips, grid, hierarchy));
     best_index(&totals, target).map(|i| grid[i].clone())
 }
 
@@ -418,14 +421,7 @@ pub fn cross_validated(
 ) -> (SequenceCounts, BTreeMap<String, usize>) {
     let g = grid(base);
     let per = per_clip(clips, &g, hierarchy);
-    let totals: Vec<SequenceCounts> = per
-        .iter()
-        .map(|cs| {
-            let mut t = SequenceCounts::default();
-            cs.iter().for_each(|c| t.merge(c));
-            t
-        })
-        .collect();
+    let totals = grid_totals(&per);
     let mut total = SequenceCounts::default();
     let mut chosen: BTreeMap<String, usize> = BTreeMap::new();
     for i in 0..clips.len() {
@@ -546,5 +542,47 @@ mod tests {
         assert_eq!(total.clips, 6);
         assert!(total.precision() >= 0.95, "{total:?}");
         assert!(!chosen.is_empty());
+    }
+
+    #[test]
+    fn fast_nested_calibration_equals_recalibrating_per_clip() {
+        // The fast path subtracts one clip's counts from the grid totals;
+        // it must choose and score exactly as calibrating on the others.
+        let mut clips = Vec::new();
+        for k in 0..5u32 {
+            let truth = k % 3;
+            let frames = (0..10)
+                .map(|i| {
+                    let mut s = vec![0.4f32; 3];
+                    let p = if (i + k) % 4 == 0 {
+                        (truth + 2) % 3
+                    } else {
+                        truth
+                    };
+                    s[p as usize] = 0.4 + 0.05 * (1 + (i + k) % 5) as f32;
+                    (i != 3).then_some(s)
+                })
+                .collect();
+            clips.push(clip(truth, frames));
+        }
+        let base = DecisionOptions::default();
+        let (fast, _) = cross_validated(&clips, &base, &hierarchy(), 0.9);
+        let g = grid(&base);
+        let mut slow = SequenceCounts::default();
+        for i in 0..clips.len() {
+            let others: Vec<ClipScores> = (0..clips.len())
+                .filter(|&j| j != i)
+                .map(|j| clips[j].clone())
+                .collect();
+            let o = choose(&others, &g, &hierarchy(), 0.9).unwrap();
+            slow.merge(&replay_clip(&clips[i], &o, &hierarchy()));
+        }
+        let sorted = |mut c: SequenceCounts| {
+            c.delays.sort_by(f64::total_cmp);
+            c.place_delays.sort_by(f64::total_cmp);
+            c
+        };
+        assert!(slow.place_announcements + slow.group_announcements > 0, "{slow:?}");
+        assert_eq!(sorted(fast), sorted(slow));
     }
 }
