@@ -582,7 +582,10 @@ mod tests {
             c.place_delays.sort_by(f64::total_cmp);
             c
         };
-        assert!(slow.place_announcements + slow.group_announcements > 0, "{slow:?}");
+        assert!(
+            slow.place_announcements + slow.group_announcements > 0,
+            "{slow:?}"
+        );
         assert_eq!(sorted(fast), sorted(slow));
     }
 }
