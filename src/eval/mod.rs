@@ -229,17 +229,19 @@ pub struct Timing {
 /// Labels as class indices, names in natural order (`floor3` before
 /// `floor10`, so a floor's places stay together in tables and plots).
 fn class_index(frames: &[LabelledFrame], label: &str) -> (Vec<String>, Vec<u32>) {
-    let label_of = |f: &LabelledFrame| f.get(label).unwrap_or("").to_owned();
-    let mut names: Vec<String> = frames.iter().map(label_of).collect();
+    fn label_of<'a>(f: &'a LabelledFrame, label: &str) -> &'a str {
+        f.get(label).unwrap_or("")
+    }
+    let mut names: Vec<&str> = frames.iter().map(|f| label_of(f, label)).collect();
     names.sort_by(|a, b| crate::dataset::natural_cmp(a, b));
     names.dedup();
     let index: std::collections::HashMap<&str, u32> = names
         .iter()
         .enumerate()
-        .map(|(i, n)| (n.as_str(), i as u32))
+        .map(|(i, &n)| (n, i as u32))
         .collect();
-    let ids = frames.iter().map(|f| index[label_of(f).as_str()]).collect();
-    (names, ids)
+    let ids = frames.iter().map(|f| index[label_of(f, label)]).collect();
+    (names.into_iter().map(str::to_owned).collect(), ids)
 }
 
 /// The column whose values are places: `place` if the CSV has it.
@@ -415,22 +417,13 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
                     sequence::dump(dir, &choice.name, run, &places, &clips)?;
                 }
                 let fixed = sequence::replay_all(&clips, &spec.decision, &hierarchy);
-                let (calibrated, chosen) = sequence::cross_validated(
-                    &clips,
-                    &spec.decision,
-                    &hierarchy,
-                    spec.target_precision,
-                );
-                let on_all = (run == 0)
-                    .then(|| {
-                        sequence::calibrated_on_all(
-                            &clips,
-                            &spec.decision,
-                            &hierarchy,
-                            spec.target_precision,
-                        )
-                    })
-                    .flatten();
+                let sequence::Calibration {
+                    nested: calibrated,
+                    chosen,
+                    on_all,
+                } = sequence::calibrate(&clips, &spec.decision, &hierarchy, spec.target_precision);
+                // The all-clip setting is reported for the first run only.
+                let on_all = on_all.filter(|_| run == 0);
                 progress.finish_stage();
                 match sequences
                     .iter_mut()

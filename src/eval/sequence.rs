@@ -396,33 +396,33 @@ fn subtract(total: &SequenceCounts, part: &SequenceCounts) -> SequenceCounts {
     }
 }
 
-/// Pick from `grid` the options with the best coverage (at any level, then
-/// exact) among those whose precision reaches `target` on `clips`; the most
-/// precise if none does.
-pub fn choose(
-    clips: &[ClipScores],
-    grid: &[DecisionOptions],
-    hierarchy: &Hierarchy,
-    target: f64,
-) -> Option<DecisionOptions> {
-    let totals = grid_totals(&per_clip(clips, grid, hierarchy));
-    best_index(&totals, target).map(|i| grid[i].clone())
+/// What [`calibrate`] found.
+#[derive(Debug, Clone)]
+pub struct Calibration {
+    /// Nested leave-one-clip-out totals: each clip replayed with the setting
+    /// calibrated on the others (the held-out figure).
+    pub nested: SequenceCounts,
+    /// How often each setting was chosen in the nested loop.
+    pub chosen: BTreeMap<String, usize>,
+    /// The setting calibrated on all clips at once, with its totals (not
+    /// held out; where the daemon's defaults come from).
+    pub on_all: Option<(DecisionOptions, SequenceCounts)>,
 }
 
-/// Nested leave-one-clip-out: for each clip, calibrate on the others and
-/// replay it with what they chose. Returns the totals and how often each
-/// parameter setting was chosen. Counts add up over clips, so every grid
-/// point is replayed once per clip and the others' totals are differences.
-pub fn cross_validated(
+/// Calibrate the grid around `base` for `target` precision, nested
+/// leave-one-clip-out and on all clips. Counts add up over clips, so every
+/// grid point is replayed once per clip; the others' totals are differences
+/// and the all-clip choice reads the same totals.
+pub fn calibrate(
     clips: &[ClipScores],
     base: &DecisionOptions,
     hierarchy: &Hierarchy,
     target: f64,
-) -> (SequenceCounts, BTreeMap<String, usize>) {
+) -> Calibration {
     let g = grid(base);
     let per = per_clip(clips, &g, hierarchy);
     let totals = grid_totals(&per);
-    let mut total = SequenceCounts::default();
+    let mut nested = SequenceCounts::default();
     let mut chosen: BTreeMap<String, usize> = BTreeMap::new();
     for i in 0..clips.len() {
         let others: Vec<SequenceCounts> = totals
@@ -433,25 +433,17 @@ pub fn cross_validated(
         let k = best_index(&others, target);
         let options = k.map_or_else(|| base.clone(), |k| g[k].clone());
         *chosen.entry(describe(&options)).or_default() += 1;
-        total.merge(&match k {
+        nested.merge(&match k {
             Some(k) => per[k][i].clone(),
             None => replay_clip(&clips[i], &options, hierarchy),
         });
     }
-    (total, chosen)
-}
-
-/// The setting calibrated on all clips (what the daemon's defaults come from).
-pub fn calibrated_on_all(
-    clips: &[ClipScores],
-    base: &DecisionOptions,
-    hierarchy: &Hierarchy,
-    target: f64,
-) -> Option<(DecisionOptions, SequenceCounts)> {
-    let g = grid(base);
-    let o = choose(clips, &g, hierarchy, target)?;
-    let c = replay_all(clips, &o, hierarchy);
-    Some((o, c))
+    let on_all = best_index(&totals, target).map(|k| (g[k].clone(), totals[k].clone()));
+    Calibration {
+        nested,
+        chosen,
+        on_all,
+    }
 }
 
 /// The calibrated parameters, as config keys.
@@ -537,11 +529,21 @@ mod tests {
                 .collect();
             clips.push(clip(truth, frames));
         }
-        let (total, chosen) =
-            cross_validated(&clips, &DecisionOptions::default(), &hierarchy(), 0.95);
-        assert_eq!(total.clips, 6);
-        assert!(total.precision() >= 0.95, "{total:?}");
-        assert!(!chosen.is_empty());
+        let c = calibrate(&clips, &DecisionOptions::default(), &hierarchy(), 0.95);
+        assert_eq!(c.nested.clips, 6);
+        assert!(c.nested.precision() >= 0.95, "{:?}", c.nested);
+        assert!(!c.chosen.is_empty());
+    }
+
+    /// The slow reference: calibrate `grid` on `clips` from scratch.
+    fn choose(
+        clips: &[ClipScores],
+        grid: &[DecisionOptions],
+        hierarchy: &Hierarchy,
+        target: f64,
+    ) -> Option<DecisionOptions> {
+        let totals = grid_totals(&per_clip(clips, grid, hierarchy));
+        best_index(&totals, target).map(|i| grid[i].clone())
     }
 
     #[test]
@@ -566,7 +568,7 @@ mod tests {
             clips.push(clip(truth, frames));
         }
         let base = DecisionOptions::default();
-        let (fast, _) = cross_validated(&clips, &base, &hierarchy(), 0.9);
+        let calibration = calibrate(&clips, &base, &hierarchy(), 0.9);
         let g = grid(&base);
         let mut slow = SequenceCounts::default();
         for i in 0..clips.len() {
@@ -586,6 +588,12 @@ mod tests {
             slow.place_announcements + slow.group_announcements > 0,
             "{slow:?}"
         );
-        assert_eq!(sorted(fast), sorted(slow));
+        assert_eq!(sorted(calibration.nested), sorted(slow));
+        // And the all-clip choice is what calibrating on every clip gives.
+        let o = choose(&clips, &g, &hierarchy(), 0.9).unwrap();
+        let all = replay_all(&clips, &o, &hierarchy());
+        let (on_all, counts) = calibration.on_all.unwrap();
+        assert_eq!(on_all, o);
+        assert_eq!(counts, all);
     }
 }
