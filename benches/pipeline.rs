@@ -78,27 +78,28 @@ fn site_for(spec: DescriptorSpec, dir: &Path) -> Site {
         let projection: Vec<f32> = (0..d).flat_map(|_| random_unit(&mut rng, len)).collect();
         Whitening::from_parts(vec![0.0; len], projection, vec![1.0; d]).unwrap()
     });
-    // CMD's learned reading: one symmetric block per sub-part.
-    let mut blocks = Vec::new();
-    let mut start = 0;
-    while start < spec.k {
-        let n = spec.cmd.part_len.min(spec.k - start);
-        let w: Vec<f32> = (0..n * n)
-            .map(|i| {
-                let (r, c) = (i / n, i % n);
-                if r == c {
-                    1.0
-                } else {
-                    0.01 * ((r + c) % 7) as f32
-                }
-            })
-            .collect();
-        blocks.push(CmdBlock {
-            mean: vec![0.0; n],
-            whitening: w,
-        });
-        start += n;
-    }
+    // CMD's learned reading: one symmetric block per sub-part (the parts
+    // of `part_len` that `CmdModel` cuts K into, the last one shorter).
+    let blocks = (0..spec.k)
+        .step_by(spec.cmd.part_len)
+        .map(|start| {
+            let n = spec.cmd.part_len.min(spec.k - start);
+            let whitening = (0..n * n)
+                .map(|i| {
+                    let (r, c) = (i / n, i % n);
+                    if r == c {
+                        1.0
+                    } else {
+                        0.01 * ((r + c) % 7) as f32
+                    }
+                })
+                .collect();
+            CmdBlock {
+                mean: vec![0.0; n],
+                whitening,
+            }
+        })
+        .collect();
     let cmd = CmdModel::from_parts(spec.cmd, spec.k, blocks).unwrap();
     let encoder = Encoder::new(spec, codebook, cmd, whitening);
     let model = SiteModel {

@@ -260,6 +260,9 @@ pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+    use std::io::Write;
+
     #[test]
     fn natural_order_compares_numbers_as_numbers() {
         let mut v = vec![
@@ -270,7 +273,7 @@ mod tests {
             "floor03__x",
             "floor3__hallway",
         ];
-        v.sort_by(|a, b| super::natural_cmp(a, b));
+        v.sort_by(|a, b| natural_cmp(a, b));
         assert_eq!(
             v,
             [
@@ -282,12 +285,9 @@ mod tests {
                 "floor10__hallway",
             ]
         );
-        assert_eq!(super::natural_cmp("a2", "a2"), std::cmp::Ordering::Equal);
-        assert_eq!(super::natural_cmp("a", "a1"), std::cmp::Ordering::Less);
+        assert_eq!(natural_cmp("a2", "a2"), std::cmp::Ordering::Equal);
+        assert_eq!(natural_cmp("a", "a1"), std::cmp::Ordering::Less);
     }
-
-    use super::*;
-    use std::io::Write;
 
     fn write_csv(dir: &Path, body: &str) -> PathBuf {
         let p = dir.join("labels.csv");

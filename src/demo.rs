@@ -54,6 +54,12 @@ use rayon::prelude::*;
 
 use crate::recognizer::landmarks::spoken_name;
 
+/// The daemon's default descriptor without its PCA whitening: whitening to
+/// 512 dimensions needs more than 512 enrolment frames, and the demo
+/// building has 48. Everything else (multi-scale RootSIFT, VLAD) is the
+/// daemon's; 64 words suit a codebook trained on 48 frames.
+pub const DESCRIPTOR: &str = "vlad+ms+root+contrast+k64";
+
 /// Width of a room's panorama: about 3.75 views, so a room is seen from
 /// several clearly different positions.
 pub const PANORAMA_WIDTH: u32 = 2400;

@@ -16,7 +16,7 @@ use roomsense::capture::{BackoffSpec, CaptureError, FrameSource, Speed};
 use roomsense::config::Config;
 use roomsense::daemon::{self, FrameInput, RunSpec};
 use roomsense::dataset::Dataset;
-use roomsense::demo::{BuildingSpec, WalkFrame, generate, write};
+use roomsense::demo::{BuildingSpec, DESCRIPTOR, WalkFrame, generate, write};
 use roomsense::enroll::{TrainSpec, enroll_labels, train_model};
 use roomsense::features::DEFAULT_PROCESSING_WIDTH;
 use roomsense::features::DescriptorSpec;
@@ -65,12 +65,10 @@ fn a_camera_lost_mid_walk_is_said_once_each_way_and_dark_frames_name_no_room() {
     let building = generate(&BuildingSpec::default()).unwrap();
     let files = write(&building, &dir.path().join("building")).unwrap();
 
-    // The demo's site: its descriptor and enrolment.
+    // The demo's site: its descriptor and enrolment, as `roomsense demo` makes it.
     let enrolment = Dataset::load(&files.enroll_csv).unwrap();
     let spec = TrainSpec {
-        descriptor: "vlad+ms+root+contrast+k64"
-            .parse::<DescriptorSpec>()
-            .unwrap(),
+        descriptor: DESCRIPTOR.parse::<DescriptorSpec>().unwrap(),
         processing_width: DEFAULT_PROCESSING_WIDTH,
         dsift: DsiftOptions::default().validate().unwrap(),
         kmeans: KmeansOptions::default(),

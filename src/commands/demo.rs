@@ -10,7 +10,7 @@ use roomsense::capture::{SourceKind, Speed};
 use roomsense::config::Config;
 use roomsense::daemon::{self, FrameInput, RunSpec};
 use roomsense::dataset::Dataset;
-use roomsense::demo::{BuildingSpec, generate, write};
+use roomsense::demo::{BuildingSpec, DESCRIPTOR, generate, write};
 use roomsense::enroll::{TrainSpec, enroll_labels, train_model};
 use roomsense::features::DescriptorSpec;
 use roomsense::features::codebook::KmeansOptions;
@@ -19,12 +19,6 @@ use roomsense::recognizer::landmarks::Site;
 
 use super::run::print_summary;
 use crate::cli::{DemoArgs, SpeedArg};
-
-/// The daemon's default descriptor without its PCA whitening: whitening to
-/// 512 dimensions needs more than 512 enrolment frames, and the demo
-/// building has 48. Everything else (multi-scale RootSIFT, VLAD) is the
-/// daemon's; 64 words suit a codebook trained on 48 frames.
-const DEMO_DESCRIPTOR: &str = "vlad+ms+root+contrast+k64";
 
 pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     let tmp;
@@ -53,7 +47,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     let t = Instant::now();
     let enrolment = Dataset::load(&files.enroll_csv)?;
     let spec = TrainSpec {
-        descriptor: DescriptorSpec::from_str(DEMO_DESCRIPTOR).map_err(|e| anyhow!(e))?,
+        descriptor: DescriptorSpec::from_str(DESCRIPTOR).map_err(|e| anyhow!(e))?,
         processing_width: roomsense::features::DEFAULT_PROCESSING_WIDTH,
         dsift: DsiftOptions::default()
             .validate()
@@ -67,7 +61,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     enroll_labels(&mut site, &enrolment, "place")?;
     site.save_landmarks()?;
     println!(
-        "2. trained a {DEMO_DESCRIPTOR} model and enrolled {} landmarks of {} places in {:.1} s: {}",
+        "2. trained a {DESCRIPTOR} model and enrolled {} landmarks of {} places in {:.1} s: {}",
         site.landmarks.len(),
         site.places.len(),
         t.elapsed().as_secs_f64(),
