@@ -28,6 +28,8 @@
 //! Invariants: no I/O, no clock: the caller passes each frame's timestamp, so
 //! tests control time exactly. Every posterior always sums to 1.
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 
 use crate::config::InvalidValue;
@@ -65,6 +67,27 @@ pub const DEFAULT_STABLE_SECONDS: f64 = 1.0;
 pub const DEFAULT_MIN_INTERVAL_SECONDS: f64 = 4.0;
 pub const DEFAULT_UNSURE_AFTER_SECONDS: f64 = 10.0;
 pub const DEFAULT_UNSURE_REPEAT_SECONDS: f64 = 30.0;
+
+/// Two floors whose heights differ by less than this are one level for the
+/// barometer (a mezzanine, or one floor measured twice).
+pub const MIN_FLOOR_GAP_M: f64 = 1.5;
+/// Standard deviation of a measured height change against the site's floor
+/// heights: a BMP280's relative accuracy is about ±0.12 hPa (±1 m) over its
+/// temperature range, and the enrolled heights carry their own error.
+pub const HEIGHT_SIGMA_M: f64 = 1.0;
+/// A vertical move is applied to the floor belief once the height has stayed
+/// within [`SETTLE_BAND_M`] for this long (the lift has stopped, the stairs
+/// reached a landing): during the ride nothing is decided.
+pub const SETTLE_SECONDS: f64 = 4.0;
+pub const SETTLE_BAND_M: f64 = 0.5;
+/// While the height is settled, the reference follows it with this time
+/// constant, so weather drift (at most about 1 hPa, 8 m, an hour) is not a
+/// floor change: it lags by at most 8 m/h x 120 s, about 0.3 m.
+pub const DRIFT_SECONDS: f64 = 120.0;
+/// While heights are followed, a floor changes through the barometer; the
+/// floor belief still leaks with this dwell, so that vision can correct a
+/// ride the barometer missed.
+pub const HEIGHT_FLOOR_DWELL_SECONDS: f64 = 600.0;
 
 /// What to do when no place is certain.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -202,12 +225,16 @@ pub enum Target {
 }
 
 /// Place labels grouped by floor and by kind of area.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Hierarchy {
     pub floors: Vec<String>,
     pub areas: Vec<String>,
     /// Per place: (floor index, area index).
     pub of_place: Vec<(u32, u32)>,
+    /// Per floor: its height in metres above an arbitrary datum of the site
+    /// (from the barometer during enrolment), or None when not known. Only
+    /// differences between floors matter.
+    pub floor_heights: Vec<Option<f64>>,
 }
 
 impl Hierarchy {
@@ -234,11 +261,37 @@ impl Hierarchy {
             let a = index(&mut areas, area);
             of_place.push((f, a));
         }
+        let floor_heights = vec![None; floors.len()];
         Hierarchy {
             floors,
             areas,
             of_place,
+            floor_heights,
         }
+    }
+
+    /// The same hierarchy with the floors' heights (metres, by floor name);
+    /// floors missing from `heights` stay unknown.
+    pub fn with_floor_heights(mut self, heights: &BTreeMap<String, f64>) -> Hierarchy {
+        self.floor_heights = self
+            .floors
+            .iter()
+            .map(|f| heights.get(f).copied().filter(|h| h.is_finite()))
+            .collect();
+        self
+    }
+
+    /// Half the smallest height difference between two floors of known,
+    /// distinct height: a vertical move shorter than this is no floor change.
+    fn half_floor_step(&self) -> Option<f64> {
+        let mut known: Vec<f64> = self.floor_heights.iter().flatten().copied().collect();
+        known.sort_by(f64::total_cmp);
+        known
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .filter(|d| *d > MIN_FLOOR_GAP_M)
+            .min_by(f64::total_cmp)
+            .map(|d| d / 2.0)
     }
 }
 
@@ -317,6 +370,16 @@ impl Belief {
         }
     }
 
+    /// Scale to sum 1 (uniform if nothing is left).
+    fn normalise(&mut self) {
+        let total: f64 = self.posterior.iter().sum();
+        if total > 0.0 && total.is_finite() {
+            self.posterior.iter_mut().for_each(|p| *p /= total);
+        } else {
+            self.reset();
+        }
+    }
+
     /// Best class, its posterior, and the runner-up's posterior.
     fn top_two(&self) -> (u32, f64, f64) {
         let mut best = (0usize, f64::NEG_INFINITY);
@@ -351,6 +414,55 @@ fn margin(scores: &[f32]) -> f64 {
     }
 }
 
+/// The barometer's height, as the filter follows it.
+#[derive(Debug, Clone)]
+struct HeightTrack {
+    /// The height the floor belief refers to: where the wearer was when the
+    /// belief last settled.
+    reference: f64,
+    /// Recent (time, height) readings, the last [`SETTLE_SECONDS`].
+    recent: std::collections::VecDeque<(f64, f64)>,
+    last_t: f64,
+}
+
+impl HeightTrack {
+    fn new(t: f64, h: f64) -> HeightTrack {
+        let mut recent = std::collections::VecDeque::new();
+        recent.push_back((t, h));
+        HeightTrack {
+            reference: h,
+            recent,
+            last_t: t,
+        }
+    }
+
+    /// Add a reading; the settled height if the readings of the last
+    /// [`SETTLE_SECONDS`] all lie within [`SETTLE_BAND_M`].
+    fn push(&mut self, t: f64, h: f64) -> Option<f64> {
+        self.recent.push_back((t, h));
+        while self
+            .recent
+            .front()
+            .is_some_and(|&(t0, _)| t - t0 > SETTLE_SECONDS)
+        {
+            self.recent.pop_front();
+        }
+        self.last_t = t;
+        let span = t - self.recent.front().map_or(t, |r| r.0);
+        let (lo, hi) = self
+            .recent
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| {
+                (lo.min(r.1), hi.max(r.1))
+            });
+        // Readings a few Hz apart: a window that spans almost all of
+        // SETTLE_SECONDS is full.
+        let full = span >= SETTLE_SECONDS * 0.75;
+        (full && hi - lo <= SETTLE_BAND_M)
+            .then(|| self.recent.iter().map(|r| r.1).sum::<f64>() / self.recent.len() as f64)
+    }
+}
+
 /// HMM forward filters (places, floors, kinds of area) plus the speaking
 /// policy. Each level has its own belief, fed the frame's best correlation
 /// per class of that level and gated by that level's margin: a frame that
@@ -368,6 +480,8 @@ pub struct DecisionFilter {
     announced: Option<Target>,
     last_announcement_t: Option<f64>,
     uncertain_since: Option<f64>,
+    /// Set while a barometer reports heights and the site knows floor heights.
+    height: Option<HeightTrack>,
 }
 
 impl DecisionFilter {
@@ -383,7 +497,120 @@ impl DecisionFilter {
             announced: None,
             last_announcement_t: None,
             uncertain_since: None,
+            height: None,
         }
+    }
+
+    /// A barometric height reading at time `t` (seconds, the frames' clock):
+    /// metres above an arbitrary zero that stays fixed while the sensor runs.
+    ///
+    /// A settled change of height moves the floor belief by that height
+    /// (floor f goes to the floors whose height differs from f's by about
+    /// the change), so what vision said about the floor before the ride
+    /// carries over to the floor after it: every floor walked through adds
+    /// evidence to the same unknown offset between the barometer and the
+    /// site. Does nothing when the site knows no floor heights.
+    pub fn observe_height(&mut self, t: f64, height_m: f64) {
+        let Some(half_step) = self.hierarchy.half_floor_step() else {
+            return;
+        };
+        if !(t.is_finite() && height_m.is_finite()) {
+            return;
+        }
+        let track = match &mut self.height {
+            Some(track) if t >= track.last_t => track,
+            _ => {
+                self.height = Some(HeightTrack::new(t, height_m));
+                return;
+            }
+        };
+        let dt = t - track.last_t;
+        let Some(settled) = track.push(t, height_m) else {
+            return;
+        };
+        let change = settled - track.reference;
+        if change.abs() < half_step {
+            // No floor change: follow slow drift (weather, temperature).
+            track.reference += change * (dt / DRIFT_SECONDS).min(1.0);
+            return;
+        }
+        track.reference = settled;
+        self.move_floors(change);
+    }
+
+    /// The barometer is gone (or failed): floors are vision's alone again.
+    pub fn lose_height(&mut self) {
+        self.height = None;
+    }
+
+    /// Whether heights are being followed (a sensor reports and the site
+    /// knows floor heights).
+    pub fn follows_height(&self) -> bool {
+        self.height.is_some()
+    }
+
+    /// Move the floor belief by a settled height change of `change` metres,
+    /// and make the place belief agree with it.
+    fn move_floors(&mut self, change: f64) {
+        let heights = &self.hierarchy.floor_heights;
+        let n = heights.len();
+        let mut moved = vec![0.0; n];
+        let uniform = 1.0 / n as f64;
+        for (from, &mass) in self.floors.posterior.iter().enumerate() {
+            let Some(h_from) = heights[from] else {
+                // A floor of unknown height: the ride could end anywhere.
+                moved.iter_mut().for_each(|m| *m += mass * uniform);
+                continue;
+            };
+            let weights: Vec<f64> = heights
+                .iter()
+                .map(|h| {
+                    h.map_or(0.0, |h| {
+                        let miss = (h - h_from - change) / HEIGHT_SIGMA_M;
+                        (-0.5 * miss * miss).exp()
+                    })
+                })
+                .collect();
+            let total: f64 = weights.iter().sum();
+            if total > 1e-12 {
+                for (m, w) in moved.iter_mut().zip(&weights) {
+                    *m += mass * w / total;
+                }
+            } else {
+                moved.iter_mut().for_each(|m| *m += mass * uniform);
+            }
+        }
+        self.floors.posterior = moved;
+        self.floors.normalise();
+        self.places_follow_floors();
+        // A new floor: what was certain before the ride is not now.
+        self.candidate = None;
+    }
+
+    /// Rescale the place belief so that its mass per floor is the floor
+    /// belief's, keeping the proportions among a floor's places; a floor
+    /// whose places had no mass gets it spread by the kind-of-area belief.
+    fn places_follow_floors(&mut self) {
+        let of_place = &self.hierarchy.of_place;
+        let mut per_floor = vec![0.0; self.floors.posterior.len()];
+        for (p, &(f, _)) in self.places.posterior.iter().zip(of_place) {
+            per_floor[f as usize] += p;
+        }
+        let mut area_mass = vec![0.0; self.floors.posterior.len()];
+        for &(f, a) in of_place {
+            area_mass[f as usize] += self.areas.posterior[a as usize];
+        }
+        for (p, &(f, a)) in self.places.posterior.iter_mut().zip(of_place) {
+            let (f, a) = (f as usize, a as usize);
+            *p = if per_floor[f] > 1e-12 {
+                *p / per_floor[f] * self.floors.posterior[f]
+            } else if area_mass[f] > 1e-12 {
+                self.areas.posterior[a] / area_mass[f] * self.floors.posterior[f]
+            } else {
+                0.0
+            };
+        }
+        self.places.normalise();
     }
 
     /// The belief over places.
@@ -419,6 +646,10 @@ impl DecisionFilter {
         self.candidate = None;
         self.announced = None;
         self.uncertain_since = None;
+        if let Some(track) = &mut self.height {
+            // The belief starts afresh; the height it refers to is now.
+            track.reference = track.recent.back().map_or(track.reference, |r| r.1);
+        }
     }
 
     /// Fold in one frame at time `t` (seconds, non-decreasing).
@@ -428,9 +659,16 @@ impl DecisionFilter {
             .map_or(f64::INFINITY, |last| (t - last).max(0.0));
         self.last_t = Some(t);
         let stay = (-dt / self.spec.dwell_seconds).exp();
-        for b in [&mut self.places, &mut self.floors, &mut self.areas] {
+        for b in [&mut self.places, &mut self.areas] {
             b.predict(stay);
         }
+        // With the barometer followed, the floor changes only through
+        // [`Self::observe_height`].
+        self.floors.predict(if self.height.is_some() {
+            (-dt / HEIGHT_FLOOR_DWELL_SECONDS).exp()
+        } else {
+            stay
+        });
         if let Evidence::Scores(scores) = evidence {
             let time_weight = (dt / self.spec.evidence_seconds).min(1.0);
             self.places.scores.clear();
@@ -461,6 +699,9 @@ impl DecisionFilter {
                 let gate = ((margin(&b.scores) - lo) / (hi - lo)).clamp(0.0, 1.0);
                 b.correct(time_weight * gate, sharpness);
             }
+        }
+        if self.height.is_some() {
+            self.places_follow_floors();
         }
         let (best, probability, runner_up_probability) = self.places.top_two();
         let certain = self.certain_target(best, probability);
@@ -766,6 +1007,128 @@ mod tests {
             ..DecisionOptions::default()
         };
         assert_eq!(bad.validate().unwrap_err().key, "full_margin");
+    }
+
+    /// Three alike floors 3.5 m apart, each with a hallway and stairs.
+    fn tower() -> DecisionFilter {
+        let labels = [
+            "f1__hallway",
+            "f1__stairs",
+            "f2__hallway",
+            "f2__stairs",
+            "f3__hallway",
+            "f3__stairs",
+        ];
+        let heights: BTreeMap<String, f64> = [("f1", 0.0), ("f2", 3.5), ("f3", 7.0)]
+            .into_iter()
+            .map(|(f, h)| (f.to_owned(), h))
+            .collect();
+        let h = Hierarchy::from_labels(&labels).with_floor_heights(&heights);
+        DecisionFilter::new(&DecisionOptions::default().validate().unwrap(), h)
+    }
+
+    fn floor_of(f: &DecisionFilter, name: &str) -> usize {
+        f.hierarchy().floors.iter().position(|x| x == name).unwrap()
+    }
+
+    /// Heights at 4 Hz from `t0` for `seconds`, given by `h(t)`.
+    fn heights(f: &mut DecisionFilter, t0: f64, seconds: f64, h: impl Fn(f64) -> f64) {
+        let mut t = t0;
+        while t < t0 + seconds {
+            f.observe_height(t, h(t));
+            t += 0.25;
+        }
+    }
+
+    #[test]
+    fn a_lift_ride_carries_the_floor_belief_to_the_floor_it_reaches() {
+        let mut f = tower();
+        // Vision says floor 1 (hallway) for a few seconds...
+        let s = [0.9, 0.6, 0.6, 0.6, 0.6, 0.6];
+        heights(&mut f, 0.0, 5.0, |_| 100.0);
+        for i in 0..5 {
+            f.update(f64::from(i), Evidence::Scores(&s));
+        }
+        assert!(f.follows_height());
+        let (f1, f3) = (floor_of(&f, "f1"), floor_of(&f, "f3"));
+        assert!(f.floor_posterior()[f1] > 0.99);
+        // ... then a lift goes up 7 m in 6 s and stops.
+        heights(&mut f, 5.0, 6.0, |t| 100.0 + 7.0 * (t - 5.0) / 6.0);
+        heights(&mut f, 11.0, 6.0, |_| 107.0);
+        assert!(f.floor_posterior()[f3] > 0.99, "{:?}", f.floor_posterior());
+        // The place belief follows: floor 3's places hold the mass.
+        let on_f3: f64 = (0..6)
+            .filter(|&p| f.hierarchy().of_place[p].0 as usize == f3)
+            .map(|p| f.posterior()[p])
+            .sum();
+        assert!(on_f3 > 0.99, "{:?}", f.posterior());
+    }
+
+    #[test]
+    fn weather_drift_is_no_floor_change() {
+        let mut f = tower();
+        let s = [0.6, 0.6, 0.9, 0.6, 0.6, 0.6];
+        for i in 0..5 {
+            f.update(f64::from(i), Evidence::Scores(&s));
+        }
+        // 1 hPa an hour (8.3 m an hour) for 40 minutes, as fast as weather goes.
+        heights(&mut f, 5.0, 2400.0, |t| 50.0 + 8.3 * t / 3600.0);
+        let f2 = floor_of(&f, "f2");
+        assert!(f.floor_posterior()[f2] > 0.9, "{:?}", f.floor_posterior());
+    }
+
+    #[test]
+    fn evidence_on_every_floor_walked_adds_up_to_one_offset() {
+        // On each floor vision prefers the true floor only weakly (a margin
+        // just over the gate) and every fourth frame an alike floor wins.
+        // Alone, no floor gets near certain; with the heights, the evidence
+        // of all three floors lands on one offset.
+        let (mut with, mut without) = (tower(), tower());
+        for k in 0..3usize {
+            let t0 = 30.0 * k as f64;
+            let h = 3.5 * k as f64;
+            heights(&mut with, t0, 5.0, |_| h);
+            for i in 0..20 {
+                let mut s = [0.5f32; 6];
+                let (right, wrong) = (2 * k, 2 * ((k + 1) % 3));
+                s[if i % 4 == 0 { wrong } else { right }] = 0.56;
+                let t = t0 + 5.0 + f64::from(i);
+                with.observe_height(t, h);
+                with.update(t, Evidence::Scores(&s));
+                without.update(t, Evidence::Scores(&s));
+            }
+        }
+        let f3 = floor_of(&with, "f3");
+        let (p_with, p_without) = (with.floor_posterior()[f3], without.floor_posterior()[f3]);
+        assert!(p_without < 0.9, "vision alone {p_without}");
+        assert!(
+            p_with > 0.98,
+            "with heights {p_with}, vision alone {p_without}"
+        );
+        assert!(
+            p_with - p_without > 0.2,
+            "with heights {p_with}, vision alone {p_without}"
+        );
+    }
+
+    #[test]
+    fn without_floor_heights_or_after_the_sensor_is_lost_it_is_vision_only() {
+        let mut vision = filter(DecisionOptions::default());
+        let mut unknown_heights = filter(DecisionOptions::default());
+        let mut lost = tower();
+        heights(&mut unknown_heights, 0.0, 10.0, |t| t);
+        assert!(!unknown_heights.follows_height());
+        heights(&mut lost, 0.0, 5.0, |_| 0.0);
+        lost.lose_height();
+        assert!(!lost.follows_height());
+        let s = scores(2, 0.8, 0.7);
+        let mut a = Vec::new();
+        let mut b = Vec::new();
+        for i in 0..10 {
+            a.push(vision.update(f64::from(i), Evidence::Scores(&s)));
+            b.push(unknown_heights.update(f64::from(i), Evidence::Scores(&s)));
+        }
+        assert_eq!(a, b);
     }
 
     proptest! {
