@@ -207,14 +207,22 @@ pub enum LandmarksAction {
 #[derive(Debug, Args)]
 pub struct EvalArgs {
     /// Labels CSV(s), split by --protocol.
-    #[arg(long, num_args = 1.., conflicts_with_all = ["gallery", "queries"])]
+    #[arg(long, num_args = 1.., conflicts_with_all = ["gallery", "queries", "scores"])]
     pub data: Vec<PathBuf>,
     /// source-split (the CSV's split column), cross-clip (leave one clip out),
-    /// sequence (held-out clips replayed through the decision logic),
-    /// sequence-source (the source split's queries replayed clip by clip), or
-    /// sequence-all (both: what the decision defaults are calibrated on).
+    /// or a sequence protocol, whose walks go through the daemon's decision
+    /// filter, one row per kind of walk: sequence (second visits: each clip
+    /// of a place filmed twice left out), sequence-source (enrolled routes:
+    /// the source split's queries clip by clip), sequence-open (unenrolled
+    /// floors: five splits, each leaving a fifth of the floors out of the
+    /// site), or sequence-all (all three kinds: what the decision defaults
+    /// are calibrated on, for the worst row).
     #[arg(long, default_value = "source-split")]
     pub protocol: String,
+    /// Replay walks from score files of --dump-scores instead of computing
+    /// descriptors: the decision and its calibration alone, in seconds.
+    #[arg(long, num_args = 1.., value_name = "FILE.json", conflicts_with_all = ["gallery", "queries"])]
+    pub scores: Vec<PathBuf>,
     /// Gallery CSV(s): every row is enrolled (split ignored).
     #[arg(long, num_args = 1.., requires = "queries")]
     pub gallery: Vec<PathBuf>,

@@ -1,8 +1,15 @@
-//! A walk through three real places of the benchmark tower, encoded as an
-//! H.264 MP4 with ffmpeg (as a phone would record it), replayed through the
-//! daemon's whole pipeline against a site enrolled from *other* clips of the
-//! same floors. The announcements must match the golden file
-//! `tests/data/replay/walk.golden.jsonl`; `REGENERATE=1` rewrites it.
+//! Walks through real places of the benchmark tower, encoded as an H.264 MP4
+//! with ffmpeg (as a phone would record it), replayed through the daemon's
+//! whole pipeline with the shipped decision defaults:
+//!
+//! - a second visit: three places walked again, the site enrolled from
+//!   *other* clips of the same floors;
+//! - an unenrolled floor: floor 12's lift lobby, hallway and stairs, against
+//!   a site of seven other floors including its alike neighbours 11 and 13.
+//!   No place and no floor may be named there.
+//!
+//! The announcements must match the golden files `tests/data/replay/*.golden.jsonl`;
+//! `REGENERATE=1` rewrites them.
 //!
 //! Needs `../shared/data/ie-tower` (or `$ROOMSENSE_DATA/ie-tower`) and
 //! `ffmpeg` with libx264; fails, saying which, when either is missing.
@@ -23,12 +30,30 @@ use roomsense::features::daemon_default;
 use roomsense::features::dsift::DsiftOptions;
 use roomsense::recognizer::landmarks::Site;
 
-/// The floors the site covers (enough frames for the default descriptor's
-/// 512-dimensional whitening), and the walk (clips replayed, in order).
-const FLOORS: [&str; 8] = [
-    "floor4", "floor9", "floor10", "floor12", "floor14", "floor16", "floor18", "floor22",
-];
-const WALK: [&str; 3] = ["f14_hallway_left", "f22_central_main", "f18_hallway_alt"];
+/// One golden walk: the floors the site covers (enough frames for the
+/// default descriptor's 512-dimensional whitening; the walk's own clips are
+/// never enrolled) and the clips walked, in order.
+struct Case {
+    golden: &'static str,
+    floors: &'static [&'static str],
+    walk: &'static [&'static str],
+}
+
+const SECOND_VISIT: Case = Case {
+    golden: "walk.golden.jsonl",
+    floors: &[
+        "floor4", "floor9", "floor10", "floor12", "floor14", "floor16", "floor18", "floor22",
+    ],
+    walk: &["f14_hallway_left", "f22_central_main", "f18_hallway_alt"],
+};
+
+const UNENROLLED_FLOOR: Case = Case {
+    golden: "unenrolled.golden.jsonl",
+    floors: &[
+        "floor4", "floor9", "floor10", "floor11", "floor13", "floor14", "floor16", "floor18",
+    ],
+    walk: &["f12_elevator_main", "f12_hallway_left", "f12_stairs_back"],
+};
 
 fn data_dir() -> PathBuf {
     let root = std::env::var_os("ROOMSENSE_DATA")
@@ -87,16 +112,36 @@ fn encode_mp4(frames: &[&LabelledFrame], dir: &Path) -> PathBuf {
 }
 
 #[test]
-fn a_walk_through_three_places_says_the_golden_announcements() {
+fn a_second_visit_says_the_golden_announcements() {
+    let said = replay_case(&SECOND_VISIT);
+    assert!(!said.is_empty());
+}
+
+#[test]
+fn a_walk_through_an_unenrolled_floor_names_no_place_and_no_floor() {
+    let said = replay_case(&UNENROLLED_FLOOR);
+    for s in &said {
+        let place = s["place"].as_str();
+        assert!(
+            place.is_none_or(|p| p.starts_with("area:")),
+            "named a place or a floor on a floor nobody enrolled: {s}"
+        );
+    }
+}
+
+/// Replay `case` and compare its announcements with the golden file;
+/// returns them.
+fn replay_case(case: &Case) -> Vec<serde_json::Value> {
     let data = Dataset::load(&data_dir().join("labels.csv")).unwrap();
-    let on_floors = |f: &&LabelledFrame| FLOORS.contains(&f.get("floor").unwrap_or(""));
+    let on_floors = |f: &&LabelledFrame| case.floors.contains(&f.get("floor").unwrap_or(""));
     let enrolled: Vec<&LabelledFrame> = data
         .frames
         .iter()
         .filter(on_floors)
-        .filter(|f| !WALK.contains(&f.get("clip").unwrap_or("")))
+        .filter(|f| !case.walk.contains(&f.get("clip").unwrap_or("")))
         .collect();
-    let walk: Vec<&LabelledFrame> = WALK
+    let walk: Vec<&LabelledFrame> = case
+        .walk
         .iter()
         .flat_map(|clip| {
             let mut frames: Vec<&LabelledFrame> = data
@@ -156,13 +201,10 @@ fn a_walk_through_three_places_says_the_golden_announcements() {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    let said: Vec<String> = lines
+    let said: Vec<serde_json::Value> = lines
         .iter()
         .filter(|l| l["type"] == "utterance")
-        .map(|l| {
-            serde_json::json!({"frame": l["frame"], "place": l["place"], "text": l["text"]})
-                .to_string()
-        })
+        .map(|l| serde_json::json!({"frame": l["frame"], "place": l["place"], "text": l["text"]}))
         .collect();
     let recognitions = lines.iter().filter(|l| l["type"] == "recognition").count();
     assert_eq!(recognitions, walk.len());
@@ -178,8 +220,10 @@ fn a_walk_through_three_places_says_the_golden_announcements() {
     let wavs = std::fs::read_dir(&wav_dir).map(|d| d.count()).unwrap_or(0);
     assert_eq!(wavs, spoken, "one WAV per spoken announcement");
 
-    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/replay/walk.golden.jsonl");
-    let got = said.join("\n") + "\n";
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/replay")
+        .join(case.golden);
+    let got: String = said.iter().map(|s| s.to_string() + "\n").collect();
     if std::env::var_os("REGENERATE").is_some() {
         std::fs::create_dir_all(golden.parent().unwrap()).unwrap();
         std::fs::write(&golden, &got).unwrap();
@@ -192,6 +236,7 @@ fn a_walk_through_three_places_says_the_golden_announcements() {
         "announcements differ from {} (REGENERATE=1 rewrites it)",
         golden.display()
     );
+    said
 }
 
 /// Print how right the announcements were: counted per announcement and per

@@ -20,7 +20,11 @@ use crate::cli::EvalArgs;
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let spec = spec_from_args(args)?;
     let bars = Bars::new(args.quiet);
-    let out = roomsense::eval::run(&spec, &bars)?;
+    let out = if args.scores.is_empty() {
+        roomsense::eval::run(&spec, &bars)?
+    } else {
+        roomsense::eval::run_from_scores(&spec, &args.scores)?
+    };
     print!("{}", render(&out));
     if let Some(path) = &args.json {
         let json = serde_json::to_string_pretty(&JsonReport::new(&out))?;
@@ -48,9 +52,14 @@ fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
             csvs: args.data.clone(),
             protocol,
         }
+    } else if !args.scores.is_empty() {
+        EvalData::Explicit {
+            gallery: Vec::new(),
+            queries: Vec::new(),
+        }
     } else {
         bail!(
-            "say which frames to evaluate: --data CSV (with --protocol) or --gallery CSV --queries CSV"
+            "say which frames to evaluate: --data CSV (with --protocol), --gallery CSV --queries CSV, or --scores FILE.json"
         );
     };
     let cmd = CmdSpec {

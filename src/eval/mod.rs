@@ -31,12 +31,12 @@ use crate::features::training::{TrainingError, build_encoder, train_codebook};
 use crate::features::verify::{
     DEFAULT_MAX_KEYPOINTS, KeypointSet, VerifySpec, VerifyWorkspace, inliers, select,
 };
-use crate::recognizer::filter::{DecisionOptions, Hierarchy};
+use crate::recognizer::filter::DecisionOptions;
 use crate::recognizer::matcher::{Gallery, Match, knn_vote, rank_scores};
 use crate::recognizer::svm::{LinearSvm, SvmSpec};
 use extract::{ExtractError, FrameFeatures, StageTimes, extract_all};
 use metrics::{Confusion, mean_std, precision_at};
-use protocol::{Plan, Protocol, ProtocolError};
+use protocol::{Plan, Protocol, ProtocolError, WalkKind};
 
 /// The N of precision at N reported.
 pub const PRECISION_AT: [usize; 3] = [1, 5, 10];
@@ -126,6 +126,8 @@ pub enum EvalError {
     Training(#[from] TrainingError),
     #[error("the sequence protocol needs `floor__area` place labels in a `place` column")]
     NoPlaceColumn,
+    #[error("{path}: not a score file of --dump-scores: {problem}")]
+    BadScores { path: PathBuf, problem: String },
     #[error("cannot write scores to {path}: {source}")]
     Dump {
         path: PathBuf,
@@ -179,19 +181,20 @@ pub struct CellResult {
     pub classify_seconds_per_query: f64,
 }
 
-/// The sequence protocol's outcome for one descriptor.
+/// The sequence protocols' outcome for one descriptor, one row per kind
+/// of walk.
 #[derive(Debug, Clone)]
 pub struct SequenceResult {
     pub descriptor: String,
     /// With the given decision options.
-    pub fixed: sequence::SequenceCounts,
-    /// With options calibrated by nested leave-one-clip-out.
-    pub calibrated: sequence::SequenceCounts,
+    pub fixed: sequence::Rows,
+    /// With options calibrated by nested leave-one-clip-out (held out).
+    pub calibrated: sequence::Rows,
     /// How often each calibrated setting was chosen.
     pub chosen: BTreeMap<String, usize>,
     /// The setting calibrated on every clip at once (first run), with its
-    /// counts: where the daemon's defaults come from. Not a held-out number.
-    pub on_all: Option<(DecisionOptions, sequence::SequenceCounts)>,
+    /// rows: where the daemon's defaults come from. Not a held-out number.
+    pub on_all: Option<(DecisionOptions, sequence::Rows)>,
 }
 
 /// Everything an evaluation measured.
@@ -267,7 +270,7 @@ pub fn plan(data: &EvalData, label: &str) -> Result<(Dataset, Plan, String), Eva
                 Protocol::CrossClip | Protocol::Sequence => {
                     protocol::cross_clip(&d, place_column(&d, label), *protocol)?
                 }
-                Protocol::SequenceAll => {
+                Protocol::SequenceAll | Protocol::SequenceOpen => {
                     d.require_column(crate::dataset::SPLIT_COLUMN)?;
                     protocol::merge(
                         protocol::source_split(&d)?,
@@ -299,152 +302,153 @@ pub fn plan(data: &EvalData, label: &str) -> Result<(Dataset, Plan, String), Eva
     Ok((dataset, plan, name))
 }
 
-/// Run the frame-classification evaluation (Table 1).
+/// Run the evaluation the spec's protocol asks for: Table 1 on single
+/// frames, or the sequence protocols' walks through the decision filter.
 pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalError> {
-    let is_sequence = matches!(
-        spec.data,
-        EvalData::Protocol {
-            protocol: Protocol::Sequence | Protocol::SequenceSource | Protocol::SequenceAll,
-            ..
+    match &spec.data {
+        EvalData::Protocol { csvs, protocol } if protocol.is_sequence() => {
+            run_sequences(spec, csvs, *protocol, progress)
         }
-    );
+        _ => run_table(spec, progress),
+    }
+}
+
+/// Every frame's dense SIFT, once per distinct list of bin sizes the
+/// descriptors need.
+struct Extracted {
+    scale_sets: Vec<Vec<u32>>,
+    features: Vec<Vec<FrameFeatures>>,
+    times: Vec<StageTimes>,
+}
+
+impl Extracted {
+    fn new(
+        spec: &EvalSpec,
+        frames: &[LabelledFrame],
+        progress: &dyn Progress,
+    ) -> Result<Extracted, EvalError> {
+        let paths: Vec<PathBuf> = frames.iter().map(|f| f.path.clone()).collect();
+        progress.stage("dense SIFT", paths.len() as u64);
+        let mut scale_sets: Vec<Vec<u32>> = Vec::new();
+        for d in &spec.descriptors {
+            let bins = d.spec.bins(spec.dsift.bin_size());
+            if !scale_sets.contains(&bins) {
+                scale_sets.push(bins);
+            }
+        }
+        let (features, times) = extract_all(
+            &paths,
+            spec.processing_width,
+            spec.dsift.step(),
+            &scale_sets,
+            &|| progress.tick(),
+        )?;
+        progress.finish_stage();
+        Ok(Extracted {
+            scale_sets,
+            features,
+            times,
+        })
+    }
+
+    fn timing(&self) -> Timing {
+        Timing {
+            decode: mean(self.times.iter().map(|t| t.decode)),
+            dsift: mean(self.times.iter().map(|t| t.dsift)),
+            ..Timing::default()
+        }
+    }
+
+    fn views(&self) -> Vec<Vec<LocalFeatures<'_>>> {
+        self.features
+            .iter()
+            .map(|set| set.iter().map(FrameFeatures::view).collect())
+            .collect()
+    }
+
+    /// Which feature set `choice` reads.
+    fn set_of(&self, spec: &EvalSpec, choice: &DescriptorChoice) -> usize {
+        self.scale_sets
+            .iter()
+            .position(|b| *b == choice.spec.bins(spec.dsift.bin_size()))
+            .unwrap_or(0)
+    }
+}
+
+/// Train `choice`'s codebook on `training` (or reuse `codebook`) and its
+/// learned parts, then encode every frame of `views`.
+#[allow(clippy::too_many_arguments)]
+fn train_and_encode(
+    spec: &EvalSpec,
+    choice: &DescriptorChoice,
+    views: &[LocalFeatures<'_>],
+    training: &[usize],
+    seed: u64,
+    codebook: Option<Codebook>,
+    label: &str,
+    timing: &mut Timing,
+    progress: &dyn Progress,
+) -> Result<(Codebook, Vec<f32>, usize), EvalError> {
+    let training: Vec<LocalFeatures<'_>> = training.iter().map(|&i| views[i]).collect();
+    let codebook = match codebook {
+        Some(cb) => cb,
+        None => {
+            progress.stage(&format!("{label}: codebook K={}", choice.spec.k), 1);
+            let t = Instant::now();
+            let kmeans = KmeansOptions {
+                seed,
+                ..spec.codebook.clone()
+            };
+            let (cb, _) = train_codebook(&training, &choice.spec, &kmeans, spec.codebook_sample)?;
+            timing.codebook_training_seconds += t.elapsed().as_secs_f64();
+            progress.finish_stage();
+            cb
+        }
+    };
+    let encoder = build_encoder(&choice.spec, &codebook, &training, seed)?;
+    progress.stage(&format!("{label}: {}", choice.name), views.len() as u64);
+    let (descriptors, seconds) = encode_all(&encoder, views, progress);
+    progress.finish_stage();
+    *timing.encode.entry(choice.name.clone()).or_default() += seconds;
+    Ok((codebook, descriptors, encoder.len()))
+}
+
+/// Table 1: single frames classified by k-NN and the SVM.
+fn run_table(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalError> {
     let started = Instant::now();
     let (dataset, plan, protocol_name) = plan(&spec.data, &spec.label)?;
     let (classes, truth) = class_index(&dataset.frames, &spec.label);
-    // Sequences are always about places: the decision's fallback levels
-    // (floor, kind of area) come from `floor__area` place labels.
-    let (places, place_of) = if is_sequence {
-        if !dataset.columns.iter().any(|c| c == "place") {
-            return Err(EvalError::NoPlaceColumn);
-        }
-        class_index(&dataset.frames, "place")
-    } else {
-        (Vec::new(), Vec::new())
-    };
-    let hierarchy = Hierarchy::from_labels(&places);
-    let paths: Vec<PathBuf> = dataset.frames.iter().map(|f| f.path.clone()).collect();
-
-    progress.stage("dense SIFT", paths.len() as u64);
-    // One feature set per distinct list of bin sizes the descriptors need.
-    let mut scale_sets: Vec<Vec<u32>> = Vec::new();
-    for d in &spec.descriptors {
-        let bins = d.spec.bins(spec.dsift.bin_size());
-        if !scale_sets.contains(&bins) {
-            scale_sets.push(bins);
-        }
-    }
-    let (features, times) = extract_all(
-        &paths,
-        spec.processing_width,
-        spec.dsift.step(),
-        &scale_sets,
-        &|| progress.tick(),
-    )?;
-    progress.finish_stage();
-
-    let mut timing = Timing {
-        decode: mean(times.iter().map(|t: &StageTimes| t.decode)),
-        dsift: mean(times.iter().map(|t| t.dsift)),
-        ..Timing::default()
-    };
-    let views: Vec<Vec<LocalFeatures<'_>>> = features
-        .iter()
-        .map(|set| set.iter().map(FrameFeatures::view).collect())
-        .collect();
-    let training_of = |set: usize| -> Vec<LocalFeatures<'_>> {
-        plan.training.iter().map(|&i| views[set][i]).collect()
-    };
+    let extracted = Extracted::new(spec, &dataset.frames, progress)?;
+    let mut timing = extracted.timing();
+    let views = extracted.views();
 
     let mut cells: Vec<CellResult> = Vec::new();
-    let mut sequences: Vec<SequenceResult> = Vec::new();
     let runs = spec.runs.max(1);
     for run in 0..runs {
         let seed = spec.seed.wrapping_add(run as u64);
         // Descriptors that prepare features alike share one codebook per run.
         let mut codebooks: Vec<((bool, bool, u32, usize), Codebook)> = Vec::new();
         for choice in &spec.descriptors {
-            let set = scale_sets
-                .iter()
-                .position(|b| *b == choice.spec.bins(spec.dsift.bin_size()))
-                .unwrap_or(0);
-            let training = training_of(set);
-            let views = &views[set];
+            let views = &views[extracted.set_of(spec, choice)];
             let key = choice.spec.codebook_key();
-            let codebook = match codebooks.iter().find(|(k, _)| *k == key) {
-                Some((_, cb)) => cb.clone(),
-                None => {
-                    progress.stage(
-                        &format!("run {}/{runs}: codebook K={}", run + 1, choice.spec.k),
-                        1,
-                    );
-                    let t = Instant::now();
-                    let kmeans = KmeansOptions {
-                        seed,
-                        ..spec.codebook.clone()
-                    };
-                    let (cb, _) =
-                        train_codebook(&training, &choice.spec, &kmeans, spec.codebook_sample)?;
-                    timing.codebook_training_seconds += t.elapsed().as_secs_f64();
-                    progress.finish_stage();
-                    codebooks.push((key, cb.clone()));
-                    cb
-                }
-            };
-            let encoder = build_encoder(&choice.spec, &codebook, &training, seed)?;
-            progress.stage(
-                &format!("run {}/{runs}: {}", run + 1, choice.name),
-                views.len() as u64,
-            );
-            let (descriptors, seconds) = encode_all(&encoder, views, progress);
-            progress.finish_stage();
-            *timing.encode.entry(choice.name.clone()).or_default() += seconds / runs as f64;
-            if is_sequence {
-                progress.stage(
-                    &format!("run {}/{runs}: {} sequences", run + 1, choice.name),
-                    1,
-                );
-                let usable: Vec<bool> = times.iter().map(|t| t.usable).collect();
-                let clips = sequence::clip_scores(
-                    &plan,
-                    &dataset.frames,
-                    &place_of,
-                    places.len(),
-                    &descriptors,
-                    encoder.len(),
-                    &usable,
-                );
-                if let Some(dir) = &spec.dump_scores {
-                    sequence::dump(dir, &choice.name, run, &places, &clips)?;
-                }
-                let fixed = sequence::replay_all(&clips, &spec.decision, &hierarchy);
-                let sequence::Calibration {
-                    nested: calibrated,
-                    chosen,
-                    on_all,
-                } = sequence::calibrate(&clips, &spec.decision, &hierarchy, spec.target_precision);
-                // The all-clip setting is reported for the first run only.
-                let on_all = on_all.filter(|_| run == 0);
-                progress.finish_stage();
-                match sequences
-                    .iter_mut()
-                    .find(|s: &&mut SequenceResult| s.descriptor == choice.name)
-                {
-                    Some(s) => {
-                        s.fixed.merge(&fixed);
-                        s.calibrated.merge(&calibrated);
-                        for (k, v) in chosen {
-                            *s.chosen.entry(k).or_default() += v;
-                        }
-                    }
-                    None => sequences.push(SequenceResult {
-                        descriptor: choice.name.clone(),
-                        fixed,
-                        calibrated,
-                        chosen,
-                        on_all,
-                    }),
-                }
-                continue;
+            let cached = codebooks
+                .iter()
+                .find(|(k, _)| *k == key)
+                .map(|(_, cb)| cb.clone());
+            let is_new = cached.is_none();
+            let (codebook, descriptors, dim) = train_and_encode(
+                spec,
+                choice,
+                views,
+                &plan.training,
+                seed,
+                cached,
+                &format!("run {}/{runs}", run + 1),
+                &mut timing,
+                progress,
+            )?;
+            if is_new {
+                codebooks.push((key, codebook));
             }
             let keypoints: Vec<KeypointSet> = match choice.spec.verify {
                 Some(_) => views
@@ -458,7 +462,7 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
                 let outcomes = classify(
                     classifier,
                     &descriptors,
-                    encoder.len(),
+                    dim,
                     &truth,
                     classes.len(),
                     &plan,
@@ -483,7 +487,8 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
             }
         }
     }
-    timing.codebook_training_seconds /= spec.runs.max(1) as f64;
+    timing.encode.values_mut().for_each(|v| *v /= runs as f64);
+    timing.codebook_training_seconds /= runs as f64;
     timing.total_seconds = started.elapsed().as_secs_f64();
     let queries = plan.folds.iter().map(|f| f.queries.len()).sum();
     let gallery = plan
@@ -501,12 +506,199 @@ pub fn run(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, EvalE
         classes,
         frames: dataset.frames,
         cells,
+        sequences: Vec::new(),
+        target_precision: spec.target_precision,
+        timing,
+        runs,
+        k: spec.k,
+    })
+}
+
+/// The sequence protocols' plans, each with its own training set: enrolled
+/// routes and second visits share one (as Table 1's cross-clip does), each
+/// open-set split trains without the floors it leaves out.
+fn sequence_plans(d: &Dataset, protocol: Protocol) -> Result<Vec<Plan>, EvalError> {
+    let routes = || -> Result<Plan, EvalError> {
+        d.require_column(crate::dataset::SPLIT_COLUMN)?;
+        Ok(protocol::source_split(d)?)
+    };
+    let second = || protocol::cross_clip(d, "place", protocol);
+    Ok(match protocol {
+        Protocol::SequenceSource => vec![routes()?],
+        Protocol::Sequence => vec![second()?],
+        Protocol::SequenceOpen => protocol::open_set(d, "place")?,
+        _ => {
+            let mut plans = vec![protocol::merge(routes()?, second()?)];
+            plans.extend(protocol::open_set(d, "place")?);
+            plans
+        }
+    })
+}
+
+/// The sequence protocols: every held-out walk replayed through the
+/// daemon's decision filter, reported per kind of walk.
+fn run_sequences(
+    spec: &EvalSpec,
+    csvs: &[PathBuf],
+    protocol: Protocol,
+    progress: &dyn Progress,
+) -> Result<EvalOutput, EvalError> {
+    let started = Instant::now();
+    let dataset = Dataset::load_all(csvs)?;
+    // Sequences are always about places: the decision's fallback levels
+    // (floor, kind of area) come from `floor__area` place labels.
+    if !dataset.columns.iter().any(|c| c == "place") {
+        return Err(EvalError::NoPlaceColumn);
+    }
+    let plans = sequence_plans(&dataset, protocol)?;
+    for p in plans
+        .iter()
+        .filter(|p| p.folds.iter().all(|f| f.kind != WalkKind::OpenSet))
+    {
+        protocol::check_classes(p, &dataset.frames, "place")?;
+    }
+    let (places, place_of) = class_index(&dataset.frames, "place");
+    let extracted = Extracted::new(spec, &dataset.frames, progress)?;
+    let mut timing = extracted.timing();
+    let views = extracted.views();
+    let usable: Vec<bool> = extracted.times.iter().map(|t| t.usable).collect();
+    let runs = spec.runs.max(1);
+    let mut sequences: Vec<SequenceResult> = Vec::new();
+    let mut trainings = 0usize;
+    for run in 0..runs {
+        let seed = spec.seed.wrapping_add(run as u64);
+        for choice in &spec.descriptors {
+            let views = &views[extracted.set_of(spec, choice)];
+            let mut clips = Vec::new();
+            for (k, plan) in plans.iter().enumerate() {
+                let (_, descriptors, dim) = train_and_encode(
+                    spec,
+                    choice,
+                    views,
+                    &plan.training,
+                    seed,
+                    None,
+                    &format!("run {}/{runs}, site {}/{}", run + 1, k + 1, plans.len()),
+                    &mut timing,
+                    progress,
+                )?;
+                trainings += 1;
+                clips.extend(sequence::clip_scores(
+                    plan,
+                    &dataset.frames,
+                    &places,
+                    &place_of,
+                    &descriptors,
+                    dim,
+                    &usable,
+                ));
+            }
+            if let Some(dir) = &spec.dump_scores {
+                sequence::dump(dir, &choice.name, run, &clips)?;
+            }
+            progress.stage(&format!("run {}/{runs}: {} walks", run + 1, choice.name), 1);
+            let result = sequence_result(&choice.name, &clips, spec, run == 0);
+            progress.finish_stage();
+            merge_sequence(&mut sequences, result);
+        }
+    }
+    timing
+        .encode
+        .values_mut()
+        .for_each(|v| *v /= trainings.max(1) as f64 / spec.descriptors.len().max(1) as f64);
+    timing.codebook_training_seconds /= trainings.max(1) as f64;
+    timing.total_seconds = started.elapsed().as_secs_f64();
+    Ok(sequence_output(
+        spec,
+        protocol.name(),
+        dataset.frames,
+        sequences,
+        timing,
+    ))
+}
+
+/// Replay walks from score files written by `--dump-scores`, without
+/// recomputing any descriptor: the decision alone, in seconds.
+pub fn run_from_scores(spec: &EvalSpec, paths: &[PathBuf]) -> Result<EvalOutput, EvalError> {
+    let started = Instant::now();
+    let mut sequences: Vec<SequenceResult> = Vec::new();
+    for path in paths {
+        let (descriptor, clips) = sequence::load_dump(path)?;
+        merge_sequence(
+            &mut sequences,
+            sequence_result(&descriptor, &clips, spec, true),
+        );
+    }
+    let timing = Timing {
+        total_seconds: started.elapsed().as_secs_f64(),
+        ..Timing::default()
+    };
+    Ok(sequence_output(
+        spec,
+        "scores",
+        Vec::new(),
+        sequences,
+        timing,
+    ))
+}
+
+fn sequence_result(
+    descriptor: &str,
+    clips: &[sequence::ClipScores],
+    spec: &EvalSpec,
+    keep_on_all: bool,
+) -> SequenceResult {
+    let fixed = sequence::replay_all(clips, &spec.decision);
+    let sequence::Calibration {
+        nested,
+        chosen,
+        on_all,
+    } = sequence::calibrate(clips, &spec.decision, spec.target_precision);
+    SequenceResult {
+        descriptor: descriptor.to_owned(),
+        fixed,
+        calibrated: nested,
+        chosen,
+        // The all-clip setting is reported for the first run only.
+        on_all: on_all.filter(|_| keep_on_all),
+    }
+}
+
+fn merge_sequence(sequences: &mut Vec<SequenceResult>, r: SequenceResult) {
+    match sequences.iter_mut().find(|s| s.descriptor == r.descriptor) {
+        Some(s) => {
+            s.fixed.merge(&r.fixed);
+            s.calibrated.merge(&r.calibrated);
+            for (k, v) in r.chosen {
+                *s.chosen.entry(k).or_default() += v;
+            }
+        }
+        None => sequences.push(r),
+    }
+}
+
+fn sequence_output(
+    spec: &EvalSpec,
+    protocol: &str,
+    frames: Vec<LabelledFrame>,
+    sequences: Vec<SequenceResult>,
+    timing: Timing,
+) -> EvalOutput {
+    EvalOutput {
+        label: "place".to_owned(),
+        protocol: protocol.to_owned(),
+        folds: 0,
+        gallery: 0,
+        queries: 0,
+        classes: Vec::new(),
+        frames,
+        cells: Vec::new(),
         sequences,
         target_precision: spec.target_precision,
         timing,
         runs: spec.runs.max(1),
         k: spec.k,
-    })
+    }
 }
 
 fn mean(values: impl Iterator<Item = f64>) -> f64 {

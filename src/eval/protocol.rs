@@ -7,6 +7,14 @@
 //!   gallery. This is a second visit to a known place (often walking the other
 //!   way), the honest test of a wearable that was enrolled once.
 //! - explicit: `--gallery CSV... --queries CSV...`, every row, split ignored.
+//! - `sequence-open`: walks through places nobody enrolled. The floors are
+//!   dealt, in natural order, into [`OPEN_SET_SPLITS`] groups (floor i goes
+//!   to group i mod 5, so alike neighbouring floors land in different
+//!   groups); each group is left out of the site whole and every one of its
+//!   clips is walked. Every floor is unenrolled in exactly one split.
+//!
+//! The sequence protocols report each [`WalkKind`] on its own row; they are
+//! never pooled.
 //!
 //! Anything learned without labels (the codebook) is trained on frames that
 //! are in the gallery of every fold, so no fold ever trains on its queries.
@@ -26,19 +34,64 @@ pub enum Protocol {
     /// The source split's queries, clip by clip in frame order, through the
     /// decision logic: walking a route that was enrolled.
     SequenceSource,
-    /// Both sequence protocols together: what the daemon's decision
-    /// defaults are calibrated on (both situations happen to a wearer).
+    /// Walks through floors left out of the site (open set).
+    SequenceOpen,
+    /// Every kind of walk (enrolled routes, second visits, unenrolled
+    /// floors), each on its own row: what the daemon's decision defaults
+    /// are calibrated on, for the worst row.
     SequenceAll,
 }
 
+/// Groups of floors left out, one at a time, by the open-set protocol.
+pub const OPEN_SET_SPLITS: usize = 5;
+
+/// What a walk of a sequence protocol is, from the site's point of view.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum WalkKind {
+    /// A route whose neighbouring frames were enrolled (the source split).
+    Route,
+    /// A second visit: the whole clip was left out, its place enrolled from
+    /// another clip (often walked the other way).
+    SecondVisit,
+    /// A floor nobody enrolled: naming any place or floor is wrong.
+    OpenSet,
+}
+
+impl WalkKind {
+    pub const ALL: [WalkKind; 3] = [WalkKind::Route, WalkKind::SecondVisit, WalkKind::OpenSet];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            WalkKind::Route => "enrolled route",
+            WalkKind::SecondVisit => "second visit",
+            WalkKind::OpenSet => "unenrolled floor",
+        }
+    }
+}
+
 impl Protocol {
-    pub const ALL: [Protocol; 5] = [
+    pub const ALL: [Protocol; 6] = [
         Protocol::SourceSplit,
         Protocol::CrossClip,
         Protocol::Sequence,
         Protocol::SequenceSource,
+        Protocol::SequenceOpen,
         Protocol::SequenceAll,
     ];
+
+    /// Whether the protocol replays walks through the decision filter.
+    pub fn is_sequence(self) -> bool {
+        matches!(
+            self,
+            Protocol::Sequence
+                | Protocol::SequenceSource
+                | Protocol::SequenceOpen
+                | Protocol::SequenceAll
+        )
+    }
 
     pub fn name(self) -> &'static str {
         match self {
@@ -46,6 +99,7 @@ impl Protocol {
             Protocol::CrossClip => "cross-clip",
             Protocol::Sequence => "sequence",
             Protocol::SequenceSource => "sequence-source",
+            Protocol::SequenceOpen => "sequence-open",
             Protocol::SequenceAll => "sequence-all",
         }
     }
@@ -75,6 +129,8 @@ impl FromStr for Protocol {
 pub struct Fold {
     /// Short name for reports (e.g. the held-out clip).
     pub name: String,
+    /// What its queries are to the site (for the sequence protocols' rows).
+    pub kind: WalkKind,
     pub gallery: Vec<usize>,
     pub queries: Vec<usize>,
 }
@@ -124,6 +180,7 @@ pub fn source_split(data: &Dataset) -> Result<Plan, ProtocolError> {
     }
     let fold = Fold {
         name: "source-split".into(),
+        kind: WalkKind::Route,
         gallery: gallery.clone(),
         queries,
     };
@@ -156,12 +213,57 @@ pub fn cross_clip(
                 (0..data.frames.len()).partition(|&i| data.frames[i].clip() == *clip);
             Fold {
                 name: clip.clone(),
+                kind: WalkKind::SecondVisit,
                 gallery,
                 queries,
             }
         })
         .collect();
     finish(protocol, folds, " (no place has two or more clips)")
+}
+
+/// The open-set splits: one plan per group of floors left out (see the
+/// module doc), each trained on its own gallery, since a site that never
+/// enrolled a floor never saw its frames. Floors are the first `__` part of
+/// `place_column`.
+pub fn open_set(data: &Dataset, place_column: &str) -> Result<Vec<Plan>, ProtocolError> {
+    let floor_of = |f: &LabelledFrame| -> String {
+        let place = f.get(place_column).unwrap_or("");
+        place.split("__").next().unwrap_or(place).to_owned()
+    };
+    let mut floors: Vec<String> = data.frames.iter().map(floor_of).collect();
+    floors.sort_by(|a, b| crate::dataset::natural_cmp(a, b));
+    floors.dedup();
+    if floors.len() < 2 {
+        return Err(ProtocolError::NoQueries {
+            protocol: Protocol::SequenceOpen,
+            hint: " (the open set needs two or more floors)".into(),
+        });
+    }
+    let splits = OPEN_SET_SPLITS.min(floors.len());
+    (0..splits)
+        .map(|k| {
+            let left_out: BTreeSet<&str> = floors
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| i % splits == k)
+                .map(|(_, f)| f.as_str())
+                .collect();
+            let (queries, gallery) = (0..data.frames.len())
+                .partition(|&i| left_out.contains(floor_of(&data.frames[i]).as_str()));
+            let name = left_out.iter().copied().collect::<Vec<_>>().join("+");
+            finish(
+                Protocol::SequenceOpen,
+                vec![Fold {
+                    name: format!("without {name}"),
+                    kind: WalkKind::OpenSet,
+                    gallery,
+                    queries,
+                }],
+                "",
+            )
+        })
+        .collect()
 }
 
 /// Two plans as one: all folds of both, training on what every fold's
@@ -183,6 +285,7 @@ pub fn merge(a: Plan, b: Plan) -> Plan {
 pub fn explicit(n_gallery: usize, n_queries: usize) -> Result<Plan, ProtocolError> {
     let fold = Fold {
         name: "explicit".into(),
+        kind: WalkKind::Route,
         gallery: (0..n_gallery).collect(),
         queries: (n_gallery..n_gallery + n_queries).collect(),
     };
@@ -307,6 +410,37 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("two or more clips"), "{err}");
+    }
+
+    #[test]
+    fn open_set_leaves_every_floor_out_once_and_trains_without_it() {
+        let rows: Vec<(String, String)> = (1..=7)
+            .map(|f| (format!("floor{f}__hall"), format!("c{f}")))
+            .collect();
+        let d = data(
+            &rows
+                .iter()
+                .map(|(p, c)| (p.as_str(), c.as_str(), "gallery"))
+                .collect::<Vec<_>>(),
+        );
+        let plans = open_set(&d, "place").unwrap();
+        assert_eq!(plans.len(), OPEN_SET_SPLITS);
+        let mut queried: Vec<usize> = plans
+            .iter()
+            .flat_map(|p| p.folds[0].queries.clone())
+            .collect();
+        queried.sort();
+        assert_eq!(queried, (0..7).collect::<Vec<_>>());
+        for p in &plans {
+            assert_eq!(p.folds[0].kind, WalkKind::OpenSet);
+            // Nothing a split queries is in its training or its gallery.
+            for q in &p.folds[0].queries {
+                assert!(!p.training.contains(q) && !p.folds[0].gallery.contains(q));
+            }
+        }
+        // Floors 1 and 6 (positions 0 and 5) share the first split; 1 and 2 never do.
+        assert_eq!(plans[0].folds[0].queries, vec![0, 5]);
+        assert_eq!(plans[0].folds[0].name, "without floor1+floor6");
     }
 
     #[test]

@@ -4,6 +4,8 @@ use std::fmt::Write as _;
 
 use serde::Serialize;
 
+use super::protocol::WalkKind;
+use super::sequence::SequenceCounts;
 use super::{Classifier, EvalOutput, PRECISION_AT};
 
 #[derive(Debug, Serialize)]
@@ -23,8 +25,10 @@ pub struct JsonReport {
 #[derive(Debug, Serialize)]
 pub struct JsonSequence {
     pub descriptor: String,
-    pub fixed: JsonSequenceCounts,
-    pub calibrated: JsonSequenceCounts,
+    /// Per kind of walk ("route", "second-visit", "open-set").
+    pub fixed: std::collections::BTreeMap<String, JsonSequenceCounts>,
+    /// Nested leave-one-clip-out: held out.
+    pub calibrated: std::collections::BTreeMap<String, JsonSequenceCounts>,
     pub target_precision: f64,
     pub chosen: std::collections::BTreeMap<String, usize>,
 }
@@ -37,6 +41,8 @@ pub struct JsonSequenceCounts {
     pub place_announcements: usize,
     pub group_announcements: usize,
     pub unsure_announcements: usize,
+    pub floor_announcements: usize,
+    pub right_floor_announcements: usize,
     pub place_precision: f64,
     pub precision: f64,
     pub place_coverage: f64,
@@ -47,6 +53,20 @@ pub struct JsonSequenceCounts {
 }
 
 impl JsonSequenceCounts {
+    fn rows(
+        rows: &super::sequence::Rows,
+    ) -> std::collections::BTreeMap<String, JsonSequenceCounts> {
+        rows.present()
+            .map(|(k, c)| {
+                let key = serde_json::to_value(k)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_owned))
+                    .unwrap_or_default();
+                (key, JsonSequenceCounts::new(c))
+            })
+            .collect()
+    }
+
     fn new(c: &super::sequence::SequenceCounts) -> JsonSequenceCounts {
         JsonSequenceCounts {
             clips: c.clips,
@@ -55,6 +75,8 @@ impl JsonSequenceCounts {
             place_announcements: c.place_announcements,
             group_announcements: c.group_announcements,
             unsure_announcements: c.unsure_announcements,
+            floor_announcements: c.floor_announcements,
+            right_floor_announcements: c.right_floors,
             place_precision: c.place_precision(),
             precision: c.precision(),
             place_coverage: c.place_coverage(),
@@ -141,8 +163,8 @@ impl JsonReport {
                 .iter()
                 .map(|q| JsonSequence {
                     descriptor: q.descriptor.clone(),
-                    fixed: JsonSequenceCounts::new(&q.fixed),
-                    calibrated: JsonSequenceCounts::new(&q.calibrated),
+                    fixed: JsonSequenceCounts::rows(&q.fixed),
+                    calibrated: JsonSequenceCounts::rows(&q.calibrated),
                     target_precision: out.target_precision,
                     chosen: q.chosen.clone(),
                 })
@@ -174,30 +196,38 @@ fn pct(v: f64) -> String {
 }
 
 fn render_sequences(out: &EvalOutput, s: &mut String) {
-    let _ = writeln!(
-        s,
-        "\nSequence protocol ({}): {} clips replayed through the decision filter, {} run(s)",
-        out.protocol,
+    let clips = |kind| {
         out.sequences
             .first()
-            .map_or(0, |q| q.fixed.clips / out.runs.max(1)),
-        out.runs
+            .map_or(0, |q| q.fixed.get(kind).clips / out.runs.max(1))
+    };
+    let _ = writeln!(
+        s,
+        "\nSequence protocol ({}): walks replayed through the decision filter, {} run(s); one row per kind of walk, never pooled:",
+        out.protocol, out.runs
     );
+    for kind in WalkKind::ALL {
+        if clips(kind) > 0 {
+            let _ = writeln!(s, "  {:<17} {:>4} clips", kind.name(), clips(kind));
+        }
+    }
     let _ = writeln!(
         s,
         "precision = right announcements / announcements naming something; coverage = frames whose last announcement was right;"
     );
     let _ = writeln!(
         s,
-        "place = exact place only, any = place, floor or kind of area; delay = median s to the first right one\n"
+        "place = exact place only, any = place, floor or kind of area; floor = floor announcements (right); delay = median s to the first right one\n"
     );
     let _ = writeln!(
         s,
-        "{:<28}{:<12}{:>7}{:>7}{:>7}{:>9}{:>8}{:>9}{:>8}{:>9}{:>9}",
+        "{:<20}{:<12}{:<18}{:>6}{:>10}{:>7}{:>7}{:>9}{:>8}{:>8}{:>7}{:>9}{:>9}",
         "descriptor",
         "decision",
+        "walks",
         "place",
-        "group",
+        "floor",
+        "area",
         "unsure",
         "prec.pl",
         "prec",
@@ -207,15 +237,17 @@ fn render_sequences(out: &EvalOutput, s: &mut String) {
         "delay"
     );
     let fmt_delay = |d: Option<f64>| d.map_or("-".to_owned(), |v| format!("{v:.0}"));
-    for q in &out.sequences {
-        for (name, c) in [("defaults", &q.fixed), ("calibrated", &q.calibrated)] {
+    let row =
+        |s: &mut String, descriptor: &str, decision: &str, kind: WalkKind, c: &SequenceCounts| {
             let _ = writeln!(
                 s,
-                "{:<28}{:<12}{:>7}{:>7}{:>7}{:>9}{:>8}{:>9}{:>8}{:>9}{:>9}",
-                q.descriptor,
-                name,
+                "{:<20}{:<12}{:<18}{:>6}{:>10}{:>7}{:>7}{:>9}{:>8}{:>8}{:>7}{:>9}{:>9}",
+                descriptor,
+                decision,
+                kind.name(),
                 c.place_announcements,
-                c.group_announcements,
+                format!("{} ({})", c.floor_announcements, c.right_floors),
+                c.group_announcements - c.floor_announcements,
                 c.unsure_announcements,
                 pct(c.place_precision()),
                 pct(c.precision()),
@@ -224,25 +256,30 @@ fn render_sequences(out: &EvalOutput, s: &mut String) {
                 fmt_delay(c.median_place_delay()),
                 fmt_delay(c.median_delay()),
             );
+        };
+    for q in &out.sequences {
+        for (name, rows) in [("defaults", &q.fixed), ("calibrated", &q.calibrated)] {
+            for (kind, c) in rows.present() {
+                row(s, &q.descriptor, name, kind, c);
+            }
         }
         let _ = writeln!(
             s,
-            "  calibrated (target precision {:.0}%) chose, per held-out clip:",
+            "  calibrated = nested leave-one-clip-out (held out): each clip replayed with the setting under which the worst row of the\n  other clips reaches {:.0}% precision at the best mean coverage. Chosen, per held-out clip:",
             out.target_precision * 100.0
         );
         for (k, v) in &q.chosen {
             let _ = writeln!(s, "    {v:>3} x {k}");
         }
-        if let Some((o, c)) = &q.on_all {
+        if let Some((o, rows)) = &q.on_all {
             let _ = writeln!(
                 s,
-                "  calibrated on all clips at once (not held out; the source of the daemon's defaults): {}\n    precision {} (places {}), coverage {} (places {})",
+                "  calibrated on all clips at once (not held out; the source of the daemon's defaults): {}",
                 super::sequence::describe(o),
-                pct(c.precision()),
-                pct(c.place_precision()),
-                pct(c.coverage()),
-                pct(c.place_coverage())
             );
+            for (kind, c) in rows.present() {
+                row(s, &q.descriptor, "on all", kind, c);
+            }
         }
     }
 }

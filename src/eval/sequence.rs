@@ -21,39 +21,68 @@
 //! reported numbers are therefore for parameters that never saw the clip.
 
 use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
 
 use crate::dataset::LabelledFrame;
 use crate::recognizer::filter::{DecisionFilter, DecisionOptions, Evidence, Hierarchy, Target};
 use crate::recognizer::matcher::{Gallery, class_scores};
 
-use super::protocol::Plan;
+use super::protocol::{Plan, WalkKind};
 
 /// Seconds between two frames of a clip.
 pub const FRAME_INTERVAL: f64 = 1.0;
 /// The precision calibration must reach before coverage counts.
 pub const TARGET_PRECISION: f64 = 0.95;
 
-/// One held-out clip, ready to replay: per-frame per-place scores.
+/// What a clip really is, in its site's hierarchy: None where the site has
+/// no such place, floor or kind of area (an unenrolled floor).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Truth {
+    pub place: Option<u32>,
+    pub floor: Option<u32>,
+    pub area: Option<u32>,
+}
+
+/// One held-out clip, ready to replay: per-frame per-place scores against
+/// the site of its fold.
 #[derive(Debug, Clone)]
 pub struct ClipScores {
     pub name: String,
-    /// The true place (index into the place list).
-    pub truth: u32,
+    pub kind: WalkKind,
+    /// The true place's label.
+    pub label: String,
+    pub truth: Truth,
+    /// The places, floors and kinds of area its site enrolled (the order
+    /// of the scores).
+    pub hierarchy: Arc<Hierarchy>,
     /// Per frame, in order: its time (seconds from the clip's first frame)
     /// and per-place best correlation, or None (unusable frame).
     pub frames: Vec<(f64, Option<Vec<f32>>)>,
 }
 
+/// `label`'s place, floor and kind of area in `h` (by name).
+fn truth_in(h: &Hierarchy, places: &[String], label: &str) -> Truth {
+    let floor = label.split("__").next().unwrap_or(label);
+    let area = label.rsplit("__").next().unwrap_or(label);
+    let find = |list: &[String], name: &str| list.iter().position(|x| x == name).map(|i| i as u32);
+    Truth {
+        place: find(places, label),
+        floor: find(&h.floors, floor),
+        area: find(&h.areas, area),
+    }
+}
+
 /// Build the clips of every fold: each fold's queries grouped by clip, in
-/// frame order, scored against the fold's gallery. Frames are
-/// [`FRAME_INTERVAL`] times their index apart (every fifth frame of the
-/// source split is 5 s after the previous query). `usable[i]` says whether
-/// frame i passed the quality gate.
+/// frame order, scored against the fold's gallery, over the places that
+/// gallery holds. Frames are [`FRAME_INTERVAL`] times their index apart
+/// (every fifth frame of the source split is 5 s after the previous
+/// query). `usable[i]` says whether frame i passed the quality gate.
 pub fn clip_scores(
     plan: &Plan,
     frames: &[LabelledFrame],
+    places: &[String],
     place_of: &[u32],
-    n_places: usize,
     descriptors: &[f32],
     dim: usize,
     usable: &[bool],
@@ -61,9 +90,22 @@ pub fn clip_scores(
     let row = |i: usize| &descriptors[i * dim..(i + 1) * dim];
     let mut out = Vec::new();
     for fold in &plan.folds {
+        // The fold's site: the places its gallery holds, in global order.
+        let mut enrolled: Vec<u32> = fold.gallery.iter().map(|&i| place_of[i]).collect();
+        enrolled.sort_unstable();
+        enrolled.dedup();
+        let mut local = vec![u32::MAX; places.len()];
+        for (k, &p) in enrolled.iter().enumerate() {
+            local[p as usize] = k as u32;
+        }
+        let labels: Vec<String> = enrolled
+            .iter()
+            .map(|&p| places[p as usize].clone())
+            .collect();
+        let hierarchy = Arc::new(Hierarchy::from_labels(&labels));
         let mut gallery = Gallery::new(dim);
         for &i in &fold.gallery {
-            gallery.push(row(i), place_of[i]);
+            gallery.push(row(i), local[place_of[i] as usize]);
         }
         let mut by_clip: BTreeMap<String, Vec<usize>> = BTreeMap::new();
         for &i in &fold.queries {
@@ -81,13 +123,19 @@ pub fn clip_scores(
                         return (t, None);
                     }
                     gallery.correlations(row(i), &mut scratch, &mut scores);
-                    class_scores(&scores, gallery.classes(), n_places, &mut per_place);
+                    class_scores(&scores, gallery.classes(), enrolled.len(), &mut per_place);
                     (t, Some(per_place.clone()))
                 })
                 .collect();
+            let label = order
+                .first()
+                .map_or_else(String::new, |&i| places[place_of[i] as usize].clone());
             out.push(ClipScores {
                 name: clip,
-                truth: order.first().map_or(0, |&i| place_of[i]),
+                kind: fold.kind,
+                truth: truth_in(&hierarchy, &labels, &label),
+                label,
+                hierarchy: Arc::clone(&hierarchy),
                 frames: scored,
             });
         }
@@ -95,13 +143,14 @@ pub fn clip_scores(
     out
 }
 
-/// Write the clips' scores as JSON (`<dir>/<descriptor>.run<N>.json`):
-/// `{"places": [...], "clips": [{"name", "truth", "frames": [[score per place] | null]}]}`.
+/// Write the clips' scores as JSON (`<dir>/<descriptor>.run<N>.json`), for
+/// offline analysis and for `eval --scores`, which replays them without
+/// recomputing any descriptor: `{"clips": [{"name", "kind", "label",
+/// "places": [...], "t": [...], "frames": [[score per place] | null]}]}`.
 pub fn dump(
-    dir: &std::path::Path,
+    dir: &Path,
     descriptor: &str,
     run: usize,
-    places: &[String],
     clips: &[ClipScores],
 ) -> Result<(), super::EvalError> {
     let path = dir.join(format!(
@@ -109,10 +158,12 @@ pub fn dump(
         descriptor.replace(['+', '/'], "_")
     ));
     let json = serde_json::json!({
-        "places": places,
+        "descriptor": descriptor,
         "clips": clips.iter().map(|c| serde_json::json!({
             "name": c.name,
-            "truth": c.truth,
+            "kind": c.kind,
+            "label": c.label,
+            "places": c.hierarchy.labels,
             "t": c.frames.iter().map(|f| f.0).collect::<Vec<_>>(),
             "frames": c.frames.iter().map(|f| f.1.clone()).collect::<Vec<_>>(),
         })).collect::<Vec<_>>(),
@@ -120,6 +171,74 @@ pub fn dump(
     std::fs::create_dir_all(dir)
         .and_then(|()| std::fs::write(&path, json.to_string()))
         .map_err(|source| super::EvalError::Dump { path, source })
+}
+
+#[derive(serde::Deserialize)]
+struct DumpedClip {
+    name: String,
+    kind: WalkKind,
+    label: String,
+    places: Vec<String>,
+    t: Vec<f64>,
+    frames: Vec<Option<Vec<f32>>>,
+}
+
+#[derive(serde::Deserialize)]
+struct Dump {
+    descriptor: String,
+    clips: Vec<DumpedClip>,
+}
+
+/// Read clips written by [`dump`]: (descriptor name, clips).
+pub fn load_dump(path: &Path) -> Result<(String, Vec<ClipScores>), super::EvalError> {
+    let bad = |problem: String| super::EvalError::BadScores {
+        path: path.to_owned(),
+        problem,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
+    let dump: Dump = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let mut hierarchies: Vec<(Vec<String>, Arc<Hierarchy>)> = Vec::new();
+    let mut clips = Vec::new();
+    for c in dump.clips {
+        if c.t.len() != c.frames.len() {
+            return Err(bad(format!(
+                "clip {}: {} times for {} frames",
+                c.name,
+                c.t.len(),
+                c.frames.len()
+            )));
+        }
+        if let Some(f) = c
+            .frames
+            .iter()
+            .flatten()
+            .find(|f| f.len() != c.places.len())
+        {
+            return Err(bad(format!(
+                "clip {}: a frame has {} scores for {} places",
+                c.name,
+                f.len(),
+                c.places.len()
+            )));
+        }
+        let hierarchy = match hierarchies.iter().find(|(p, _)| *p == c.places) {
+            Some((_, h)) => Arc::clone(h),
+            None => {
+                let h = Arc::new(Hierarchy::from_labels(&c.places));
+                hierarchies.push((c.places.clone(), Arc::clone(&h)));
+                h
+            }
+        };
+        clips.push(ClipScores {
+            truth: truth_in(&hierarchy, &c.places, &c.label),
+            name: c.name,
+            kind: c.kind,
+            label: c.label,
+            hierarchy,
+            frames: c.t.into_iter().zip(c.frames).collect(),
+        });
+    }
+    Ok((dump.descriptor, clips))
 }
 
 /// Counts over one or more replayed clips.
@@ -133,6 +252,9 @@ pub struct SequenceCounts {
     pub unsure_announcements: usize,
     pub right_places: usize,
     pub right_groups: usize,
+    /// Of the group announcements, those naming a floor, and the right ones.
+    pub floor_announcements: usize,
+    pub right_floors: usize,
     /// Frames during which the last announcement named the true place.
     pub covered_place: usize,
     /// ... or named it at any level.
@@ -152,6 +274,8 @@ impl SequenceCounts {
         self.unsure_announcements += o.unsure_announcements;
         self.right_places += o.right_places;
         self.right_groups += o.right_groups;
+        self.floor_announcements += o.floor_announcements;
+        self.right_floors += o.right_floors;
         self.covered_place += o.covered_place;
         self.covered_any += o.covered_any;
         self.delays.extend_from_slice(&o.delays);
@@ -209,23 +333,78 @@ fn median(v: &[f64]) -> Option<f64> {
     })
 }
 
-/// Is `target` right for the true place `truth`? (None: names nothing.)
-fn right(target: &Target, truth: u32, h: &Hierarchy) -> Option<bool> {
-    let (floor, area) = h.of_place[truth as usize];
+/// Counts per kind of walk: the rows that are reported, and calibrated
+/// for, each on its own and never pooled.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Rows(pub [SequenceCounts; 3]);
+
+impl Rows {
+    fn slot(kind: WalkKind) -> usize {
+        match kind {
+            WalkKind::Route => 0,
+            WalkKind::SecondVisit => 1,
+            WalkKind::OpenSet => 2,
+        }
+    }
+
+    pub fn get(&self, kind: WalkKind) -> &SequenceCounts {
+        &self.0[Rows::slot(kind)]
+    }
+
+    pub fn add(&mut self, kind: WalkKind, counts: &SequenceCounts) {
+        self.0[Rows::slot(kind)].merge(counts);
+    }
+
+    pub fn merge(&mut self, o: &Rows) {
+        for (a, b) in self.0.iter_mut().zip(&o.0) {
+            a.merge(b);
+        }
+    }
+
+    /// The rows that hold at least one clip, in [`WalkKind::ALL`] order.
+    pub fn present(&self) -> impl Iterator<Item = (WalkKind, &SequenceCounts)> {
+        WalkKind::ALL
+            .into_iter()
+            .map(|k| (k, self.get(k)))
+            .filter(|(_, c)| c.clips > 0)
+    }
+
+    /// The lowest precision of any row (1 if none).
+    pub fn worst_precision(&self) -> f64 {
+        self.present()
+            .map(|(_, c)| c.precision())
+            .fold(1.0, f64::min)
+    }
+
+    /// The mean over rows of the coverage (each kind of walk weighs the
+    /// same, however many clips it has).
+    pub fn mean_coverage(&self) -> f64 {
+        mean(self.present().map(|(_, c)| c.coverage()))
+    }
+
+    pub fn mean_place_coverage(&self) -> f64 {
+        mean(self.present().map(|(_, c)| c.place_coverage()))
+    }
+}
+
+fn mean(values: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+    if n == 0 { 0.0 } else { s / n as f64 }
+}
+
+/// Is `target` right for `truth`? (None: names nothing.) On an unenrolled
+/// floor every place and floor named is wrong; the kind of area may be right.
+fn right(target: &Target, truth: &Truth) -> Option<bool> {
     match target {
-        Target::Place(p) => Some(*p == truth),
-        Target::Floor(f) => Some(*f == floor),
-        Target::Area(a) => Some(*a == area),
+        Target::Place(p) => Some(truth.place == Some(*p)),
+        Target::Floor(f) => Some(truth.floor == Some(*f)),
+        Target::Area(a) => Some(truth.area == Some(*a)),
         Target::Unsure => None,
     }
 }
 
 /// Replay one clip through a fresh filter.
-pub fn replay_clip(
-    clip: &ClipScores,
-    options: &DecisionOptions,
-    hierarchy: &Hierarchy,
-) -> SequenceCounts {
+pub fn replay_clip(clip: &ClipScores, options: &DecisionOptions) -> SequenceCounts {
     let mut counts = SequenceCounts {
         clips: 1,
         frames: clip.frames.len(),
@@ -234,7 +413,7 @@ pub fn replay_clip(
     let Ok(spec) = options.validate() else {
         return counts;
     };
-    let mut filter = DecisionFilter::new(&spec, hierarchy.clone());
+    let mut filter = DecisionFilter::new(&spec, (*clip.hierarchy).clone());
     let mut last: Option<Target> = None;
     let (mut got_any, mut got_place) = (false, false);
     for (t, f) in &clip.frames {
@@ -242,7 +421,8 @@ pub fn replay_clip(
         let ev = f.as_deref().map_or(Evidence::Unusable, Evidence::Scores);
         let d = filter.update(t, ev);
         if let Some(a) = d.announce {
-            match (&a, right(&a, clip.truth, hierarchy)) {
+            let verdict = right(&a, &clip.truth);
+            match (&a, verdict) {
                 (Target::Place(_), Some(ok)) => {
                     counts.place_announcements += 1;
                     counts.right_places += usize::from(ok);
@@ -250,10 +430,14 @@ pub fn replay_clip(
                 (_, Some(ok)) => {
                     counts.group_announcements += 1;
                     counts.right_groups += usize::from(ok);
+                    if matches!(a, Target::Floor(_)) {
+                        counts.floor_announcements += 1;
+                        counts.right_floors += usize::from(ok);
+                    }
                 }
                 (_, None) => counts.unsure_announcements += 1,
             }
-            if right(&a, clip.truth, hierarchy) == Some(true) {
+            if verdict == Some(true) {
                 if !got_any {
                     counts.delays.push(t);
                     got_any = true;
@@ -266,10 +450,10 @@ pub fn replay_clip(
             last = Some(a);
         }
         if let Some(l) = &last {
-            if *l == Target::Place(clip.truth) {
+            if matches!(l, Target::Place(_)) && right(l, &clip.truth) == Some(true) {
                 counts.covered_place += 1;
             }
-            if right(l, clip.truth, hierarchy) == Some(true) {
+            if right(l, &clip.truth) == Some(true) {
                 counts.covered_any += 1;
             }
         }
@@ -277,44 +461,47 @@ pub fn replay_clip(
     counts
 }
 
-/// Replay every clip with the same options.
-pub fn replay_all(
-    clips: &[ClipScores],
-    options: &DecisionOptions,
-    hierarchy: &Hierarchy,
-) -> SequenceCounts {
-    let mut total = SequenceCounts::default();
+/// Replay every clip with the same options, per kind of walk.
+pub fn replay_all(clips: &[ClipScores], options: &DecisionOptions) -> Rows {
+    let mut rows = Rows::default();
     for c in clips {
-        total.merge(&replay_clip(c, options, hierarchy));
+        rows.add(c.kind, &replay_clip(c, options));
     }
-    total
+    rows
 }
 
 /// The calibration grid around `base`: likelihood sharpness, the posterior
-/// bar, stability, dwell, and the evidence margin gate.
+/// bars of places and floors and of kinds of area, stability, dwell, when
+/// "not sure" is said, and the evidence margin gates of the place and floor
+/// levels and of the kind-of-area level. `lone_kind_margin` stays the
+/// base's: the open set needs it at 0 (a grid with 2.0 beside it never
+/// chose 2.0 and named floor 10's classroom on floor 4).
 pub fn grid(base: &DecisionOptions) -> Vec<DecisionOptions> {
     let mut out = Vec::new();
-    for sharpness in [10.0, 20.0, 40.0, 80.0] {
-        for announce_probability in [0.9, 0.95, 0.99, 0.999] {
-            for stable_seconds in [0.0, 1.0, 2.0] {
-                for dwell_seconds in [10.0, 30.0, 90.0] {
-                    for (min_margin, full_margin) in [
-                        (0.0, 0.15),
-                        (0.05, 0.2),
-                        (0.05, 0.3),
-                        (0.08, 0.2),
-                        (0.08, 0.3),
-                        (0.12, 0.3),
-                    ] {
-                        out.push(DecisionOptions {
-                            sharpness,
-                            announce_probability,
-                            stable_seconds,
-                            dwell_seconds,
-                            min_margin,
-                            full_margin,
-                            ..base.clone()
-                        });
+    for sharpness in [20.0, 40.0, 80.0] {
+        for announce_probability in [0.99, 0.999] {
+            for area_announce_probability in [0.95, 0.99, 0.999] {
+                for stable_seconds in [1.0, 2.0] {
+                    for dwell_seconds in [30.0, 90.0] {
+                        for unsure_after_seconds in [10.0, 40.0] {
+                            for (min_margin, full_margin) in PLACE_GATES {
+                                for (area_min_margin, area_full_margin) in AREA_GATES {
+                                    out.push(DecisionOptions {
+                                        sharpness,
+                                        announce_probability,
+                                        area_announce_probability,
+                                        stable_seconds,
+                                        dwell_seconds,
+                                        unsure_after_seconds,
+                                        min_margin,
+                                        full_margin,
+                                        area_min_margin,
+                                        area_full_margin,
+                                        ..base.clone()
+                                    });
+                                }
+                            }
+                        }
                     }
                 }
             }
@@ -323,120 +510,128 @@ pub fn grid(base: &DecisionOptions) -> Vec<DecisionOptions> {
     out
 }
 
+/// The place and floor levels' margin gates the calibration tries: up to
+/// the margins that only near-duplicate views of an enrolled route reach.
+const PLACE_GATES: [(f64, f64); 4] = [(0.05, 0.2), (0.15, 0.3), (0.2, 0.4), (0.25, 0.4)];
+/// The kind-of-area level's.
+const AREA_GATES: [(f64, f64); 4] = [(0.05, 0.2), (0.1, 0.2), (0.1, 0.3), (0.15, 0.3)];
+
 /// Per grid point, the counts of every clip (one replay per clip and point).
-fn per_clip(
-    clips: &[ClipScores],
-    grid: &[DecisionOptions],
-    hierarchy: &Hierarchy,
-) -> Vec<Vec<SequenceCounts>> {
+fn per_clip(clips: &[ClipScores], grid: &[DecisionOptions]) -> Vec<Vec<SequenceCounts>> {
     use rayon::prelude::*;
     grid.par_iter()
-        .map(|o| clips.iter().map(|c| replay_clip(c, o, hierarchy)).collect())
+        .map(|o| clips.iter().map(|c| replay_clip(c, o)).collect())
         .collect()
 }
 
-/// Per grid point, the counts summed over clips.
-fn grid_totals(per: &[Vec<SequenceCounts>]) -> Vec<SequenceCounts> {
+/// Per grid point, the rows summed over clips.
+fn grid_totals(clips: &[ClipScores], per: &[Vec<SequenceCounts>]) -> Vec<Rows> {
     per.iter()
         .map(|cs| {
-            let mut t = SequenceCounts::default();
-            cs.iter().for_each(|c| t.merge(c));
-            t
+            let mut rows = Rows::default();
+            for (c, counts) in clips.iter().zip(cs) {
+                rows.add(c.kind, counts);
+            }
+            rows
         })
         .collect()
 }
 
-/// Among grid points with totals `totals`, the best coverage (any level, then
-/// exact) among those reaching `target` precision; the most precise if none.
-fn best_index(totals: &[SequenceCounts], target: f64) -> Option<usize> {
-    let cmp_cov = |a: &SequenceCounts, b: &SequenceCounts| {
-        a.coverage()
-            .total_cmp(&b.coverage())
-            .then(a.place_coverage().total_cmp(&b.place_coverage()))
+/// Among grid points with rows `totals`, the best mean coverage (any level,
+/// then exact) among those whose *worst* row reaches `target` precision; the
+/// one with the best worst-row precision if none does.
+fn best_index(totals: &[Rows], target: f64) -> Option<usize> {
+    let cmp_cov = |a: &Rows, b: &Rows| {
+        a.mean_coverage()
+            .total_cmp(&b.mean_coverage())
+            .then(a.mean_place_coverage().total_cmp(&b.mean_place_coverage()))
     };
     let ok = (0..totals.len())
-        .filter(|&i| totals[i].precision() >= target)
+        .filter(|&i| totals[i].worst_precision() >= target)
         .max_by(|&a, &b| cmp_cov(&totals[a], &totals[b]).then(b.cmp(&a)));
     ok.or_else(|| {
         (0..totals.len()).max_by(|&a, &b| {
             totals[a]
-                .precision()
-                .total_cmp(&totals[b].precision())
+                .worst_precision()
+                .total_cmp(&totals[b].worst_precision())
                 .then(cmp_cov(&totals[a], &totals[b]))
                 .then(b.cmp(&a))
         })
     })
 }
 
-fn subtract(total: &SequenceCounts, part: &SequenceCounts) -> SequenceCounts {
-    // Multiset difference: each of the part's delays taken out once.
-    let without = |all: &[f64], some: &[f64]| {
-        let mut left = all.to_vec();
-        for d in some {
-            if let Some(i) = left.iter().position(|x| x == d) {
-                left.remove(i);
+/// `total` without one clip's `part`, in its row. Delays are left out:
+/// choosing a setting does not read them.
+fn without(total: &Rows, kind: WalkKind, part: &SequenceCounts) -> Rows {
+    let mut rows = Rows::default();
+    for k in WalkKind::ALL {
+        let t = total.get(k);
+        rows.0[Rows::slot(k)] = if k == kind {
+            SequenceCounts {
+                clips: t.clips - part.clips,
+                frames: t.frames - part.frames,
+                place_announcements: t.place_announcements - part.place_announcements,
+                group_announcements: t.group_announcements - part.group_announcements,
+                unsure_announcements: t.unsure_announcements - part.unsure_announcements,
+                right_places: t.right_places - part.right_places,
+                right_groups: t.right_groups - part.right_groups,
+                floor_announcements: t.floor_announcements - part.floor_announcements,
+                right_floors: t.right_floors - part.right_floors,
+                covered_place: t.covered_place - part.covered_place,
+                covered_any: t.covered_any - part.covered_any,
+                delays: Vec::new(),
+                place_delays: Vec::new(),
             }
-        }
-        left
-    };
-    let delays = without(&total.delays, &part.delays);
-    let place_delays = without(&total.place_delays, &part.place_delays);
-    SequenceCounts {
-        clips: total.clips - part.clips,
-        frames: total.frames - part.frames,
-        place_announcements: total.place_announcements - part.place_announcements,
-        group_announcements: total.group_announcements - part.group_announcements,
-        unsure_announcements: total.unsure_announcements - part.unsure_announcements,
-        right_places: total.right_places - part.right_places,
-        right_groups: total.right_groups - part.right_groups,
-        covered_place: total.covered_place - part.covered_place,
-        covered_any: total.covered_any - part.covered_any,
-        delays,
-        place_delays,
+        } else {
+            SequenceCounts {
+                delays: Vec::new(),
+                place_delays: Vec::new(),
+                ..t.clone()
+            }
+        };
     }
+    rows
 }
 
 /// What [`calibrate`] found.
 #[derive(Debug, Clone)]
 pub struct Calibration {
-    /// Nested leave-one-clip-out totals: each clip replayed with the setting
-    /// calibrated on the others (the held-out figure).
-    pub nested: SequenceCounts,
+    /// Nested leave-one-clip-out rows: each clip replayed with the setting
+    /// calibrated on all the others (the held-out figures).
+    pub nested: Rows,
     /// How often each setting was chosen in the nested loop.
     pub chosen: BTreeMap<String, usize>,
-    /// The setting calibrated on all clips at once, with its totals (not
-    /// held out; where the daemon's defaults come from).
-    pub on_all: Option<(DecisionOptions, SequenceCounts)>,
+    /// The setting calibrated on all clips at once, with its rows (not held
+    /// out; where the daemon's defaults come from).
+    pub on_all: Option<(DecisionOptions, Rows)>,
 }
 
-/// Calibrate the grid around `base` for `target` precision, nested
-/// leave-one-clip-out and on all clips. Counts add up over clips, so every
-/// grid point is replayed once per clip; the others' totals are differences
-/// and the all-clip choice reads the same totals.
-pub fn calibrate(
-    clips: &[ClipScores],
-    base: &DecisionOptions,
-    hierarchy: &Hierarchy,
-    target: f64,
-) -> Calibration {
+/// Calibrate the grid around `base` so that the worst row reaches `target`
+/// precision, nested leave-one-clip-out and on all clips. Counts add up
+/// over clips, so every grid point is replayed once per clip; the others'
+/// totals are differences and the all-clip choice reads the same totals.
+pub fn calibrate(clips: &[ClipScores], base: &DecisionOptions, target: f64) -> Calibration {
     let g = grid(base);
-    let per = per_clip(clips, &g, hierarchy);
-    let totals = grid_totals(&per);
-    let mut nested = SequenceCounts::default();
+    let per = per_clip(clips, &g);
+    let totals = grid_totals(clips, &per);
+    let mut nested = Rows::default();
     let mut chosen: BTreeMap<String, usize> = BTreeMap::new();
-    for i in 0..clips.len() {
-        let others: Vec<SequenceCounts> = totals
+    for (i, clip) in clips.iter().enumerate() {
+        let others: Vec<Rows> = totals
             .iter()
             .zip(&per)
-            .map(|(t, cs)| subtract(t, &cs[i]))
+            .map(|(t, cs)| without(t, clip.kind, &cs[i]))
             .collect();
         let k = best_index(&others, target);
         let options = k.map_or_else(|| base.clone(), |k| g[k].clone());
         *chosen.entry(describe(&options)).or_default() += 1;
-        nested.merge(&match k {
-            Some(k) => per[k][i].clone(),
-            None => replay_clip(&clips[i], &options, hierarchy),
-        });
+        nested.add(
+            clip.kind,
+            &match k {
+                Some(k) => per[k][i].clone(),
+                None => replay_clip(clip, &options),
+            },
+        );
     }
     let on_all = best_index(&totals, target).map(|k| (g[k].clone(), totals[k].clone()));
     Calibration {
@@ -449,13 +644,17 @@ pub fn calibrate(
 /// The calibrated parameters, as config keys.
 pub fn describe(o: &DecisionOptions) -> String {
     format!(
-        "sharpness={} announce_probability={} stable_seconds={} dwell_seconds={} min_margin={} full_margin={}",
+        "sharpness={} announce_probability={} area_announce_probability={} stable_seconds={} dwell_seconds={} unsure_after_seconds={} min_margin={} full_margin={} area_min_margin={} area_full_margin={}",
         o.sharpness,
         o.announce_probability,
+        o.area_announce_probability,
         o.stable_seconds,
         o.dwell_seconds,
+        o.unsure_after_seconds,
         o.min_margin,
-        o.full_margin
+        o.full_margin,
+        o.area_min_margin,
+        o.area_full_margin
     )
 }
 
@@ -463,14 +662,18 @@ pub fn describe(o: &DecisionOptions) -> String {
 mod tests {
     use super::*;
 
-    fn hierarchy() -> Hierarchy {
-        Hierarchy::from_labels(&["f1__hall", "f1__lift", "f2__hall"])
-    }
+    const LABELS: [&str; 3] = ["f1__hall", "f1__lift", "f2__hall"];
 
-    fn clip(truth: u32, frames: Vec<Option<Vec<f32>>>) -> ClipScores {
+    fn clip_of(kind: WalkKind, truth: u32, frames: Vec<Option<Vec<f32>>>) -> ClipScores {
+        let labels: Vec<String> = LABELS.iter().map(|s| s.to_string()).collect();
+        let hierarchy = Arc::new(Hierarchy::from_labels(&labels));
+        let label = labels[truth as usize].clone();
         ClipScores {
             name: "c".into(),
-            truth,
+            kind,
+            truth: truth_in(&hierarchy, &labels, &label),
+            label,
+            hierarchy,
             frames: frames
                 .into_iter()
                 .enumerate()
@@ -479,10 +682,14 @@ mod tests {
         }
     }
 
+    fn clip(truth: u32, frames: Vec<Option<Vec<f32>>>) -> ClipScores {
+        clip_of(WalkKind::SecondVisit, truth, frames)
+    }
+
     #[test]
     fn a_clear_clip_is_announced_right_and_covered() {
         let c = clip(1, vec![Some(vec![0.2, 0.9, 0.2]); 10]);
-        let n = replay_clip(&c, &DecisionOptions::default(), &hierarchy());
+        let n = replay_clip(&c, &DecisionOptions::default());
         assert_eq!((n.place_announcements, n.right_places), (1, 1));
         assert_eq!(n.place_precision(), 1.0);
         // Certain from frame 0, announced once it has held for
@@ -495,7 +702,7 @@ mod tests {
     #[test]
     fn a_wrong_clip_counts_against_precision() {
         let c = clip(0, vec![Some(vec![0.2, 0.9, 0.2]); 10]);
-        let n = replay_clip(&c, &DecisionOptions::default(), &hierarchy());
+        let n = replay_clip(&c, &DecisionOptions::default());
         assert_eq!((n.place_announcements, n.right_places), (1, 0));
         assert_eq!(n.covered_any, 0);
         assert!(n.delays.is_empty());
@@ -505,11 +712,88 @@ mod tests {
     fn a_right_area_counts_at_the_any_level_only() {
         // Truth f2__hall; the two halls tie: the area "hall" is certain.
         let c = clip(2, vec![Some(vec![0.9, 0.2, 0.9]); 10]);
-        let n = replay_clip(&c, &DecisionOptions::default(), &hierarchy());
+        let n = replay_clip(&c, &DecisionOptions::default());
         assert_eq!((n.group_announcements, n.right_groups), (1, 1));
         assert_eq!(n.covered_place, 0);
         assert!(n.covered_any > 0);
         assert_eq!(n.precision(), 1.0);
+    }
+
+    #[test]
+    fn on_an_unenrolled_floor_a_place_is_wrong_and_the_kind_of_area_may_be_right() {
+        // The site has f1's hall and lift; the walk is f2's hall.
+        let site: Vec<String> = ["f1__hall", "f1__lift"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let hierarchy = Arc::new(Hierarchy::from_labels(&site));
+        let truth = truth_in(&hierarchy, &site, "f2__hall");
+        assert_eq!(
+            truth,
+            Truth {
+                place: None,
+                floor: None,
+                area: Some(0)
+            }
+        );
+        let walk = |frames: Vec<Option<Vec<f32>>>| ClipScores {
+            name: "f2".into(),
+            kind: WalkKind::OpenSet,
+            label: "f2__hall".into(),
+            truth,
+            hierarchy: Arc::clone(&hierarchy),
+            frames: frames
+                .into_iter()
+                .enumerate()
+                .map(|(i, f)| (i as f64, f))
+                .collect(),
+        };
+        let lax = DecisionOptions {
+            lone_kind_margin: 2.0,
+            ..DecisionOptions::default()
+        };
+        let n = replay_clip(&walk(vec![Some(vec![0.9, 0.2]); 10]), &lax);
+        assert_eq!((n.place_announcements, n.right_places), (1, 0));
+        assert_eq!(n.precision(), 0.0);
+        // The shipped rule: f1's hall is the only hall, so only "a hall".
+        let n = replay_clip(
+            &walk(vec![Some(vec![0.9, 0.2]); 10]),
+            &DecisionOptions::default(),
+        );
+        assert_eq!(
+            (n.place_announcements, n.group_announcements, n.right_groups),
+            (0, 1, 1)
+        );
+        let rows = replay_all(&[walk(vec![Some(vec![0.9, 0.2]); 10])], &lax);
+        assert_eq!(rows.get(WalkKind::OpenSet).clips, 1);
+        assert_eq!(rows.get(WalkKind::Route).clips, 0);
+        assert_eq!(rows.worst_precision(), 0.0);
+    }
+
+    #[test]
+    fn dumped_scores_replay_the_same() {
+        let clips = vec![
+            clip(
+                1,
+                vec![Some(vec![0.2, 0.9, 0.2]), None, Some(vec![0.3, 0.8, 0.1])],
+            ),
+            clip_of(WalkKind::Route, 2, vec![Some(vec![0.1, 0.2, 0.9]); 4]),
+        ];
+        let dir = tempfile::tempdir().unwrap();
+        dump(dir.path(), "vlad+k8", 0, &clips).unwrap();
+        let (name, back) = load_dump(&dir.path().join("vlad_k8.run0.json")).unwrap();
+        assert_eq!(name, "vlad+k8");
+        let o = DecisionOptions::default();
+        assert_eq!(replay_all(&back, &o), replay_all(&clips, &o));
+        assert_eq!(back[0].truth, clips[0].truth);
+        std::fs::write(dir.path().join("bad.json"), "{\"clips\": 3}").unwrap();
+        let err = load_dump(&dir.path().join("bad.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("bad.json") && err.contains("not a score file"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -529,9 +813,9 @@ mod tests {
                 .collect();
             clips.push(clip(truth, frames));
         }
-        let c = calibrate(&clips, &DecisionOptions::default(), &hierarchy(), 0.95);
-        assert_eq!(c.nested.clips, 6);
-        assert!(c.nested.precision() >= 0.95, "{:?}", c.nested);
+        let c = calibrate(&clips, &DecisionOptions::default(), 0.95);
+        assert_eq!(c.nested.get(WalkKind::SecondVisit).clips, 6);
+        assert!(c.nested.worst_precision() >= 0.95, "{:?}", c.nested);
         assert!(!c.chosen.is_empty());
     }
 
@@ -539,10 +823,9 @@ mod tests {
     fn choose(
         clips: &[ClipScores],
         grid: &[DecisionOptions],
-        hierarchy: &Hierarchy,
         target: f64,
     ) -> Option<DecisionOptions> {
-        let totals = grid_totals(&per_clip(clips, grid, hierarchy));
+        let totals = grid_totals(clips, &per_clip(clips, grid));
         best_index(&totals, target).map(|i| grid[i].clone())
     }
 
@@ -565,33 +848,43 @@ mod tests {
                     (i != 3).then_some(s)
                 })
                 .collect();
-            clips.push(clip(truth, frames));
+            // Both kinds of walk, so the worst row decides.
+            let kind = if k % 2 == 0 {
+                WalkKind::SecondVisit
+            } else {
+                WalkKind::Route
+            };
+            clips.push(clip_of(kind, truth, frames));
         }
         let base = DecisionOptions::default();
-        let calibration = calibrate(&clips, &base, &hierarchy(), 0.9);
+        let calibration = calibrate(&clips, &base, 0.9);
         let g = grid(&base);
-        let mut slow = SequenceCounts::default();
+        let mut slow = Rows::default();
         for i in 0..clips.len() {
             let others: Vec<ClipScores> = (0..clips.len())
                 .filter(|&j| j != i)
                 .map(|j| clips[j].clone())
                 .collect();
-            let o = choose(&others, &g, &hierarchy(), 0.9).unwrap();
-            slow.merge(&replay_clip(&clips[i], &o, &hierarchy()));
+            let o = choose(&others, &g, 0.9).unwrap();
+            slow.add(clips[i].kind, &replay_clip(&clips[i], &o));
         }
-        let sorted = |mut c: SequenceCounts| {
-            c.delays.sort_by(f64::total_cmp);
-            c.place_delays.sort_by(f64::total_cmp);
-            c
+        let sorted = |mut rows: Rows| {
+            for c in &mut rows.0 {
+                c.delays.sort_by(f64::total_cmp);
+                c.place_delays.sort_by(f64::total_cmp);
+            }
+            rows
         };
-        assert!(
-            slow.place_announcements + slow.group_announcements > 0,
-            "{slow:?}"
-        );
+        let named: usize = slow
+            .0
+            .iter()
+            .map(|c| c.place_announcements + c.group_announcements)
+            .sum();
+        assert!(named > 0, "{slow:?}");
         assert_eq!(sorted(calibration.nested), sorted(slow));
         // And the all-clip choice is what calibrating on every clip gives.
-        let o = choose(&clips, &g, &hierarchy(), 0.9).unwrap();
-        let all = replay_all(&clips, &o, &hierarchy());
+        let o = choose(&clips, &g, 0.9).unwrap();
+        let all = replay_all(&clips, &o);
         let (on_all, counts) = calibration.on_all.unwrap();
         assert_eq!(on_all, o);
         assert_eq!(counts, all);

@@ -34,13 +34,23 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::InvalidValue;
 
+// The defaults below are the calibration of `roomsense eval --protocol
+// sequence-all --descriptor default` on ie-tower: the setting with the best
+// mean coverage under which the *worst* kind of walk (enrolled routes,
+// second visits, unenrolled floors; each a row, never pooled) keeps 95 %
+// announcement precision. Held out (nested leave-one-clip-out), they give:
+// routes 100 % precision, 42.6 % coverage; second visits 90.9 % (10 of 11
+// right), 26.3 %; unenrolled floors 98.4 %, no place and no floor named. The
+// previous defaults, calibrated on routes and second visits pooled, named
+// 23 places on unenrolled floors and 2 wrong ones on second visits.
+
 /// Expected time in one place before moving on: a room or a stretch of
 /// hallway takes tens of seconds to a minute or two to walk through.
-/// Calibrated (see [`DecisionOptions`]).
-pub const DEFAULT_DWELL_SECONDS: f64 = 90.0;
+pub const DEFAULT_DWELL_SECONDS: f64 = 30.0;
 /// Likelihood sharpness: a frame whose best place leads by a correlation of
-/// 0.2 multiplies its odds by exp(40 * 0.2) ~ 3000. Calibrated.
-pub const DEFAULT_SHARPNESS: f64 = 40.0;
+/// 0.3 (and so passes the gate at half weight) multiplies its odds by
+/// exp(80 * 0.3 * 0.33) ~ 3000.
+pub const DEFAULT_SHARPNESS: f64 = 80.0;
 /// Frames closer than this are not independent evidence (a 15 fps camera
 /// sees nearly the same picture 15 times a second): each frame's evidence is
 /// weighted by `min(1, dt / evidence_seconds)`, so the belief gains the same
@@ -48,24 +58,39 @@ pub const DEFAULT_SHARPNESS: f64 = 40.0;
 /// clips the decision was calibrated on.
 pub const DEFAULT_EVIDENCE_SECONDS: f64 = 1.0;
 /// A frame whose best place beats the runner-up by less than this brings no
-/// evidence, and one beating it by `full_margin` or more brings all of it
-/// (linear in between). Measured on the benchmark: frames with a margin under
-/// 0.05 name the right place 30 % of the time on an enrolled route and 10 % on
-/// a second visit the other way; above 0.2, 97 % on the route. Many weak
-/// frames agreeing on a wrong alike place is how a confident wrong room
-/// arises; the gate stops them adding up.
-pub const DEFAULT_MIN_MARGIN: f64 = 0.05;
-pub const DEFAULT_FULL_MARGIN: f64 = 0.2;
-/// Calibrated: lower bars name more places but more of them wrongly.
+/// place or floor evidence, and one beating it by `full_margin` or more
+/// brings all of it (linear in between). Measured per frame (default
+/// descriptor, ie-tower): on an enrolled route the place is right in 77 % of
+/// frames with a margin of 0.05 or more, 98 % from 0.2; on a second visit it
+/// is right in 9-16 % of frames *at every margin*, and on an unenrolled floor
+/// 3.4 % of frames still lead by 0.2 or more. Only the margins that
+/// near-duplicate views of an enrolled route reach may name a place.
+pub const DEFAULT_MIN_MARGIN: f64 = 0.25;
+pub const DEFAULT_FULL_MARGIN: f64 = 0.4;
+/// The kind-of-area level's own gate: on a second visit the kind of area is
+/// right in 77 % of frames, 90 % from a margin of 0.1, while the place and
+/// the floor are not: the levels need their own gates.
+pub const DEFAULT_AREA_MIN_MARGIN: f64 = 0.15;
+pub const DEFAULT_AREA_FULL_MARGIN: f64 = 0.3;
+/// Posterior a place or a floor must reach before it is said.
 pub const DEFAULT_ANNOUNCE_PROBABILITY: f64 = 0.999;
-/// The calibration, which maximises coverage only, chose 0. One second is
-/// kept: without it the floor (certain a frame earlier) is said and the place
-/// follows `min_interval_seconds` later. Measured on sequence-all (default
-/// descriptor): 110 announcements instead of 195 over 132 walks, precision
-/// 96.7 % instead of 95.5 %, for coverage 53 % of frames instead of 69 %.
-pub const DEFAULT_STABLE_SECONDS: f64 = 1.0;
+/// Posterior a kind of area must reach.
+pub const DEFAULT_AREA_ANNOUNCE_PROBABILITY: f64 = 0.99;
+/// A frame whose best place is the only place of its kind of area in the
+/// site (the one classroom enrolled) has no alike place to be told apart
+/// from, so its lead over places of other kinds says which kind of area it
+/// sees, not which floor: an unenrolled floor's classroom leads just as
+/// clearly. Its place and floor evidence is gated as if its margin were at
+/// most this. Measured on walks through unenrolled floors: floor 4's
+/// classroom matched floor 10's, the only one enrolled, by 0.25-0.44 in 9 of
+/// 12 frames.
+pub const DEFAULT_LONE_KIND_MARGIN: f64 = 0.0;
+/// How long a posterior must hold before it is said.
+pub const DEFAULT_STABLE_SECONDS: f64 = 2.0;
 pub const DEFAULT_MIN_INTERVAL_SECONDS: f64 = 4.0;
-pub const DEFAULT_UNSURE_AFTER_SECONDS: f64 = 10.0;
+/// Seconds without anything certain before "not sure" is said: a kind of
+/// area said 30 s ago is usually still true in a tower's long hallways.
+pub const DEFAULT_UNSURE_AFTER_SECONDS: f64 = 40.0;
 pub const DEFAULT_UNSURE_REPEAT_SECONDS: f64 = 30.0;
 
 /// Two floors whose heights differ by less than this are one level for the
@@ -114,8 +139,17 @@ pub struct DecisionOptions {
     pub min_margin: f64,
     /// Margin from which a frame brings its full evidence.
     pub full_margin: f64,
-    /// Posterior a place (or floor / area) needs before it is said.
+    /// The same two margins for the kind-of-area level (min_margin and
+    /// full_margin gate the place and floor levels).
+    pub area_min_margin: f64,
+    pub area_full_margin: f64,
+    /// Posterior a place or a floor needs before it is said.
     pub announce_probability: f64,
+    /// Posterior a kind of area needs before it is said.
+    pub area_announce_probability: f64,
+    /// Place and floor evidence of a frame whose best place is the only one
+    /// of its kind in the site is gated as if its margin were at most this.
+    pub lone_kind_margin: f64,
     /// How long it must hold that posterior.
     pub stable_seconds: f64,
     /// Shortest time between two announcements.
@@ -137,7 +171,11 @@ impl Default for DecisionOptions {
             evidence_seconds: DEFAULT_EVIDENCE_SECONDS,
             min_margin: DEFAULT_MIN_MARGIN,
             full_margin: DEFAULT_FULL_MARGIN,
+            area_min_margin: DEFAULT_AREA_MIN_MARGIN,
+            area_full_margin: DEFAULT_AREA_FULL_MARGIN,
             announce_probability: DEFAULT_ANNOUNCE_PROBABILITY,
+            area_announce_probability: DEFAULT_AREA_ANNOUNCE_PROBABILITY,
+            lone_kind_margin: DEFAULT_LONE_KIND_MARGIN,
             stable_seconds: DEFAULT_STABLE_SECONDS,
             min_interval_seconds: DEFAULT_MIN_INTERVAL_SECONDS,
             fallback: true,
@@ -177,26 +215,41 @@ impl DecisionOptions {
         positive("dwell_seconds", self.dwell_seconds, 3600.0)?;
         positive("sharpness", self.sharpness, 1000.0)?;
         positive("evidence_seconds", self.evidence_seconds, 60.0)?;
-        non_negative("min_margin", self.min_margin, 2.0)?;
-        non_negative("full_margin", self.full_margin, 2.0)?;
-        if self.full_margin <= self.min_margin {
-            return Err(InvalidValue::new(
+        for (min_key, min, full_key, full) in [
+            (
+                "min_margin",
+                self.min_margin,
                 "full_margin",
-                format!(
-                    "is {}, must be above min_margin ({})",
-                    self.full_margin, self.min_margin
-                ),
-            ));
+                self.full_margin,
+            ),
+            (
+                "area_min_margin",
+                self.area_min_margin,
+                "area_full_margin",
+                self.area_full_margin,
+            ),
+        ] {
+            non_negative(min_key, min, 2.0)?;
+            non_negative(full_key, full, 2.0)?;
+            if full <= min {
+                return Err(InvalidValue::new(
+                    full_key,
+                    format!("is {full}, must be above {min_key} ({min})"),
+                ));
+            }
         }
-        if !(self.announce_probability > 0.5 && self.announce_probability < 1.0) {
-            return Err(InvalidValue::new(
-                "announce_probability",
-                format!(
-                    "is {}, must be in (0.5, 1): below 0.5 two places could both qualify",
-                    self.announce_probability
-                ),
-            ));
+        for (key, p) in [
+            ("announce_probability", self.announce_probability),
+            ("area_announce_probability", self.area_announce_probability),
+        ] {
+            if !(p > 0.5 && p < 1.0) {
+                return Err(InvalidValue::new(
+                    key,
+                    format!("is {p}, must be in (0.5, 1): below 0.5 two places could both qualify"),
+                ));
+            }
         }
+        non_negative("lone_kind_margin", self.lone_kind_margin, 2.0)?;
         non_negative("stable_seconds", self.stable_seconds, 600.0)?;
         non_negative("min_interval_seconds", self.min_interval_seconds, 600.0)?;
         non_negative("unsure_after_seconds", self.unsure_after_seconds, 3600.0)?;
@@ -227,6 +280,8 @@ pub enum Target {
 /// Place labels grouped by floor and by kind of area.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Hierarchy {
+    /// The place labels, in place-index order.
+    pub labels: Vec<String>,
     pub floors: Vec<String>,
     pub areas: Vec<String>,
     /// Per place: (floor index, area index).
@@ -263,6 +318,7 @@ impl Hierarchy {
         }
         let floor_heights = vec![None; floors.len()];
         Hierarchy {
+            labels: labels.iter().map(|l| l.as_ref().to_owned()).collect(),
             floors,
             areas,
             of_place,
@@ -279,6 +335,14 @@ impl Hierarchy {
             .map(|f| heights.get(f).copied().filter(|h| h.is_finite()))
             .collect();
         self
+    }
+
+    /// Whether place `p` is the only place of its kind of area in the site.
+    pub fn is_lone_kind(&self, p: usize) -> bool {
+        let Some(&(_, area)) = self.of_place.get(p) else {
+            return false;
+        };
+        self.of_place.iter().filter(|&&(_, a)| a == area).count() == 1
     }
 
     /// Half the smallest height difference between two floors of known,
@@ -394,6 +458,18 @@ impl Belief {
         }
         (best.0 as u32, best.1, second.max(0.0))
     }
+}
+
+/// The index of the best score (0 if none).
+fn best_index(scores: &[f32]) -> usize {
+    scores
+        .iter()
+        .enumerate()
+        .fold(
+            (0, f32::NEG_INFINITY),
+            |b, (i, &s)| if s > b.1 { (i, s) } else { b },
+        )
+        .0
 }
 
 /// The margin between this frame's best and second-best score.
@@ -690,14 +766,25 @@ impl DecisionFilter {
                 let a_s = &mut self.areas.scores[a as usize];
                 *a_s = a_s.max(s);
             }
-            let (sharpness, lo, hi) = (
-                self.spec.sharpness,
-                self.spec.min_margin,
-                self.spec.full_margin,
-            );
-            for b in [&mut self.places, &mut self.floors, &mut self.areas] {
-                let gate = ((margin(&b.scores) - lo) / (hi - lo)).clamp(0.0, 1.0);
-                b.correct(time_weight * gate, sharpness);
+            let o = &self.spec;
+            let lone_cap = if self.hierarchy.is_lone_kind(best_index(scores)) {
+                o.lone_kind_margin
+            } else {
+                f64::INFINITY
+            };
+            for (b, lo, hi, cap) in [
+                (&mut self.places, o.min_margin, o.full_margin, lone_cap),
+                (&mut self.floors, o.min_margin, o.full_margin, lone_cap),
+                (
+                    &mut self.areas,
+                    o.area_min_margin,
+                    o.area_full_margin,
+                    f64::INFINITY,
+                ),
+            ] {
+                let m = margin(&b.scores).min(cap);
+                let gate = ((m - lo) / (hi - lo)).clamp(0.0, 1.0);
+                b.correct(time_weight * gate, o.sharpness);
             }
         }
         if self.height.is_some() {
@@ -717,6 +804,7 @@ impl DecisionFilter {
 
     fn certain_target(&self, best: u32, probability: f64) -> Target {
         let bar = self.spec.announce_probability;
+        let area_bar = self.spec.area_announce_probability;
         if probability >= bar {
             return Target::Place(best);
         }
@@ -727,7 +815,7 @@ impl DecisionFilter {
                 return Target::Floor(f);
             }
             let (a, pa, _) = self.areas.top_two();
-            if pa >= bar && self.hierarchy.areas.len() > 1 {
+            if pa >= area_bar && self.hierarchy.areas.len() > 1 {
                 return Target::Area(a);
             }
         }
@@ -822,7 +910,7 @@ mod tests {
     #[test]
     fn a_clear_place_is_announced_once_after_it_is_stable() {
         let mut f = filter(DecisionOptions::default());
-        let frames = vec![Some(scores(2, 0.9, 0.7)); 10];
+        let frames = vec![Some(scores(2, 0.9, 0.4)); 10];
         let said = feed(&mut f, 0.0, &frames);
         assert_eq!(said.len(), 1, "{said:?}");
         let (t, target) = &said[0];
@@ -837,8 +925,8 @@ mod tests {
     #[test]
     fn a_single_wrong_frame_is_not_announced() {
         let mut f = filter(DecisionOptions::default());
-        let mut frames = vec![Some(scores(0, 0.9, 0.7)); 8];
-        frames[5] = Some(scores(3, 0.9, 0.7));
+        let mut frames = vec![Some(scores(0, 0.9, 0.4)); 8];
+        frames[5] = Some(scores(3, 0.9, 0.4));
         let said = feed(&mut f, 0.0, &frames);
         assert_eq!(
             said.iter().map(|s| s.1.clone()).collect::<Vec<_>>(),
@@ -853,8 +941,8 @@ mod tests {
             ..DecisionOptions::default()
         };
         let mut f = filter(opts);
-        let mut frames = vec![Some(scores(0, 0.9, 0.7)); 4];
-        frames.extend(vec![Some(scores(1, 0.9, 0.7)); 10]);
+        let mut frames = vec![Some(scores(0, 0.9, 0.4)); 4];
+        frames.extend(vec![Some(scores(1, 0.9, 0.4)); 10]);
         let said = feed(&mut f, 0.0, &frames);
         assert_eq!(said.len(), 2, "{said:?}");
         assert_eq!(said[1].1, Target::Place(1));
@@ -945,7 +1033,7 @@ mod tests {
             ..DecisionOptions::default()
         };
         let mut f = filter(opts);
-        let mut frames = vec![Some(scores(1, 0.9, 0.6)); 5];
+        let mut frames = vec![Some(scores(1, 0.9, 0.4)); 5];
         frames.extend(vec![None; 30]);
         let said = feed(&mut f, 0.0, &frames);
         assert_eq!(said.first().map(|s| s.1.clone()), Some(Target::Place(1)));
@@ -956,7 +1044,7 @@ mod tests {
     fn evidence_per_second_does_not_depend_on_the_frame_rate() {
         let mut slow = filter(DecisionOptions::default());
         let mut fast = filter(DecisionOptions::default());
-        let s = scores(2, 0.8, 0.75);
+        let s = scores(2, 0.8, 0.5);
         for i in 0..=4 {
             slow.update(f64::from(i), Evidence::Scores(&s));
         }
@@ -991,6 +1079,40 @@ mod tests {
     }
 
     #[test]
+    fn the_only_place_of_its_kind_tells_the_kind_of_area_not_the_floor() {
+        // One classroom enrolled: a frame that leads with it by a wide
+        // margin (as an unenrolled floor's classroom does) says "a
+        // classroom", never "floor 2, classroom".
+        let labels = [
+            "floor1__hallway",
+            "floor1__stairs",
+            "floor2__hallway",
+            "floor2__classroom",
+        ];
+        let h = Hierarchy::from_labels(&labels);
+        assert!(h.is_lone_kind(3) && !h.is_lone_kind(0));
+        let spec = DecisionOptions::default().validate().unwrap();
+        let mut f = DecisionFilter::new(&spec, h.clone());
+        let frames = vec![Some(vec![0.3, 0.3, 0.3, 0.8]); 10];
+        let said = feed(&mut f, 0.0, &frames);
+        let classroom = h.areas.iter().position(|a| a == "classroom").unwrap() as u32;
+        assert_eq!(
+            said.iter().map(|s| s.1.clone()).collect::<Vec<_>>(),
+            vec![Target::Area(classroom)]
+        );
+        // With the rule off, the same frames name the place.
+        let spec = DecisionOptions {
+            lone_kind_margin: 2.0,
+            ..DecisionOptions::default()
+        }
+        .validate()
+        .unwrap();
+        let mut g = DecisionFilter::new(&spec, h);
+        let said = feed(&mut g, 0.0, &frames);
+        assert!(said.iter().any(|s| s.1 == Target::Place(3)), "{said:?}");
+    }
+
+    #[test]
     fn thresholds_are_validated_with_their_key() {
         let bad = DecisionOptions {
             announce_probability: 0.4,
@@ -1007,6 +1129,16 @@ mod tests {
             ..DecisionOptions::default()
         };
         assert_eq!(bad.validate().unwrap_err().key, "full_margin");
+        let bad = DecisionOptions {
+            area_full_margin: 0.1,
+            ..DecisionOptions::default()
+        };
+        assert_eq!(bad.validate().unwrap_err().key, "area_full_margin");
+        let bad = DecisionOptions {
+            area_announce_probability: 1.0,
+            ..DecisionOptions::default()
+        };
+        assert_eq!(bad.validate().unwrap_err().key, "area_announce_probability");
     }
 
     /// Three alike floors 3.5 m apart, each with a hallway and stairs.
@@ -1024,7 +1156,15 @@ mod tests {
             .map(|(f, h)| (f.to_owned(), h))
             .collect();
         let h = Hierarchy::from_labels(&labels).with_floor_heights(&heights);
-        DecisionFilter::new(&DecisionOptions::default().validate().unwrap(), h)
+        // Gates loose enough for the weak, hand-made evidence below.
+        let opts = DecisionOptions {
+            min_margin: 0.05,
+            full_margin: 0.2,
+            sharpness: 40.0,
+            dwell_seconds: 90.0,
+            ..DecisionOptions::default()
+        };
+        DecisionFilter::new(&opts.validate().unwrap(), h)
     }
 
     fn floor_of(f: &DecisionFilter, name: &str) -> usize {
@@ -1115,6 +1255,7 @@ mod tests {
     fn without_floor_heights_or_after_the_sensor_is_lost_it_is_vision_only() {
         let mut vision = filter(DecisionOptions::default());
         let mut unknown_heights = filter(DecisionOptions::default());
+        // (`lost` is the tower: after lose_height it must behave as vision alone.)
         let mut lost = tower();
         heights(&mut unknown_heights, 0.0, 10.0, |t| t);
         assert!(!unknown_heights.follows_height());
