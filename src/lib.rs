@@ -15,5 +15,6 @@ pub mod enroll;
 pub mod eval;
 pub mod features;
 pub mod frame;
+pub mod pressure;
 pub mod recognizer;
 pub mod speech;
