@@ -15,6 +15,7 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 
 use crate::capture::{CaptureOptions, CaptureSpec};
+use crate::pressure::{PressureOptions, PressureSpec};
 use crate::recognizer::filter::{DecisionOptions, DecisionSpec};
 use crate::speech::{SpeechOptions, SpeechSpec};
 
@@ -141,6 +142,7 @@ pub struct RawConfig {
     pub decision: DecisionOptions,
     pub speech: SpeechOptions,
     pub daemon: DaemonOptions,
+    pub pressure: PressureOptions,
 }
 
 /// The validated configuration.
@@ -151,6 +153,7 @@ pub struct Config {
     pub decision: DecisionSpec,
     pub speech: SpeechSpec,
     pub daemon: DaemonSpec,
+    pub pressure: PressureSpec,
     pub raw: RawConfig,
 }
 
@@ -170,6 +173,7 @@ impl RawConfig {
             decision: self.decision.validate().map_err(|e| e.within("decision"))?,
             speech: self.speech.validate().map_err(|e| e.within("speech"))?,
             daemon: self.daemon.validate().map_err(|e| e.within("daemon"))?,
+            pressure: self.pressure.validate().map_err(|e| e.within("pressure"))?,
             raw: self.clone(),
         })
     }
@@ -278,6 +282,12 @@ mod tests {
             "[capture.quality]\ndark_mean = -4.0\n",
             &["capture.quality.dark_mean", "line 2"],
         );
+        check_err(
+            "[pressure]\nenabled = \"on\"\nrate_hz = 0\n",
+            &["`pressure.rate_hz`", "line 3"],
+        );
+        check_err("[pressure]\nenabled = \"maybe\"\n", &["line 2", "maybe"]);
+        check_err("[pressure]\ndevise = \"bmp280\"\n", &["line 2", "devise"]);
     }
 
     #[test]
