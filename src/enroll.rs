@@ -5,7 +5,12 @@
 //! The same [`Describer`] turns frames into descriptors here, in the daemon
 //! and in the evaluation, so a landmark is exactly what the daemon will
 //! compare a live frame with.
+//!
+//! An enrolment with pressure (a sidecar track, or the board's barometer)
+//! also records the floors' heights (`floors.json`, see
+//! [`crate::recognizer::floors`]).
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -20,6 +25,8 @@ use crate::features::codebook::KmeansOptions;
 use crate::features::descriptor::{EncodeWorkspace, LocalFeatures};
 use crate::features::dsift::DsiftSpec;
 use crate::features::training::{TrainingError, build_encoder, train_codebook};
+use crate::pressure::{FloorSpan, altitude_m};
+use crate::recognizer::floors::{FloorHeights, Merged, Reading};
 use crate::recognizer::landmarks::{LandmarkError, Site, SiteModel};
 use crate::recognizer::recognize::Describer;
 
@@ -170,4 +177,70 @@ pub fn enroll_walk(
         });
     }
     Ok(report)
+}
+
+/// The floor of a place label: its first `__` level (`floor10__hallway` ->
+/// `floor10`), as the decision filter groups places.
+pub fn floor_of_label(label: &str) -> &str {
+    label.split("__").next().unwrap_or(label)
+}
+
+/// When each floor is on screen in a labels enrolment replayed as a walk
+/// (rows in walk order, one every `interval`, as `replay --frames` plays
+/// them): the clock a sidecar pressure track of that walk is on.
+pub fn labels_floor_spans(dataset: &Dataset, label: &str, interval: Duration) -> Vec<FloorSpan> {
+    let step = interval.as_secs_f64();
+    dataset
+        .in_walk_order()
+        .iter()
+        .enumerate()
+        .filter_map(|(i, row)| {
+            let floor = floor_of_label(row.get(label)?);
+            let start = i as f64 * step;
+            Some(FloorSpan {
+                floor: floor.to_owned(),
+                start,
+                end: start + step,
+            })
+        })
+        .collect()
+}
+
+/// Add one enrolment session's floor heights (metres on any common zero)
+/// to the site's `floors.json` and to `site.floor_heights`; says how the
+/// session was aligned with what the site knew.
+pub fn record_floor_heights(
+    site: &mut Site,
+    session: &BTreeMap<String, f64>,
+) -> Result<Merged, EnrollError> {
+    let mut floors = FloorHeights::load(&site.dir).map_err(LandmarkError::from)?;
+    let merged = floors.merge_session(session);
+    save_floors(site, &floors)?;
+    Ok(merged)
+}
+
+/// Add a single-floor barometer reading (a camera enrolment: `mean_hpa`
+/// on `floor`, now), linked to the previous one if it was recent.
+pub fn record_floor_reading(
+    site: &mut Site,
+    floor: &str,
+    mean_hpa: f64,
+) -> Result<Merged, EnrollError> {
+    let mut floors = FloorHeights::load(&site.dir).map_err(LandmarkError::from)?;
+    let unix_seconds = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64());
+    let merged = floors.add_reading(Reading {
+        floor: floor.to_owned(),
+        altitude_m: altitude_m(mean_hpa),
+        unix_seconds,
+    });
+    save_floors(site, &floors)?;
+    Ok(merged)
+}
+
+fn save_floors(site: &mut Site, floors: &FloorHeights) -> Result<(), EnrollError> {
+    floors.save(&site.dir).map_err(LandmarkError::from)?;
+    site.floor_heights = floors.heights();
+    Ok(())
 }

@@ -18,6 +18,7 @@
 //! On-disk records are converted explicitly to the in-memory types here;
 //! nothing else parses these files.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use super::binfile::{self, FileError, Header, Reader, Writer};
@@ -65,6 +66,8 @@ pub enum LandmarkError {
     UnknownKind { path: PathBuf, code: u16 },
     #[error("{path}: {reason}")]
     Invalid { path: PathBuf, reason: String },
+    #[error(transparent)]
+    Floors(#[from] super::floors::FloorsError),
     #[error("landmark descriptor has {got} values, the model makes {want}")]
     WrongLength { got: usize, want: usize },
 }
@@ -292,6 +295,10 @@ pub struct Site {
     pub model: SiteModel,
     pub places: Vec<Place>,
     pub landmarks: Vec<Landmark>,
+    /// Floor name -> metres relative to the other floors (from
+    /// `floors.json`, see [`super::floors`]); empty when no enrolment
+    /// recorded pressure.
+    pub floor_heights: BTreeMap<String, f64>,
 }
 
 /// "floor10__hallway" -> "floor 10, hallway"; "basement3__food_corner" ->
@@ -340,6 +347,8 @@ impl Site {
             model,
             places: Vec::new(),
             landmarks: Vec::new(),
+            // Heights are physical: a new model keeps them.
+            floor_heights: super::floors::FloorHeights::load(dir)?.heights(),
         };
         let model_path = model_file(dir, site.model.fingerprint());
         binfile::write_atomic(
@@ -377,6 +386,7 @@ impl Site {
             model,
             places,
             landmarks,
+            floor_heights: super::floors::FloorHeights::load(dir)?.heights(),
         })
     }
 

@@ -3,6 +3,7 @@
 
 pub mod binfile;
 pub mod filter;
+pub mod floors;
 pub mod landmarks;
 pub mod matcher;
 pub mod recognize;

@@ -18,6 +18,7 @@ use crate::features::descriptor::EncodeWorkspace;
 use crate::features::dsift::DsiftSpec;
 use crate::features::local::{FrameFeatures, LocalWorkspace, describe};
 use crate::frame::Frame;
+use crate::pressure::{PressureSample, height_between};
 
 /// Scratch for turning frames into descriptors with one model.
 #[derive(Debug, Default)]
@@ -89,6 +90,10 @@ pub struct Recognizer {
     scratch: Vec<f32>,
     scores: Vec<f32>,
     per_place: Vec<f32>,
+    /// The barometer's zero: the first reading since the sensor (re)started.
+    pressure_zero: Option<f64>,
+    /// The last height relative to that zero (m).
+    height_m: Option<f64>,
 }
 
 impl Recognizer {
@@ -96,7 +101,9 @@ impl Recognizer {
         let scales = site.model.scales();
         let gallery = site.gallery();
         let labels: Vec<&str> = site.places.iter().map(|p| p.label.as_str()).collect();
-        let filter = DecisionFilter::new(decision, Hierarchy::from_labels(&labels));
+        // Floors the site knows the height of let a barometer move the floor belief.
+        let hierarchy = Hierarchy::from_labels(&labels).with_floor_heights(&site.floor_heights);
+        let filter = DecisionFilter::new(decision, hierarchy);
         Recognizer {
             site,
             scales,
@@ -108,6 +115,8 @@ impl Recognizer {
             scratch: Vec::new(),
             scores: Vec::new(),
             per_place: Vec::new(),
+            pressure_zero: None,
+            height_m: None,
         }
     }
 
@@ -122,7 +131,41 @@ impl Recognizer {
     /// Swap in a reloaded site; the temporal belief starts afresh because
     /// place indices may have changed.
     pub fn replace_site(&mut self, site: Site, decision: &DecisionSpec) {
+        let (zero, height) = (self.pressure_zero, self.height_m);
         *self = Recognizer::new(site, decision, self.quality);
+        // The sensor runs on: heights keep their zero.
+        self.pressure_zero = zero;
+        self.height_m = height;
+    }
+
+    /// A barometer reading (its `t` on the frames' clock): converted to a
+    /// height against the first reading since the sensor started and given
+    /// to the decision filter, which moves the floor belief on a settled
+    /// ride when the site knows its floors' heights. Call it, in time
+    /// order, for every reading up to a frame's time before processing the
+    /// frame. Non-finite readings are ignored.
+    pub fn observe_pressure(&mut self, sample: PressureSample) {
+        if !(sample.t.is_finite() && sample.hpa.is_finite() && sample.hpa > 0.0) {
+            return;
+        }
+        let zero = *self.pressure_zero.get_or_insert(sample.hpa);
+        let height = height_between(zero, sample.hpa);
+        self.height_m = Some(height);
+        self.filter.observe_height(sample.t, height);
+    }
+
+    /// The barometer is gone: floors are vision's alone again, and the next
+    /// reading (a restarted sensor) is the new zero.
+    pub fn lose_pressure(&mut self) {
+        self.pressure_zero = None;
+        self.height_m = None;
+        self.filter.lose_height();
+    }
+
+    /// The height (m) of the last barometer reading relative to the first,
+    /// None without a sensor.
+    pub fn height_m(&self) -> Option<f64> {
+        self.height_m
     }
 
     /// Forget the temporal belief (after the camera was lost).
