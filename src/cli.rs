@@ -73,6 +73,10 @@ pub struct ReplayArgs {
     pub frames: Option<PathBuf>,
     #[arg(long, value_enum, default_value = "max")]
     pub speed: SpeedArg,
+    /// A barometer track recorded beside the video or frames (CSV `t,hpa`:
+    /// seconds since the recording started, hPa), replayed on the frames' clock.
+    #[arg(long, value_name = "FILE.csv")]
+    pub pressure: Option<PathBuf>,
     /// Write one JSON object per line: every recognition and every utterance.
     #[arg(long, value_name = "FILE.jsonl")]
     pub events: Option<PathBuf>,
@@ -162,6 +166,12 @@ pub struct EnrollArgs {
     /// Keep one frame in N of a video or camera walk (consecutive frames are near duplicates).
     #[arg(long, default_value_t = 1)]
     pub every: usize,
+    /// A barometer track recorded during the enrolled walk or clips (CSV
+    /// `t,hpa`, seconds since the recording started): records the floors'
+    /// heights. With --labels, row i of the walk order is at i / image_fps.
+    /// With --camera the board's barometer is read instead, if it has one.
+    #[arg(long, value_name = "FILE.csv", conflicts_with = "camera")]
+    pub pressure: Option<PathBuf>,
     /// Configuration file (camera settings for --camera).
     #[arg(long)]
     pub config: Option<PathBuf>,

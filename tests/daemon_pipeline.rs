@@ -140,6 +140,7 @@ fn a_camera_lost_mid_walk_is_said_once_each_way_and_dark_frames_name_no_room() {
         control_socket: None,
         echo: false,
         speech_fallback: true,
+        pressure: daemon::PressureFeed::None,
     })
     .unwrap();
     assert_eq!(*openings.lock().unwrap(), 3);

@@ -142,6 +142,7 @@ fn a_walk_through_three_places_says_the_golden_announcements() {
         control_socket: None,
         echo: false,
         speech_fallback: false,
+        pressure: roomsense::daemon::PressureFeed::None,
     })
     .unwrap();
     assert_eq!(

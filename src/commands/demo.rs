@@ -83,6 +83,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         control_socket: None,
         echo: true,
         speech_fallback: true,
+        pressure: daemon::PressureFeed::None,
     })?;
 
     // How right was it? The walk's truth is in walk.csv.

@@ -3,7 +3,8 @@
 use anyhow::{Context, anyhow};
 use roomsense::capture::{SourceKind, Speed};
 use roomsense::config::{self, Config};
-use roomsense::daemon::{self, FrameInput, RunSpec, RunSummary};
+use roomsense::daemon::{self, FrameInput, PressureFeed, RunSpec, RunSummary};
+use roomsense::pressure;
 use roomsense::recognizer::landmarks::Site;
 
 use crate::cli::{ReplayArgs, RunArgs, SpeedArg};
@@ -27,6 +28,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         wav_dir: None,
         echo: false,
         speech_fallback: false,
+        pressure: PressureFeed::Sensor,
     };
     let summary = daemon::run_blocking(spec)?;
     tracing::info!(
@@ -48,6 +50,16 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         (None, Some(f)) => SourceKind::from_path(f),
         (None, None) => anyhow::bail!("say what to replay: --video FILE or --frames CSV|DIR"),
     };
+    let pressure = match &args.pressure {
+        Some(path) => PressureFeed::Track(pressure::read_track(path)?),
+        None => PressureFeed::None,
+    };
+    if matches!(pressure, PressureFeed::Track(_)) && site.floor_heights.is_empty() {
+        tracing::warn!(
+            site = %site.dir.display(),
+            "the site knows no floor heights (enroll with --pressure): the track is only recorded in the events"
+        );
+    }
     let spec = RunSpec {
         config,
         site,
@@ -61,6 +73,7 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         control_socket: None,
         echo: true,
         speech_fallback: true,
+        pressure,
     };
     let summary = daemon::run_blocking(spec)?;
     print_summary(&summary);

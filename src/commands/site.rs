@@ -7,10 +7,18 @@ use anyhow::{Context, anyhow, bail};
 use roomsense::capture::{self, SourceKind};
 use roomsense::config::Config;
 use roomsense::dataset::Dataset;
-use roomsense::enroll::{TrainSpec, enroll_labels, enroll_walk, train_model};
+use roomsense::enroll::{
+    TrainSpec, enroll_labels, enroll_walk, floor_of_label, labels_floor_spans,
+    record_floor_heights, record_floor_reading, train_model,
+};
 use roomsense::features::codebook::KmeansOptions;
 use roomsense::features::dsift::DsiftOptions;
 use roomsense::features::{DescriptorSpec, daemon_default};
+use roomsense::pressure::{
+    self, Enabled, FloorSpan, IioPressure, PressureEvent, PressureSource, PressureThread,
+    PressureThreadSpec, session_floor_heights,
+};
+use roomsense::recognizer::floors::Merged;
 use roomsense::recognizer::landmarks::Site;
 
 use crate::cli::{EnrollArgs, LandmarksAction, LandmarksArgs, TrainCodebookArgs};
@@ -63,6 +71,11 @@ pub fn train_codebook(args: &TrainCodebookArgs) -> anyhow::Result<()> {
 pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
     let mut site = Site::load(&args.site)?;
     let before = site.landmarks.len();
+    let track = args
+        .pressure
+        .as_deref()
+        .map(pressure::read_track)
+        .transpose()?;
     if !args.labels.is_empty() {
         let dataset = Dataset::load_all(&args.labels)?;
         let n = enroll_labels(&mut site, &dataset, &args.label)?;
@@ -72,6 +85,13 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
             );
         }
         site.save_landmarks()?;
+        if let Some(samples) = &track {
+            let config = load_config(args)?;
+            let spans = labels_floor_spans(&dataset, &args.label, config.capture.image_interval);
+            let session = session_floor_heights(samples, &spans);
+            let merged = record_floor_heights(&mut site, &session)?;
+            report_floors(&site, &session, &merged);
+        }
         println!(
             "enrolled {n} frames from {} file(s) into {}",
             args.labels.len(),
@@ -82,10 +102,7 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
             .place
             .as_deref()
             .ok_or_else(|| anyhow!("--place is required without --labels"))?;
-        let config = match &args.config {
-            Some(p) => roomsense::config::load(p)?,
-            None => Config::defaults().map_err(|e| anyhow!("default config: {e}"))?,
-        };
+        let config = load_config(args)?;
         let mut cspec = config.capture.clone();
         cspec.processing_width = site.model.processing_width;
         cspec.camera.processing_width = site.model.processing_width;
@@ -102,6 +119,11 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
         };
         let mut source =
             capture::open_source(&kind, &cspec).with_context(|| format!("cannot open {kind:?}"))?;
+        // With the camera, the board's barometer (if it has one) reads meanwhile.
+        let barometer = match &args.camera {
+            Some(_) => open_barometer(&config.pressure)?,
+            None => None,
+        };
         let report = enroll_walk(
             &mut site,
             source.as_mut(),
@@ -112,6 +134,37 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
             &cspec.quality,
         )?;
         site.save_landmarks()?;
+        let floor = floor_of_label(place);
+        if let Some(samples) = &track {
+            // One place, one floor: the whole track is on it.
+            let span = FloorSpan {
+                floor: floor.to_owned(),
+                start: 0.0,
+                end: f64::INFINITY,
+            };
+            let session = session_floor_heights(samples, &[span]);
+            let merged = record_floor_heights(&mut site, &session)?;
+            report_floors(&site, &session, &merged);
+        }
+        if let Some(thread) = barometer {
+            // The newest readings (the mailbox keeps the last few seconds).
+            let readings: Vec<f64> = thread
+                .drain()
+                .into_iter()
+                .filter_map(|e| match e {
+                    PressureEvent::Sample(s) => Some(s.hpa),
+                    _ => None,
+                })
+                .collect();
+            if readings.is_empty() {
+                println!("the barometer gave no reading during the walk: no floor height recorded");
+            } else {
+                let mean = readings.iter().sum::<f64>() / readings.len() as f64;
+                let merged = record_floor_reading(&mut site, floor, mean)?;
+                let session = std::collections::BTreeMap::from([(floor.to_owned(), 0.0)]);
+                report_floors(&site, &session, &merged);
+            }
+        }
         println!(
             "enrolled {} frames of {place} into {} ({} unusable, {} thinned out by --every)",
             report.enrolled,
@@ -126,6 +179,83 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
         site.places.len()
     );
     Ok(())
+}
+
+fn load_config(args: &EnrollArgs) -> anyhow::Result<Config> {
+    match &args.config {
+        Some(p) => Ok(roomsense::config::load(p)?),
+        None => Config::defaults().map_err(|e| anyhow!("default config: {e}")),
+    }
+}
+
+/// The board's barometer as `[pressure]` says, read by its thread; None
+/// when disabled or (with "auto") absent.
+fn open_barometer(
+    spec: &roomsense::pressure::PressureSpec,
+) -> anyhow::Result<Option<PressureThread>> {
+    if spec.enabled == Enabled::Off {
+        return Ok(None);
+    }
+    let sensor = match IioPressure::find(&spec.sysfs_root, &spec.device) {
+        Ok(s) => s,
+        Err(e) if spec.enabled == Enabled::Auto => {
+            tracing::info!(cause = %e, "no barometer: no floor height recorded");
+            return Ok(None);
+        }
+        Err(e) => return Err(e).context("[pressure] enabled = \"on\""),
+    };
+    let mut once = Some(sensor);
+    let (root, device) = (spec.sysfs_root.clone(), spec.device.clone());
+    let factory = Box::new(move || match once.take() {
+        Some(s) => Ok(Box::new(s) as Box<dyn PressureSource>),
+        None => IioPressure::find(&root, &device).map(|s| Box::new(s) as Box<dyn PressureSource>),
+    });
+    let thread_spec = PressureThreadSpec {
+        period: spec.period,
+        backoff: spec.backoff,
+    };
+    Ok(Some(PressureThread::spawn(
+        factory,
+        thread_spec,
+        std::time::Instant::now(),
+    )?))
+}
+
+/// Say what the session's pressure added to the site's floor heights.
+fn report_floors(site: &Site, session: &std::collections::BTreeMap<String, f64>, merged: &Merged) {
+    let floors: Vec<&str> = session.keys().map(String::as_str).collect();
+    match merged {
+        Merged::Empty => println!("pressure: nothing new about the floors' heights"),
+        Merged::KeptApart => println!(
+            "pressure: {} share no floor with the heights the site knows; kept apart until an enrolment walks between them",
+            floors.join(", ")
+        ),
+        Merged::Aligned { shared, worst_m } => {
+            println!(
+                "pressure: {} aligned through {} (largest disagreement {worst_m:.1} m)",
+                floors.join(", "),
+                shared.join(", ")
+            );
+            if *worst_m > roomsense::recognizer::floors::DISAGREEMENT_M {
+                println!(
+                    "warning: a floor is {worst_m:.1} m from where earlier enrolments put it: check the floor labels"
+                );
+            }
+        }
+    }
+    let known: Vec<String> = site
+        .floor_heights
+        .iter()
+        .map(|(f, h)| format!("{f} {h:+.1} m"))
+        .collect();
+    println!(
+        "floor heights the daemon uses: {}",
+        if known.is_empty() {
+            "none".into()
+        } else {
+            known.join(", ")
+        }
+    );
 }
 
 pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {

@@ -1,6 +1,6 @@
 //! The `--events` file: one JSON object per line, for every recognised
 //! frame, every announcement decided, every speech outcome and every camera
-//! status change. Replay tests compare the `utterance` lines with golden
+//! status change, camera or barometer. Replay tests compare the `utterance` lines with golden
 //! files; people read the rest to see why something was (not) said.
 //!
 //! ```text
@@ -8,6 +8,7 @@
 //! {"type":"utterance","frame":14,"t":14.0,"place":"floor1__kitchen","kind":"place","text":"You are in floor 1, kitchen"}
 //! {"type":"speech","frame":14,"kind":"place","outcome":"spoken","wav":"..."}
 //! {"type":"capture","t":30.2,"status":"lost","cause":"..."}
+//! {"type":"pressure","t":41.0,"status":"lost","cause":"cannot read .../in_pressure_input: ..."}
 //! ```
 
 use std::fs::File;
@@ -41,6 +42,10 @@ pub enum EventRecord {
         truth: Option<String>,
         /// Recognition time of this frame.
         ms: f64,
+        /// The barometer's height (m, relative to its first reading); absent
+        /// without a barometer.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        height_m: Option<f64>,
     },
     /// An announcement the daemon decided to make.
     Utterance {
@@ -68,6 +73,13 @@ pub enum EventRecord {
     },
     /// The camera went away or came back.
     Capture {
+        t: f64,
+        status: String,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        cause: Option<String>,
+    },
+    /// The barometer went away (lost) or came back (back).
+    Pressure {
         t: f64,
         status: String,
         #[serde(skip_serializing_if = "Option::is_none")]

@@ -42,7 +42,8 @@ use announce::Announcer;
 use control::{Command, ControlRequest};
 use events::{EventLog, EventRecord};
 use notify::Notifier;
-use recognizer::{RecognizerMsg, RecognizerThread};
+pub use recognizer::PressureFeed;
+use recognizer::{PressureInput, RecognizerMsg, RecognizerThread};
 
 /// Queue between the recognizer thread and the daemon task: deep enough to
 /// ride out a slow events-file write, small enough to bound memory.
@@ -84,6 +85,8 @@ pub struct RunSpec {
     /// If the configured speech backend cannot start (espeak-ng missing),
     /// warn and print instead of failing (replay, demo; never the service).
     pub speech_fallback: bool,
+    /// Barometer readings: the configured sensor, a recorded track, or none.
+    pub pressure: PressureFeed,
 }
 
 /// One announcement as decided.
@@ -231,10 +234,19 @@ pub async fn run(spec: RunSpec, shutdown: impl Future<Output = ()>) -> anyhow::R
         ),
     }
     .with_context(|| format!("cannot open {source_name}"))?;
+    // The capture thread has just started: its clock is the pressure's.
+    let pressure = PressureInput::start(spec.pressure, &config.pressure, Instant::now())
+        .context("cannot start the barometer")?;
 
     let (rec_tx, mut rec_rx) = mpsc::channel(RECOGNITION_QUEUE);
-    let thread = RecognizerThread::spawn(capture, recognizer, config.decision.clone(), rec_tx)
-        .context("cannot start the recognizer thread")?;
+    let thread = RecognizerThread::spawn(
+        capture,
+        recognizer,
+        config.decision.clone(),
+        pressure,
+        rec_tx,
+    )
+    .context("cannot start the recognizer thread")?;
     let (report_tx, mut report_rx) = mpsc::channel(SPEECH_REPORT_QUEUE);
     let speaker = open_speaker(&speech_spec, spec.speech_fallback, report_tx)?;
     let (ctl_tx, mut ctl_rx) = mpsc::channel::<ControlRequest>(8);
@@ -301,7 +313,7 @@ pub async fn run(spec: RunSpec, shutdown: impl Future<Output = ()>) -> anyhow::R
             msg = rec_rx.recv() => {
                 let Some(msg) = msg else { break };
                 match msg {
-                    RecognizerMsg::Recognition { recognition: r, row } => {
+                    RecognizerMsg::Recognition { recognition: r, row, height_m } => {
                         summary.frames += 1;
                         if !r.quality.is_ok() {
                             summary.unusable_frames += 1;
@@ -325,6 +337,7 @@ pub async fn run(spec: RunSpec, shutdown: impl Future<Output = ()>) -> anyhow::R
                                 certain: announcer.target_label(&r.decision.certain),
                                 truth: row.as_ref().and_then(|row| row.get("place").map(str::to_owned)),
                                 ms,
+                                height_m,
                             })?;
                         }
                         if let Some(target) = &r.decision.announce {
@@ -346,6 +359,18 @@ pub async fn run(spec: RunSpec, shutdown: impl Future<Output = ()>) -> anyhow::R
                             log.write(&EventRecord::Capture { t, status: "back".into(), cause: None })?;
                         }
                         say(speech_spec.templates.camera_back(), t, &mut events, &mut summary)?;
+                    }
+                    RecognizerMsg::PressureLost { cause, t } => {
+                        tracing::warn!(cause = %cause, "barometer lost: floors by vision only");
+                        if let Some(log) = events.as_mut() {
+                            log.write(&EventRecord::Pressure { t, status: "lost".into(), cause: Some(cause) })?;
+                        }
+                    }
+                    RecognizerMsg::PressureBack { t } => {
+                        tracing::info!("barometer back");
+                        if let Some(log) = events.as_mut() {
+                            log.write(&EventRecord::Pressure { t, status: "back".into(), cause: None })?;
+                        }
                     }
                     RecognizerMsg::Failed { cause } => {
                         if let Some(log) = events.as_mut() {

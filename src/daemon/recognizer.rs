@@ -6,9 +6,17 @@
 //! It holds the [`CaptureHandle`]; dropping the [`RecognizerThread`] stops
 //! and joins it, which in turn stops and joins the capture thread.
 //!
+//! Barometer readings ([`PressureInput`]) reach the recognizer in the same
+//! loop: a live sensor's thread is drained at every turn and before every
+//! frame; a recorded track (replay) gives each sample to the recognizer
+//! before the first frame at or after its time, so a replay is the same
+//! whatever the speed. A lost sensor makes the filter vision-only until it
+//! is back.
+//!
 //! Liveness: the loop bumps a heartbeat at least every [`POLL`], frames or
 //! not, so the daemon pets systemd's watchdog only while this loop turns.
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError};
@@ -19,6 +27,11 @@ use tokio::sync::mpsc as tokio_mpsc;
 
 use crate::capture::{CaptureEvent, CaptureHandle};
 use crate::dataset::LabelledFrame;
+use crate::pressure::thread::PressureFactory;
+use crate::pressure::{
+    DeviceSelector, Enabled, IioPressure, PressureEvent, PressureSample, PressureSource,
+    PressureSpec, PressureThread, PressureThreadSpec,
+};
 use crate::recognizer::filter::DecisionSpec;
 use crate::recognizer::landmarks::Site;
 use crate::recognizer::recognize::{Recognition, Recognizer};
@@ -33,6 +46,17 @@ pub enum RecognizerMsg {
         recognition: Box<Recognition>,
         /// The labels row of the frame (labels CSV replay).
         row: Option<Box<LabelledFrame>>,
+        /// The barometer's height at the frame (m, relative to its first reading).
+        height_m: Option<f64>,
+    },
+    /// The barometer is missing or failed (once per outage): vision only.
+    PressureLost {
+        cause: String,
+        t: f64,
+    },
+    /// Barometer readings flow again.
+    PressureBack {
+        t: f64,
     },
     CameraLost {
         cause: String,
@@ -52,6 +76,81 @@ pub enum RecognizerMsg {
         places: usize,
         landmarks: usize,
     },
+}
+
+/// Where the daemon's barometer readings come from (see [`PressureInput`]).
+pub enum PressureFeed {
+    /// None: vision only (replays without a track).
+    None,
+    /// The board's IIO sensor as the `[pressure]` config says (`run`).
+    Sensor,
+    /// A recorded track on the frames' clock (`replay --pressure`).
+    Track(Vec<PressureSample>),
+    /// A sensor opened (and reopened) by a factory: tests inject failing ones.
+    Factory(PressureFactory, PressureThreadSpec),
+}
+
+impl std::fmt::Debug for PressureFeed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PressureFeed::None => write!(f, "no barometer"),
+            PressureFeed::Sensor => write!(f, "the configured barometer"),
+            PressureFeed::Track(t) => write!(f, "a track of {} samples", t.len()),
+            PressureFeed::Factory(_, spec) => write!(f, "factory ({spec:?})"),
+        }
+    }
+}
+
+/// Barometer readings as the recognizer thread takes them.
+#[derive(Debug)]
+pub enum PressureInput {
+    None,
+    /// A live sensor's thread.
+    Live(PressureThread),
+    /// A recorded track, consumed in time order.
+    Track(VecDeque<PressureSample>),
+}
+
+impl PressureInput {
+    /// Start what `feed` asks for; times are seconds since `origin` (the
+    /// frames' clock). With `enabled = "auto"` a sensor not found now means
+    /// no barometer (logged once); with "on" it is retried with backoff.
+    pub fn start(
+        feed: PressureFeed,
+        spec: &PressureSpec,
+        origin: Instant,
+    ) -> Result<PressureInput, crate::pressure::PressureError> {
+        let thread_spec = PressureThreadSpec {
+            period: spec.period,
+            backoff: spec.backoff,
+        };
+        match feed {
+            PressureFeed::None => Ok(PressureInput::None),
+            PressureFeed::Track(samples) => Ok(PressureInput::Track(samples.into())),
+            PressureFeed::Factory(factory, spec) => {
+                PressureThread::spawn(factory, spec, origin).map(PressureInput::Live)
+            }
+            PressureFeed::Sensor => {
+                match spec.enabled {
+                    Enabled::Off => return Ok(PressureInput::None),
+                    Enabled::Auto => {
+                        if let Err(e) = IioPressure::find(&spec.sysfs_root, &spec.device) {
+                            tracing::info!(cause = %e, "no barometer: floors by vision only");
+                            return Ok(PressureInput::None);
+                        }
+                    }
+                    Enabled::On => {}
+                }
+                let (root, device): (std::path::PathBuf, DeviceSelector) =
+                    (spec.sysfs_root.clone(), spec.device.clone());
+                let factory: PressureFactory = Box::new(move || {
+                    IioPressure::find(&root, &device)
+                        .map(|p| Box::new(p) as Box<dyn PressureSource>)
+                });
+                PressureThread::spawn(factory, thread_spec, origin).map(PressureInput::Live)
+            }
+        }
+    }
 }
 
 /// Counters shared with the daemon task.
@@ -80,6 +179,7 @@ impl RecognizerThread {
         capture: CaptureHandle,
         recognizer: Recognizer,
         decision: DecisionSpec,
+        pressure: PressureInput,
         out: tokio_mpsc::Sender<RecognizerMsg>,
     ) -> std::io::Result<RecognizerThread> {
         let (reload, reloads) = mpsc::channel();
@@ -90,6 +190,7 @@ impl RecognizerThread {
             capture,
             recognizer,
             decision,
+            pressure,
             out,
             reloads,
             stop: stop.clone(),
@@ -145,6 +246,7 @@ struct Worker {
     capture: CaptureHandle,
     recognizer: Recognizer,
     decision: DecisionSpec,
+    pressure: PressureInput,
     out: tokio_mpsc::Sender<RecognizerMsg>,
     reloads: mpsc::Receiver<Site>,
     stop: Arc<AtomicBool>,
@@ -164,8 +266,15 @@ impl Worker {
                     return;
                 }
             }
+            if !self.drain_pressure(None) {
+                return;
+            }
             let msg = match self.capture.recv_timeout(POLL) {
                 Ok(CaptureEvent::Frame(captured)) => {
+                    let t = captured.frame.captured_at.as_secs_f64();
+                    if !self.drain_pressure(Some(t)) {
+                        return;
+                    }
                     let recognition = self.recognizer.process(&captured.frame);
                     self.last_t = recognition.t;
                     tracing::trace!(
@@ -181,6 +290,7 @@ impl Worker {
                     RecognizerMsg::Recognition {
                         recognition: Box::new(recognition),
                         row: captured.row.map(Box::new),
+                        height_m: self.recognizer.height_m(),
                     }
                 }
                 Ok(CaptureEvent::Lost { cause }) => {
@@ -209,6 +319,46 @@ impl Worker {
                 return;
             }
         }
+    }
+
+    /// Give the recognizer the barometer readings due: a live sensor's
+    /// unread events, or a track's samples up to `frame_t` (before a frame;
+    /// None between frames, when a track waits). False once the daemon task
+    /// is gone.
+    fn drain_pressure(&mut self, frame_t: Option<f64>) -> bool {
+        let events: Vec<PressureEvent> = match &mut self.pressure {
+            PressureInput::None => return true,
+            PressureInput::Live(thread) => thread.drain(),
+            PressureInput::Track(samples) => {
+                let Some(t) = frame_t else { return true };
+                let mut due = Vec::new();
+                while let Some(s) = samples.front().copied().filter(|s| s.t <= t) {
+                    samples.pop_front();
+                    due.push(PressureEvent::Sample(s));
+                }
+                due
+            }
+        };
+        for event in events {
+            let msg = match event {
+                PressureEvent::Sample(s) => {
+                    self.recognizer.observe_pressure(s);
+                    continue;
+                }
+                PressureEvent::Lost { cause } => {
+                    self.recognizer.lose_pressure();
+                    RecognizerMsg::PressureLost {
+                        cause,
+                        t: self.last_t,
+                    }
+                }
+                PressureEvent::Back => RecognizerMsg::PressureBack { t: self.last_t },
+            };
+            if !self.send(msg) {
+                return false;
+            }
+        }
+        true
     }
 
     fn beat(&self) {
