@@ -16,7 +16,7 @@
 //!   walk, uniform in ±`max_drift_hpa_per_hour` (1 hPa/h is a fast change;
 //!   a passing front rarely exceeds it).
 //! - **Sensor** (Bosch BMP280 datasheet, BST-BMP280-DS001): RMS noise per
-//!   the datasheet's recommended settings (Table 7, "RMS noise [cm]", taken
+//!   the datasheet's recommended settings (Table 7, "RMS noise" in cm, taken
 //!   at 0.12 hPa/m: [`Bmp280Mode`]), output quantised to 0.0016 hPa (the
 //!   20-bit resolution with the IIR filter on, Table 4 / key parameters),
 //!   relative accuracy ±0.12 hPa (key parameters: the error of a pressure
