@@ -187,6 +187,7 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
         control_socket: None,
         echo: false,
         speech_fallback: false,
+        pressure: roomsense::daemon::PressureFeed::None,
     })
     .unwrap();
     assert_eq!(
