@@ -1,7 +1,7 @@
 //! The barometer through the daemon's whole pipeline, on the demo building
 //! (two floors, a hallway on each): a recorded pressure track replayed
-//! beside the frames (`replay --pressure`), and a live sensor that dies
-//! mid-walk.
+//! beside the frames (`replay --pressure`), a live sensor that dies
+//! mid-walk, and `enroll --pressure` / `replay --pressure` on the command line.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -320,4 +320,133 @@ fn a_sensor_dying_mid_walk_is_reported_once_and_recognition_goes_on_vision_only(
         .filter(|e| e["kind"] == "place")
         .count();
     assert!(rooms >= 4, "{rooms}");
+}
+
+fn roomsense(args: &[&std::ffi::OsStr]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_roomsense"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// A copy of the site without its floor heights.
+fn bare_site_copy(into: &std::path::Path) -> PathBuf {
+    let copy = into.join("site");
+    std::fs::create_dir(&copy).unwrap();
+    for e in std::fs::read_dir(&fixture().site_dir).unwrap().flatten() {
+        let name = e.file_name();
+        if name.to_string_lossy().ends_with(".bin") {
+            std::fs::copy(e.path(), copy.join(&name)).unwrap();
+        }
+    }
+    copy
+}
+
+#[test]
+fn enroll_and_replay_with_pressure_from_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let site_dir = bare_site_copy(dir.path());
+    let building = fixture().site_dir.parent().unwrap().join("building");
+    let enroll_csv = building.join("enroll.csv");
+    // The enrolment clips replayed as a walk (one row a second, walk
+    // order); the helper's barometer reads 4 Hz, floor 2 is 3.6 m up.
+    let rows = Dataset::load(&enroll_csv).unwrap();
+    let order = rows.in_walk_order();
+    let mut samples = Vec::new();
+    for (i, row) in order.iter().enumerate() {
+        let up = if row.get("place").unwrap().starts_with("floor2") {
+            3.6
+        } else {
+            0.0
+        };
+        for q in 0..4 {
+            samples.push(roomsense::pressure::PressureSample {
+                t: i as f64 + f64::from(q) * 0.25,
+                hpa: roomsense::pressure::pressure_at_hpa(120.0 + up),
+            });
+        }
+    }
+    let track = dir.path().join("enroll.pressure.csv");
+    write_track(&track, &samples).unwrap();
+    let out = roomsense(&[
+        "enroll".as_ref(),
+        "--site".as_ref(),
+        site_dir.as_os_str(),
+        "--labels".as_ref(),
+        enroll_csv.as_os_str(),
+        "--pressure".as_ref(),
+        track.as_os_str(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("first floor heights: floor1, floor2"),
+        "{stdout}"
+    );
+    let h = Site::load(&site_dir).unwrap().floor_heights;
+    assert!((h["floor2"] - h["floor1"] - 3.6).abs() < 0.01, "{h:?}");
+
+    // Replay the walk with a track: every recognition carries a height.
+    let walk_csv = building.join("walk.csv");
+    let walk_track = dir.path().join("walk.pressure.csv");
+    let flat: Vec<_> = (0..300)
+        .map(|i| roomsense::pressure::PressureSample {
+            t: f64::from(i) * 0.25,
+            hpa: 1000.0,
+        })
+        .collect();
+    write_track(&walk_track, &flat).unwrap();
+    let events = dir.path().join("events.jsonl");
+    let out = roomsense(&[
+        "replay".as_ref(),
+        "--site".as_ref(),
+        site_dir.as_os_str(),
+        "--frames".as_ref(),
+        walk_csv.as_os_str(),
+        "--pressure".as_ref(),
+        walk_track.as_os_str(),
+        "--events".as_ref(),
+        events.as_os_str(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&events)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let recognitions = of_type(&lines, "recognition");
+    assert_eq!(recognitions.len(), fixture().frames.len());
+    assert!(
+        recognitions.iter().all(|r| r["height_m"] == 0.0),
+        "{:?}",
+        recognitions[0]
+    );
+
+    // A bad track is refused before anything runs, naming file and line.
+    std::fs::write(&walk_track, "t,hpa\n0,1000\n1,oops\n").unwrap();
+    let out = roomsense(&[
+        "replay".as_ref(),
+        "--site".as_ref(),
+        site_dir.as_os_str(),
+        "--frames".as_ref(),
+        walk_csv.as_os_str(),
+        "--pressure".as_ref(),
+        walk_track.as_os_str(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("walk.pressure.csv")
+            && stderr.contains("line 3")
+            && stderr.contains("oops"),
+        "{stderr}"
+    );
 }

@@ -226,6 +226,10 @@ fn report_floors(site: &Site, session: &std::collections::BTreeMap<String, f64>,
     let floors: Vec<&str> = session.keys().map(String::as_str).collect();
     match merged {
         Merged::Empty => println!("pressure: nothing new about the floors' heights"),
+        Merged::First => println!(
+            "pressure: the site's first floor heights: {}",
+            floors.join(", ")
+        ),
         Merged::KeptApart => println!(
             "pressure: {} share no floor with the heights the site knows; kept apart until an enrolment walks between them",
             floors.join(", ")

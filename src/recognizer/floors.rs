@@ -92,6 +92,8 @@ pub enum Merged {
     /// Aligned through these floors; `worst_m` is the largest disagreement
     /// of a shared floor after alignment (0 with one shared floor).
     Aligned { shared: Vec<String>, worst_m: f64 },
+    /// The site's first floor heights.
+    First,
     /// No floor in common with the stored ones: kept as a group of its own.
     KeptApart,
     /// Nothing to add (no floor in the session, or one known floor alone).
@@ -179,6 +181,7 @@ impl FloorHeights {
             .filter(|&g| session.keys().any(|k| self.groups[g].contains_key(k)))
             .collect();
         let Some(&target) = sharing.first() else {
+            let first = self.groups.is_empty();
             self.groups.push(
                 session
                     .into_iter()
@@ -193,7 +196,11 @@ impl FloorHeights {
                     })
                     .collect(),
             );
-            return Merged::KeptApart;
+            return if first {
+                Merged::First
+            } else {
+                Merged::KeptApart
+            };
         };
         // The session on the target group's zero.
         let offset = mean_offset(&self.groups[target], &session);
@@ -314,7 +321,7 @@ mod tests {
         let mut f = FloorHeights::default();
         assert_eq!(
             f.merge_session(&session(&[("floor10", 100.0), ("floor14", 114.4)])),
-            Merged::KeptApart
+            Merged::First
         );
         // Another day, another zero: floor 14 and floor 18, 14.4 m apart.
         let m = f.merge_session(&session(&[("floor14", -3.0), ("floor18", 11.4)]));
@@ -377,7 +384,7 @@ mod tests {
             altitude_m: alt,
             unix_seconds: at,
         };
-        assert_eq!(f.add_reading(r("floor3", 60.0, 1000.0)), Merged::KeptApart);
+        assert_eq!(f.add_reading(r("floor3", 60.0, 1000.0)), Merged::First);
         // Two minutes later, 7.2 m up: linked.
         let m = f.add_reading(r("floor5", 67.2, 1120.0));
         assert!(matches!(m, Merged::Aligned { .. }), "{m:?}");
