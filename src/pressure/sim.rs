@@ -51,6 +51,19 @@
 //! // When the second clip starts (to put its frames on the same clock):
 //! let second_clip_starts = walk.spans()[2].start;
 //! assert!(second_clip_starts > 30.0);
+//!
+//! // The same with one visit per clip: (floor, seconds) in order.
+//! let clips = [("floor10", 30.0), ("floor14", 40.0), ("floor14", 20.0), ("basement2", 25.0)];
+//! let mut walk = Walk::new(0.0);
+//! for (floor, seconds) in clips {
+//!     let level = roomsense::pressure::sim::floor_level(floor).unwrap();
+//!     walk = walk.visit(floor_height_m(level), seconds, Ride::lift());
+//! }
+//! let stays = walk.stays();
+//! assert_eq!(stays.len(), clips.len());
+//! assert_eq!(stays[2].start, stays[1].end); // same floor: no ride between
+//! let sim = simulate(&walk, &SensorModel::default(), 1);
+//! assert!(sim.samples.last().unwrap().t <= walk.end_time());
 //! ```
 
 use std::collections::BTreeMap;
@@ -351,6 +364,12 @@ impl Walk {
                 span
             })
             .collect()
+    }
+
+    /// The stays alone, in order: with one [`Walk::visit`] per clip, the
+    /// i-th stay is when the i-th clip's frames are on the walk's clock.
+    pub fn stays(&self) -> Vec<Span> {
+        self.spans().into_iter().filter(|s| !s.riding).collect()
     }
 
     pub fn start_time(&self) -> f64 {

@@ -19,9 +19,9 @@
 //! # Clock
 //! Sample times are seconds since the `origin` instant passed to
 //! [`PressureThread::spawn`]; the daemon passes the instant the capture
-//! thread started, so pressure and frames share one clock (within the few
-//! milliseconds between the two threads' starts; the filter settles heights
-//! over seconds).
+//! thread started, so pressure and frames share one clock (within the time
+//! the camera takes to open, well under a second; the filter settles
+//! heights over seconds).
 //!
 //! Dropping the [`PressureThread`] stops and joins the thread; its sleeps
 //! wake at once.
