@@ -12,8 +12,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use roomsense::pressure::height_between;
 use roomsense::pressure::sim::{Ride, SensorModel, Walk, floor_heights, simulate};
+use roomsense::pressure::{TrackCursor, height_between};
 use roomsense::recognizer::filter::{DecisionFilter, DecisionOptions, Evidence, Hierarchy};
 
 const FLOORS: [&str; 5] = ["floor1", "floor2", "floor3", "floor4", "floor5"];
@@ -35,13 +35,11 @@ fn run(walk: &Walk, from: usize, seed: u64, barometer: bool) -> Vec<f64> {
     let sim = simulate(walk, &SensorModel::default(), seed);
     let zero = sim.samples[0].hpa;
     let clear_until = walk.spans()[0].end;
-    let mut next = 0;
+    let mut track = TrackCursor::new(if barometer { sim.samples } else { Vec::new() });
     let mut t = 0.0;
     while t <= walk.end_time() {
-        while barometer && next < sim.samples.len() && sim.samples[next].t <= t {
-            let s = sim.samples[next];
+        for s in track.due(t) {
             f.observe_height(s.t, height_between(zero, s.hpa));
-            next += 1;
         }
         let scores: Vec<f32> = (0..FLOORS.len() * 2)
             .map(|p| {

@@ -16,7 +16,6 @@
 //! Liveness: the loop bumps a heartbeat at least every [`POLL`], frames or
 //! not, so the daemon pets systemd's watchdog only while this loop turns.
 
-use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError};
@@ -30,7 +29,7 @@ use crate::dataset::LabelledFrame;
 use crate::pressure::thread::PressureFactory;
 use crate::pressure::{
     DeviceSelector, Enabled, IioPressure, PressureEvent, PressureSample, PressureSource,
-    PressureSpec, PressureThread, PressureThreadSpec,
+    PressureSpec, PressureThread, PressureThreadSpec, TrackCursor,
 };
 use crate::recognizer::filter::DecisionSpec;
 use crate::recognizer::landmarks::Site;
@@ -108,7 +107,7 @@ pub enum PressureInput {
     /// A live sensor's thread.
     Live(PressureThread),
     /// A recorded track, consumed in time order.
-    Track(VecDeque<PressureSample>),
+    Track(TrackCursor),
 }
 
 impl PressureInput {
@@ -126,7 +125,7 @@ impl PressureInput {
         };
         match feed {
             PressureFeed::None => Ok(PressureInput::None),
-            PressureFeed::Track(samples) => Ok(PressureInput::Track(samples.into())),
+            PressureFeed::Track(samples) => Ok(PressureInput::Track(TrackCursor::new(samples))),
             PressureFeed::Factory(factory, spec) => {
                 PressureThread::spawn(factory, spec, origin).map(PressureInput::Live)
             }
@@ -329,14 +328,13 @@ impl Worker {
         let events: Vec<PressureEvent> = match &mut self.pressure {
             PressureInput::None => return true,
             PressureInput::Live(thread) => thread.drain(),
-            PressureInput::Track(samples) => {
+            PressureInput::Track(cursor) => {
                 let Some(t) = frame_t else { return true };
-                let mut due = Vec::new();
-                while let Some(s) = samples.front().copied().filter(|s| s.t <= t) {
-                    samples.pop_front();
-                    due.push(PressureEvent::Sample(s));
-                }
-                due
+                cursor
+                    .due(t)
+                    .iter()
+                    .map(|&s| PressureEvent::Sample(s))
+                    .collect()
             }
         };
         for event in events {

@@ -33,7 +33,7 @@ use serde::{Deserialize, Serialize};
 pub use iio::{DeviceSelector, IioPressure};
 pub use options::{Enabled, PressureOptions, PressureSpec};
 pub use thread::{PressureEvent, PressureSource, PressureThread, PressureThreadSpec};
-pub use track::{read_track, write_track};
+pub use track::{TrackCursor, read_track, write_track};
 
 /// One barometer reading.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

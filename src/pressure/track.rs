@@ -105,6 +105,38 @@ pub fn parse_track(text: &str, path: &Path) -> Result<Vec<PressureSample>, Press
     Ok(samples)
 }
 
+/// A track consumed in time order beside frames: before each frame, the
+/// samples at or before its time that were not given yet. The daemon
+/// replays `--pressure` tracks this way, so the evaluation can feed a
+/// simulated track exactly as the daemon would.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrackCursor {
+    samples: Vec<PressureSample>,
+    next: usize,
+}
+
+impl TrackCursor {
+    /// `samples` in time order (as [`read_track`] and `sim::simulate` give them).
+    pub fn new(samples: Vec<PressureSample>) -> TrackCursor {
+        TrackCursor { samples, next: 0 }
+    }
+
+    /// The samples with `t` at or before `frame_t` not given yet (empty
+    /// once the track is past `frame_t` or used up).
+    pub fn due(&mut self, frame_t: f64) -> &[PressureSample] {
+        let start = self.next;
+        while self.samples.get(self.next).is_some_and(|s| s.t <= frame_t) {
+            self.next += 1;
+        }
+        &self.samples[start..self.next]
+    }
+
+    /// Samples not given yet.
+    pub fn remaining(&self) -> usize {
+        self.samples.len() - self.next
+    }
+}
+
 /// Write a sidecar track (what [`read_track`] reads).
 pub fn write_track(path: &Path, samples: &[PressureSample]) -> Result<(), PressureError> {
     let err = |source| PressureError::Write {
@@ -173,6 +205,18 @@ mod tests {
     fn a_bad_header_or_empty_track_is_refused() {
         check_err("time,pressure\n0,1000\n", &["walk.pressure.csv", "`t`"]);
         check_err("t,hpa\n", &["no sample"]);
+    }
+
+    #[test]
+    fn a_cursor_gives_each_sample_once_before_the_first_frame_at_or_after_it() {
+        let s = |t| PressureSample { t, hpa: 1000.0 };
+        let mut c = TrackCursor::new(vec![s(0.0), s(0.25), s(0.5), s(1.0), s(1.5)]);
+        assert_eq!(c.due(0.4), [s(0.0), s(0.25)]);
+        assert!(c.due(0.4).is_empty());
+        assert_eq!(c.due(1.0), [s(0.5), s(1.0)]);
+        assert_eq!(c.remaining(), 1);
+        assert_eq!(c.due(9.0), [s(1.5)]);
+        assert!(c.due(10.0).is_empty());
     }
 
     #[test]
