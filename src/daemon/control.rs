@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! where    -> repeats the current place aloud at once; answers with its text
-//! status   -> one line of JSON: place, fps, frames, dropped, uptime
+//! status   -> one line of JSON: place, fps, frames, dropped, uptime, barometer height
 //! ```
 //!
 //! `echo where | socat - UNIX-CONNECT:/run/roomsense/control.sock`, or

@@ -279,6 +279,7 @@ pub async fn run(spec: RunSpec, shutdown: impl Future<Output = ()>) -> anyhow::R
     let mut last: Option<Target> = None;
     let mut last_frame: Option<u64> = None;
     let mut last_t = 0.0;
+    let mut last_height: Option<f64> = None;
     let mut failure: Option<String> = None;
 
     let say = |u: Utterance,
@@ -323,6 +324,7 @@ pub async fn run(spec: RunSpec, shutdown: impl Future<Output = ()>) -> anyhow::R
                         all_ms.push(ms);
                         last_frame = Some(r.seq);
                         last_t = r.t;
+                        last_height = height_m;
                         if let Some(log) = events.as_mut() {
                             log.write(&EventRecord::Recognition {
                                 frame: r.seq,
@@ -405,6 +407,7 @@ pub async fn run(spec: RunSpec, shutdown: impl Future<Output = ()>) -> anyhow::R
                         "frames": summary.frames,
                         "dropped": thread.counters().dropped.load(std::sync::atomic::Ordering::Relaxed),
                         "uptime_seconds": started.elapsed().as_secs_f64(),
+                        "height_m": last_height,
                     })
                     .to_string(),
                 };
