@@ -250,6 +250,85 @@ fn top_two(scores: &[f32]) -> (Option<Scored>, Option<Scored>) {
 mod tests {
     use super::*;
 
+    use crate::pressure::pressure_at_hpa;
+    use crate::recognizer::filter::DecisionOptions;
+    use crate::recognizer::landmarks::tests::tiny_model;
+
+    fn two_floor_recognizer(dir: &std::path::Path) -> Recognizer {
+        let mut site = Site::create(dir, tiny_model(), false).unwrap();
+        site.add(
+            "floor1__hallway",
+            None,
+            "a".into(),
+            vec![0.5, 0.1, 0.2, 0.3],
+        )
+        .unwrap();
+        site.add(
+            "floor2__hallway",
+            None,
+            "b".into(),
+            vec![0.1, 0.5, 0.2, 0.3],
+        )
+        .unwrap();
+        site.floor_heights = [("floor1".to_owned(), 0.0), ("floor2".to_owned(), 3.6)].into();
+        let decision = DecisionOptions::default().validate().unwrap();
+        Recognizer::new(site, &decision, QualitySpec::default())
+    }
+
+    fn feed(r: &mut Recognizer, t0: f64, seconds: f64, height_m: f64) {
+        let mut t = t0;
+        while t < t0 + seconds {
+            r.observe_pressure(PressureSample {
+                t,
+                hpa: pressure_at_hpa(100.0 + height_m),
+            });
+            t += 0.25;
+        }
+    }
+
+    #[test]
+    fn pressure_becomes_height_against_the_first_reading_and_a_lost_sensor_is_vision_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = two_floor_recognizer(dir.path());
+        assert_eq!(r.height_m(), None);
+        assert!(!r.filter().follows_height());
+        feed(&mut r, 0.0, 5.0, 0.0);
+        assert!(r.filter().follows_height());
+        assert!(r.height_m().unwrap().abs() < 1e-9);
+        feed(&mut r, 5.0, 5.0, 3.6);
+        assert!((r.height_m().unwrap() - 3.6).abs() < 1e-6);
+        // Non-finite readings are ignored.
+        r.observe_pressure(PressureSample {
+            t: 10.0,
+            hpa: f64::NAN,
+        });
+        assert!((r.height_m().unwrap() - 3.6).abs() < 1e-6);
+        // A reloaded site keeps the sensor's zero.
+        let site = r.site().clone();
+        r.replace_site(site, &DecisionOptions::default().validate().unwrap());
+        feed(&mut r, 10.0, 1.0, 3.6);
+        assert!((r.height_m().unwrap() - 3.6).abs() < 1e-6);
+        // Lost: vision only, and the sensor's next reading is the new zero.
+        r.lose_pressure();
+        assert!(!r.filter().follows_height());
+        assert_eq!(r.height_m(), None);
+        feed(&mut r, 20.0, 1.0, 3.6);
+        assert!(r.height_m().unwrap().abs() < 1e-9);
+    }
+
+    #[test]
+    fn without_floor_heights_the_filter_does_not_follow_the_barometer() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = two_floor_recognizer(dir.path());
+        let mut site = r.site().clone();
+        site.floor_heights.clear();
+        r.replace_site(site, &DecisionOptions::default().validate().unwrap());
+        feed(&mut r, 0.0, 5.0, 0.0);
+        assert!(!r.filter().follows_height());
+        // The height is still known (for the events file).
+        assert!(r.height_m().is_some());
+    }
+
     #[test]
     fn top_two_orders_scores() {
         assert_eq!(top_two(&[0.1, 0.7, 0.3]), (Some((1, 0.7)), Some((2, 0.3))));
