@@ -89,4 +89,8 @@ fn a_simulated_lift_ride_moves_the_floor_belief_to_the_floor_reached() {
     check(Ride::lift(), 0, 3);
     check(Ride::lift(), 0, 1);
     check(Ride::lift(), 4, 2);
+    // Lifts across the usual range of speeds and door times.
+    for k in 0..5 {
+        check(Ride::sample_lift(k), 1, 4);
+    }
 }

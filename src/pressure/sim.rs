@@ -170,6 +170,28 @@ impl Ride {
         Ride::Stairs(Stairs::default())
     }
 
+    /// A lift drawn from the usual range, deterministic for `seed`:
+    /// acceleration 0.8-1.2 m/s², top speed 1.5-2.5 m/s, doors 2-5 s.
+    pub fn sample_lift(seed: u64) -> Ride {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        Ride::Lift(Lift {
+            accel_m_s2: rng.random_range(0.8..1.2),
+            cruise_m_s: rng.random_range(1.5..2.5),
+            door_seconds: rng.random_range(2.0..5.0),
+        })
+    }
+
+    /// Stairs drawn from the usual range, deterministic for `seed`:
+    /// 0.15-0.25 m/s of height, landings 1-3 s, [`STOREY_M`] storeys.
+    pub fn sample_stairs(seed: u64) -> Ride {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        Ride::Stairs(Stairs {
+            vertical_m_s: rng.random_range(0.15..0.25),
+            storey_m: STOREY_M,
+            landing_seconds: rng.random_range(1.0..3.0),
+        })
+    }
+
     /// Seconds the ride takes over `distance_m` (either way); 0 for no distance.
     pub fn duration(&self, distance_m: f64) -> f64 {
         let d = distance_m.abs();
@@ -756,6 +778,27 @@ mod tests {
         let model = SensorModel::default();
         assert_eq!(simulate(&walk, &model, 3), simulate(&walk, &model, 3));
         assert_ne!(simulate(&walk, &model, 3), simulate(&walk, &model, 4));
+    }
+
+    #[test]
+    fn sampled_rides_stay_in_their_ranges_and_repeat_for_a_seed() {
+        let mut speeds = Vec::new();
+        for seed in 0..50 {
+            let Ride::Lift(l) = Ride::sample_lift(seed) else {
+                panic!("not a lift")
+            };
+            assert!((0.8..1.2).contains(&l.accel_m_s2), "{l:?}");
+            assert!((1.5..2.5).contains(&l.cruise_m_s), "{l:?}");
+            assert!((2.0..5.0).contains(&l.door_seconds), "{l:?}");
+            speeds.push(l.cruise_m_s);
+            let Ride::Stairs(s) = Ride::sample_stairs(seed) else {
+                panic!("not stairs")
+            };
+            assert!((0.15..0.25).contains(&s.vertical_m_s), "{s:?}");
+            assert!((1.0..3.0).contains(&s.landing_seconds), "{s:?}");
+        }
+        assert_eq!(Ride::sample_lift(3), Ride::sample_lift(3));
+        assert!(speeds.iter().any(|v| *v < 1.8) && speeds.iter().any(|v| *v > 2.2));
     }
 
     #[test]
