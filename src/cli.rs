@@ -292,6 +292,13 @@ pub struct EvalArgs {
     /// Sequence protocol: precision the calibration must reach.
     #[arg(long, default_value_t = roomsense::eval::sequence::TARGET_PRECISION)]
     pub target_precision: f64,
+    /// Sequence protocols with routes and second visits (sequence-all, or
+    /// --scores of it): also replay walks of three floors in a row (an
+    /// enrolled route, then two second visits, with lift and stair rides
+    /// between) with a simulated BMP280 barometer, side by side with vision
+    /// only and with the sensor dying after the first clip.
+    #[arg(long)]
+    pub pressure_sim: bool,
     /// Sequence protocol: dump each clip's per-frame place scores (JSON)
     /// into this folder, for offline analysis.
     #[arg(long, value_name = "DIR")]

@@ -155,5 +155,6 @@ fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
         },
         target_precision: args.target_precision,
         dump_scores: args.dump_scores.clone(),
+        pressure_sim: args.pressure_sim,
     })
 }

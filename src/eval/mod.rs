@@ -16,6 +16,7 @@ pub mod plots;
 pub mod protocol;
 pub mod report;
 pub mod sequence;
+pub mod walks;
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -109,6 +110,9 @@ pub struct EvalSpec {
     pub decision: DecisionOptions,
     /// Precision the sequence calibration must reach.
     pub target_precision: f64,
+    /// Sequence protocols with routes and second visits: also replay walks
+    /// of three floors with a simulated barometer ([`walks`]).
+    pub pressure_sim: bool,
     /// Sequence protocol: write each clip's per-frame place scores (JSON)
     /// into this folder, for offline analysis of the decision.
     pub dump_scores: Option<PathBuf>,
@@ -195,6 +199,9 @@ pub struct SequenceResult {
     /// The setting calibrated on every clip at once (first run), with its
     /// rows: where the daemon's defaults come from. Not a held-out number.
     pub on_all: Option<(DecisionOptions, sequence::Rows)>,
+    /// Walks of three floors (with `pressure_sim`), per way of replaying,
+    /// with the given decision options.
+    pub walks: walks::WalkRows,
 }
 
 /// Everything an evaluation measured.
@@ -654,6 +661,11 @@ fn sequence_result(
         chosen,
         on_all,
     } = sequence::calibrate(clips, &spec.decision, spec.target_precision);
+    let walks = if spec.pressure_sim {
+        walks::replay_all(clips, &spec.decision, spec.seed)
+    } else {
+        walks::WalkRows::new()
+    };
     SequenceResult {
         descriptor: descriptor.to_owned(),
         fixed,
@@ -661,6 +673,7 @@ fn sequence_result(
         chosen,
         // The all-clip setting is reported for the first run only.
         on_all: on_all.filter(|_| keep_on_all),
+        walks,
     }
 }
 
@@ -671,6 +684,9 @@ fn merge_sequence(sequences: &mut Vec<SequenceResult>, r: SequenceResult) {
             s.calibrated.merge(&r.calibrated);
             for (k, v) in r.chosen {
                 *s.chosen.entry(k).or_default() += v;
+            }
+            for (way, rows) in r.walks {
+                s.walks.entry(way).or_default().merge(&rows);
             }
         }
         None => sequences.push(r),

@@ -271,6 +271,9 @@ fn render_sequences(out: &EvalOutput, s: &mut String) {
         for (k, v) in &q.chosen {
             let _ = writeln!(s, "    {v:>3} x {k}");
         }
+        if !q.walks.is_empty() {
+            render_walks(q, s);
+        }
         if let Some((o, rows)) = &q.on_all {
             let _ = writeln!(
                 s,
@@ -280,6 +283,46 @@ fn render_sequences(out: &EvalOutput, s: &mut String) {
             for (kind, c) in rows.present() {
                 row(s, &q.descriptor, "on all", kind, c);
             }
+        }
+    }
+}
+
+fn render_walks(q: &super::SequenceResult, s: &mut String) {
+    let _ = writeln!(
+        s,
+        "\n  Walks of three floors (an enrolled route, then two second visits; lift and stair rides between), decision defaults:\n  named = place and floor announcements (right), prec.named their precision, cov.floor = frames whose last announcement\n  named the right floor or place, cov = right at any level"
+    );
+    let _ = writeln!(
+        s,
+        "  {:<16}{:<18}{:>7}{:>10}{:>7}{:>7}{:>12}{:>10}{:>11}{:>8}",
+        "barometer",
+        "clips",
+        "frames",
+        "named",
+        "area",
+        "unsure",
+        "prec.named",
+        "prec",
+        "cov.floor",
+        "cov"
+    );
+    for (way, rows) in &q.walks {
+        for (kind, c) in rows.present() {
+            let named = c.place_announcements + c.floor_announcements;
+            let _ = writeln!(
+                s,
+                "  {:<16}{:<18}{:>7}{:>10}{:>7}{:>7}{:>12}{:>10}{:>11}{:>8}",
+                way.name(),
+                kind.name(),
+                c.frames,
+                format!("{named} ({})", c.right_places + c.right_floors),
+                c.group_announcements - c.floor_announcements,
+                c.unsure_announcements,
+                pct(c.floor_precision()),
+                pct(c.precision()),
+                pct(c.floor_coverage()),
+                pct(c.coverage()),
+            );
         }
     }
 }

@@ -259,6 +259,8 @@ pub struct SequenceCounts {
     pub covered_place: usize,
     /// ... or named it at any level.
     pub covered_any: usize,
+    /// ... or named its floor or the exact place.
+    pub covered_floor: usize,
     /// Seconds to the first right announcement (any level), per clip that got one.
     pub delays: Vec<f64>,
     /// Seconds to the first right exact-place announcement.
@@ -278,6 +280,7 @@ impl SequenceCounts {
         self.right_floors += o.right_floors;
         self.covered_place += o.covered_place;
         self.covered_any += o.covered_any;
+        self.covered_floor += o.covered_floor;
         self.delays.extend_from_slice(&o.delays);
         self.place_delays.extend_from_slice(&o.place_delays);
     }
@@ -293,6 +296,20 @@ impl SequenceCounts {
             self.right_places + self.right_groups,
             self.place_announcements + self.group_announcements,
         )
+    }
+
+    /// Right place and floor announcements over those naming a place or a
+    /// floor (1 if none): the kind of area left out.
+    pub fn floor_precision(&self) -> f64 {
+        ratio(
+            self.right_places + self.right_floors,
+            self.place_announcements + self.floor_announcements,
+        )
+    }
+
+    /// Frames whose last announcement named the right floor or place.
+    pub fn floor_coverage(&self) -> f64 {
+        frac(self.covered_floor, self.frames)
     }
 
     pub fn place_coverage(&self) -> f64 {
@@ -394,7 +411,7 @@ fn mean(values: impl Iterator<Item = f64>) -> f64 {
 
 /// Is `target` right for `truth`? (None: names nothing.) On an unenrolled
 /// floor every place and floor named is wrong; the kind of area may be right.
-fn right(target: &Target, truth: &Truth) -> Option<bool> {
+pub(crate) fn right(target: &Target, truth: &Truth) -> Option<bool> {
     match target {
         Target::Place(p) => Some(truth.place == Some(*p)),
         Target::Floor(f) => Some(truth.floor == Some(*f)),
@@ -455,6 +472,9 @@ pub fn replay_clip(clip: &ClipScores, options: &DecisionOptions) -> SequenceCoun
             }
             if right(l, &clip.truth) == Some(true) {
                 counts.covered_any += 1;
+                if matches!(l, Target::Place(_) | Target::Floor(_)) {
+                    counts.covered_floor += 1;
+                }
             }
         }
     }
@@ -579,6 +599,7 @@ fn without(total: &Rows, kind: WalkKind, part: &SequenceCounts) -> Rows {
                 right_floors: t.right_floors - part.right_floors,
                 covered_place: t.covered_place - part.covered_place,
                 covered_any: t.covered_any - part.covered_any,
+                covered_floor: t.covered_floor - part.covered_floor,
                 delays: Vec::new(),
                 place_delays: Vec::new(),
             }
@@ -688,7 +709,8 @@ mod tests {
 
     #[test]
     fn a_clear_clip_is_announced_right_and_covered() {
-        let c = clip(1, vec![Some(vec![0.2, 0.9, 0.2]); 10]);
+        // f1's hall (one of two halls, so its lead tells the floor too).
+        let c = clip(0, vec![Some(vec![0.9, 0.2, 0.2]); 10]);
         let n = replay_clip(&c, &DecisionOptions::default());
         assert_eq!((n.place_announcements, n.right_places), (1, 1));
         assert_eq!(n.place_precision(), 1.0);
@@ -701,7 +723,8 @@ mod tests {
 
     #[test]
     fn a_wrong_clip_counts_against_precision() {
-        let c = clip(0, vec![Some(vec![0.2, 0.9, 0.2]); 10]);
+        // Truth f2's hall; f1's hall leads every frame.
+        let c = clip(2, vec![Some(vec![0.9, 0.2, 0.2]); 10]);
         let n = replay_clip(&c, &DecisionOptions::default());
         assert_eq!((n.place_announcements, n.right_places), (1, 0));
         assert_eq!(n.covered_any, 0);

@@ -72,6 +72,17 @@ pub const DEFAULT_FULL_MARGIN: f64 = 0.4;
 /// the floor are not: the levels need their own gates.
 pub const DEFAULT_AREA_MIN_MARGIN: f64 = 0.15;
 pub const DEFAULT_AREA_FULL_MARGIN: f64 = 0.3;
+/// The most one frame may move a belief: no class loses more than this many
+/// nats against the frame's best. Vision alone needs no cap (the
+/// calibration chose none: the dwell forgets quickly anyway); the floor
+/// level of a filter that follows a barometer has its own,
+/// [`DecisionOptions::height_max_frame_evidence`].
+pub const DEFAULT_MAX_FRAME_EVIDENCE: f64 = 1000.0;
+/// The floor level's gate and per-frame cap while a barometer is followed
+/// (see [`DecisionOptions::height_min_margin`]).
+pub const DEFAULT_HEIGHT_MIN_MARGIN: f64 = 0.25;
+pub const DEFAULT_HEIGHT_FULL_MARGIN: f64 = 0.4;
+pub const DEFAULT_HEIGHT_MAX_FRAME_EVIDENCE: f64 = 4.0;
 /// Posterior a place or a floor must reach before it is said.
 pub const DEFAULT_ANNOUNCE_PROBABILITY: f64 = 0.999;
 /// Posterior a kind of area must reach.
@@ -97,14 +108,21 @@ pub const DEFAULT_UNSURE_REPEAT_SECONDS: f64 = 30.0;
 /// barometer (a mezzanine, or one floor measured twice).
 pub const MIN_FLOOR_GAP_M: f64 = 1.5;
 /// Standard deviation of a measured height change against the site's floor
-/// heights: a BMP280's relative accuracy is about ±0.12 hPa (±1 m) over its
-/// temperature range, and the enrolled heights carry their own error.
-pub const HEIGHT_SIGMA_M: f64 = 1.0;
+/// heights. A BMP280's relative accuracy is ±0.12 hPa (±1 m) over its whole
+/// 950-1050 hPa range; a ride's change of a few hPa within a minute is off
+/// by much less (temperature offset 1.5 Pa/K, about 0.13 m a kelvin; noise
+/// 1-6 cm), and an enrolled height carries its own error of a few tenths.
+/// 0.6 m leaves a neighbouring floor (3-4 m away) a weight below 1e-5.
+pub const HEIGHT_SIGMA_M: f64 = 0.6;
 /// A vertical move is applied to the floor belief once the height has stayed
 /// within [`SETTLE_BAND_M`] for this long (the lift has stopped, the stairs
 /// reached a landing): during the ride nothing is decided.
 pub const SETTLE_SECONDS: f64 = 4.0;
 pub const SETTLE_BAND_M: f64 = 0.5;
+/// ... and its two halves' means within this of each other: stairs climbed
+/// at 0.1-0.25 m/s of height move 0.2-0.5 m between them, a standing
+/// wearer's noise a few centimetres.
+pub const SETTLE_SLOPE_M: f64 = 0.15;
 /// While the height is settled, the reference follows it with this time
 /// constant, so weather drift (at most about 1 hPa, 8 m, an hour) is not a
 /// floor change: it lags by at most 8 m/h x 120 s, about 0.3 m.
@@ -112,7 +130,7 @@ pub const DRIFT_SECONDS: f64 = 120.0;
 /// While heights are followed, a floor changes through the barometer; the
 /// floor belief still leaks with this dwell, so that vision can correct a
 /// ride the barometer missed.
-pub const HEIGHT_FLOOR_DWELL_SECONDS: f64 = 600.0;
+pub const HEIGHT_FLOOR_DWELL_SECONDS: f64 = 3600.0;
 
 /// What to do when no place is certain.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -143,6 +161,15 @@ pub struct DecisionOptions {
     /// full_margin gate the place and floor levels).
     pub area_min_margin: f64,
     pub area_full_margin: f64,
+    /// The most (in nats) one frame may lower any class against its best.
+    pub max_frame_evidence: f64,
+    /// While a barometer is followed, the floor level's gate and cap: the
+    /// floor belief then holds for the whole walk (floors change through the
+    /// barometer), so each frame must move it less, and evidence from
+    /// different floors adds up on one offset.
+    pub height_min_margin: f64,
+    pub height_full_margin: f64,
+    pub height_max_frame_evidence: f64,
     /// Posterior a place or a floor needs before it is said.
     pub announce_probability: f64,
     /// Posterior a kind of area needs before it is said.
@@ -173,6 +200,10 @@ impl Default for DecisionOptions {
             full_margin: DEFAULT_FULL_MARGIN,
             area_min_margin: DEFAULT_AREA_MIN_MARGIN,
             area_full_margin: DEFAULT_AREA_FULL_MARGIN,
+            max_frame_evidence: DEFAULT_MAX_FRAME_EVIDENCE,
+            height_min_margin: DEFAULT_HEIGHT_MIN_MARGIN,
+            height_full_margin: DEFAULT_HEIGHT_FULL_MARGIN,
+            height_max_frame_evidence: DEFAULT_HEIGHT_MAX_FRAME_EVIDENCE,
             announce_probability: DEFAULT_ANNOUNCE_PROBABILITY,
             area_announce_probability: DEFAULT_AREA_ANNOUNCE_PROBABILITY,
             lone_kind_margin: DEFAULT_LONE_KIND_MARGIN,
@@ -215,6 +246,12 @@ impl DecisionOptions {
         positive("dwell_seconds", self.dwell_seconds, 3600.0)?;
         positive("sharpness", self.sharpness, 1000.0)?;
         positive("evidence_seconds", self.evidence_seconds, 60.0)?;
+        positive("max_frame_evidence", self.max_frame_evidence, 1000.0)?;
+        positive(
+            "height_max_frame_evidence",
+            self.height_max_frame_evidence,
+            1000.0,
+        )?;
         for (min_key, min, full_key, full) in [
             (
                 "min_margin",
@@ -227,6 +264,12 @@ impl DecisionOptions {
                 self.area_min_margin,
                 "area_full_margin",
                 self.area_full_margin,
+            ),
+            (
+                "height_min_margin",
+                self.height_min_margin,
+                "height_full_margin",
+                self.height_full_margin,
             ),
         ] {
             non_negative(min_key, min, 2.0)?;
@@ -337,6 +380,15 @@ impl Hierarchy {
         self
     }
 
+    /// Whether `change` metres is, within `tolerance`, the height between
+    /// two floors of known height.
+    fn is_floor_step(&self, change: f64, tolerance: f64) -> bool {
+        let known: Vec<f64> = self.floor_heights.iter().flatten().copied().collect();
+        known
+            .iter()
+            .any(|a| known.iter().any(|b| (b - a - change).abs() <= tolerance))
+    }
+
     /// Whether place `p` is the only place of its kind of area in the site.
     pub fn is_lone_kind(&self, p: usize) -> bool {
         let Some(&(_, area)) = self.of_place.get(p) else {
@@ -413,7 +465,7 @@ impl Belief {
 
     /// Bayes with the likelihood exp(weight · sharpness · score), computed
     /// relative to the best score so nothing overflows.
-    fn correct(&mut self, weight: f64, sharpness: f64) {
+    fn correct(&mut self, weight: f64, sharpness: f64, cap: f64) {
         let max = self
             .scores
             .iter()
@@ -424,7 +476,7 @@ impl Belief {
         }
         let mut total = 0.0;
         for (p, &s) in self.posterior.iter_mut().zip(&self.scores) {
-            *p *= (weight * sharpness * f64::from(s - max)).exp();
+            *p *= (weight * sharpness * f64::from(s - max)).max(-cap).exp();
             total += *p;
         }
         if total > 0.0 && total.is_finite() {
@@ -610,7 +662,14 @@ impl DecisionFilter {
             track.reference += change * (dt / DRIFT_SECONDS).min(1.0);
             return;
         }
-        track.reference = settled;
+        // A landing halfway up the stairs settles too: a change that is no
+        // difference between two floors is a pause on the way, not arrival.
+        if !self.hierarchy.is_floor_step(change, half_step / 2.0) {
+            return;
+        }
+        if let Some(track) = &mut self.height {
+            track.reference = settled;
+        }
         self.move_floors(change);
     }
 
@@ -772,19 +831,35 @@ impl DecisionFilter {
             } else {
                 f64::INFINITY
             };
-            for (b, lo, hi, cap) in [
-                (&mut self.places, o.min_margin, o.full_margin, lone_cap),
-                (&mut self.floors, o.min_margin, o.full_margin, lone_cap),
+            let (floor_lo, floor_hi, floor_cap) = if self.height.is_some() {
+                (
+                    o.height_min_margin,
+                    o.height_full_margin,
+                    o.height_max_frame_evidence,
+                )
+            } else {
+                (o.min_margin, o.full_margin, o.max_frame_evidence)
+            };
+            for (b, lo, hi, lone, cap) in [
+                (
+                    &mut self.places,
+                    o.min_margin,
+                    o.full_margin,
+                    lone_cap,
+                    o.max_frame_evidence,
+                ),
+                (&mut self.floors, floor_lo, floor_hi, lone_cap, floor_cap),
                 (
                     &mut self.areas,
                     o.area_min_margin,
                     o.area_full_margin,
                     f64::INFINITY,
+                    o.max_frame_evidence,
                 ),
             ] {
-                let m = margin(&b.scores).min(cap);
+                let m = margin(&b.scores).min(lone);
                 let gate = ((m - lo) / (hi - lo)).clamp(0.0, 1.0);
-                b.correct(time_weight * gate, o.sharpness);
+                b.correct(time_weight * gate, o.sharpness, cap);
             }
         }
         if self.height.is_some() {
@@ -1000,7 +1075,8 @@ mod tests {
             ..ungated()
         };
         let mut f = filter(opts);
-        let frames = vec![Some(vec![0.9, 0.5, 0.9, 0.5]); 15];
+        let frames =
+            vec![Some(vec![0.9, 0.5, 0.9, 0.5]); DEFAULT_UNSURE_AFTER_SECONDS as usize + 5];
         let said = feed(&mut f, 0.0, &frames);
         assert_eq!(said.len(), 1);
         assert_eq!(said[0], (DEFAULT_UNSURE_AFTER_SECONDS, Target::Unsure));
@@ -1202,6 +1278,36 @@ mod tests {
             .map(|p| f.posterior()[p])
             .sum();
         assert!(on_f3 > 0.99, "{:?}", f.posterior());
+    }
+
+    #[test]
+    fn a_slow_stair_climb_with_landings_arrives_on_the_right_floor() {
+        for (speed, landing) in [(0.2, 2.0), (0.2, 3.0), (0.1, 3.0), (0.25, 0.0)] {
+            let mut f = tower();
+            let s = [0.9, 0.6, 0.6, 0.6, 0.6, 0.6];
+            heights(&mut f, 0.0, 5.0, |_| 0.0);
+            for i in 0..5 {
+                f.update(f64::from(i), Evidence::Scores(&s));
+            }
+            // Two storeys up in four half-storey flights, a landing after each.
+            let flight = 1.75 / speed;
+            let climb = |t: f64| {
+                let t = t - 5.0;
+                let period = flight + landing;
+                let done = (t / period).floor().clamp(0.0, 4.0);
+                let within = (t - done * period).clamp(0.0, flight);
+                (done * 1.75 + if done < 4.0 { within * speed } else { 0.0 }).min(7.0)
+            };
+            let end = 5.0 + 4.0 * (flight + landing);
+            heights(&mut f, 5.0, end - 5.0, climb);
+            heights(&mut f, end, 10.0, |_| 7.0);
+            let f3 = floor_of(&f, "f3");
+            assert!(
+                f.floor_posterior()[f3] > 0.99,
+                "{speed} m/s, {landing} s landings: {:?}",
+                f.floor_posterior()
+            );
+        }
     }
 
     #[test]

@@ -1,0 +1,269 @@
+//! Walks of several floors in a row, with and without a (simulated)
+//! barometer: the floor from the air (`eval --protocol sequence-all
+//! --pressure-sim`).
+//!
+//! The benchmark has no pressure, so it is simulated from the truth
+//! ([`crate::pressure::sim`]: floor heights 3.6 m a storey, BMP280 noise,
+//! quantisation and relative accuracy, weather drift, temperature steps,
+//! lift and stair rides). Each walk is three clips replayed through one
+//! decision filter, with a ride between floors:
+//!
+//! 1. an enrolled route on some floor (vision can confirm that floor; one of
+//!    the routes with at least [`MIN_ROUTE_FRAMES`] frames, 30 s or more),
+//! 2. a second visit on another floor,
+//! 3. the next second visit (often a third floor).
+//!
+//! Every second-visit clip starts one walk, so each is walked once in the
+//! middle and once at the end. A ride of more than two storeys takes the
+//! lift, a shorter one the stairs. The site's floor heights are what an
+//! enrolment with the same kind of sensor recorded: the true heights with a
+//! per-floor error of [`ENROLLED_HEIGHT_SIGMA_M`].
+//!
+//! Each walk is replayed three ways, reported side by side: vision only, with
+//! the barometer, and with the barometer dying after the first clip (which
+//! must equal vision only from then on). Rows are per kind of clip, never
+//! pooled: the route parts and the second-visit parts.
+
+use std::collections::BTreeMap;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use super::protocol::WalkKind;
+use super::sequence::{ClipScores, Rows, SequenceCounts, Truth, right};
+use crate::pressure::sim::{Ride, SensorModel, Walk, floor_height_m, floor_level, simulate};
+use crate::pressure::{PressureSample, height_between};
+use crate::recognizer::filter::{DecisionFilter, DecisionOptions, Evidence, Hierarchy, Target};
+
+/// Error of an enrolled floor height (m): one enrolment session's relative
+/// accuracy, as the simulated sensor's ±0.12 hPa (±1 m) difference bound
+/// implies for two readings a few minutes apart.
+pub const ENROLLED_HEIGHT_SIGMA_M: f64 = 0.3;
+/// Seconds the wearer takes between a clip's end and the ride, and after it.
+const WALK_TO_RIDE_SECONDS: f64 = 10.0;
+/// Frames a route clip needs to start a walk.
+const MIN_ROUTE_FRAMES: usize = 7;
+/// Storeys from which the lift is taken rather than the stairs.
+const LIFT_FROM_STOREYS: i32 = 3;
+
+/// How a walk is replayed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Barometer {
+    /// Vision only.
+    Absent,
+    /// The simulated sensor throughout.
+    Present,
+    /// The sensor reports during the first clip, then fails for good.
+    FailsAfterFirstClip,
+}
+
+impl Barometer {
+    pub const ALL: [Barometer; 3] = [
+        Barometer::Absent,
+        Barometer::Present,
+        Barometer::FailsAfterFirstClip,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Barometer::Absent => "vision only",
+            Barometer::Present => "with barometer",
+            Barometer::FailsAfterFirstClip => "barometer dies",
+        }
+    }
+}
+
+/// Per way of replaying, the rows (route parts, second-visit parts).
+pub type WalkRows = BTreeMap<Barometer, Rows>;
+
+/// Build the walks from the clips of routes and second visits (which share
+/// one site): per second visit, (route, that visit, the next visit).
+pub fn walks(clips: &[ClipScores]) -> Vec<[usize; 3]> {
+    let of_kind =
+        |k: WalkKind| -> Vec<usize> { (0..clips.len()).filter(|&i| clips[i].kind == k).collect() };
+    let visits = of_kind(WalkKind::SecondVisit);
+    // Routes long enough for vision to confirm their floor: the source
+    // split's queries are every fifth frame, so most route clips hold only
+    // two to five of them.
+    let routes: Vec<usize> = of_kind(WalkKind::Route)
+        .into_iter()
+        .filter(|&i| clips[i].frames.len() >= MIN_ROUTE_FRAMES)
+        .collect();
+    let floor = |i: usize| clips[i].label.split("__").next().unwrap_or("").to_owned();
+    let mut out = Vec::new();
+    for (k, &visit) in visits.iter().enumerate() {
+        // A route on another floor, spread over the routes deterministically.
+        let start = (k * 37) % routes.len().max(1);
+        let Some(&route) = (0..routes.len())
+            .map(|j| &routes[(start + j) % routes.len()])
+            .find(|&&r| floor(r) != floor(visit) && floor_level(&floor(r)).is_some())
+        else {
+            continue;
+        };
+        let next = visits[(k + 1) % visits.len()];
+        out.push([route, visit, next]);
+    }
+    out
+}
+
+/// The floors' heights as an enrolment recorded them.
+pub fn enrolled_heights(h: &Hierarchy, seed: u64) -> BTreeMap<String, f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let noise = Normal::new(0.0, ENROLLED_HEIGHT_SIGMA_M).ok();
+    h.floors
+        .iter()
+        .filter_map(|f| {
+            let level = floor_level(f)?;
+            let e = noise.map_or(0.0, |n| n.sample(&mut rng));
+            Some((f.clone(), floor_height_m(level) + e))
+        })
+        .collect()
+}
+
+/// Where each clip of a walk starts on the walk's clock, and the pressure
+/// track along it.
+fn timeline(parts: &[&ClipScores; 3], seed: u64) -> ([f64; 3], Vec<PressureSample>) {
+    let height = |c: &ClipScores| {
+        let floor = c.label.split("__").next().unwrap_or("");
+        floor_height_m(floor_level(floor).unwrap_or(0))
+    };
+    let duration = |c: &ClipScores| c.frames.last().map_or(0.0, |f| f.0) + 1.0;
+    let mut walk = Walk::new(height(parts[0])).stay(duration(parts[0]) + WALK_TO_RIDE_SECONDS);
+    let mut here = height(parts[0]);
+    for part in &parts[1..] {
+        let there = height(part);
+        if (there - here).abs() > 0.1 {
+            let storeys = ((there - here) / floor_height_m(1)).round().abs() as i32;
+            let ride = if storeys >= LIFT_FROM_STOREYS {
+                Ride::lift()
+            } else {
+                Ride::stairs()
+            };
+            walk = walk.ride(there, ride);
+        }
+        walk = walk
+            .stay(WALK_TO_RIDE_SECONDS + duration(part) + WALK_TO_RIDE_SECONDS)
+            .clone();
+        here = there;
+    }
+    // Clip starts: the first at 0; a later one WALK_TO_RIDE_SECONDS into
+    // its stay.
+    let stays: Vec<f64> = walk
+        .spans()
+        .iter()
+        .filter(|s| !s.riding)
+        .map(|s| s.start)
+        .collect();
+    let starts = [
+        0.0,
+        stays.get(1).map_or(0.0, |s| s + WALK_TO_RIDE_SECONDS),
+        stays.get(2).map_or(0.0, |s| s + WALK_TO_RIDE_SECONDS),
+    ];
+    let samples = simulate(&walk, &SensorModel::default(), seed).samples;
+    (starts, samples)
+}
+
+/// Replay one walk; the counts of each part, scored against its own truth.
+pub fn replay_walk(
+    parts: &[&ClipScores; 3],
+    options: &DecisionOptions,
+    heights: &BTreeMap<String, f64>,
+    barometer: Barometer,
+    seed: u64,
+) -> [SequenceCounts; 3] {
+    let mut counts: [SequenceCounts; 3] = Default::default();
+    let Ok(spec) = options.validate() else {
+        return counts;
+    };
+    let hierarchy = (*parts[0].hierarchy).clone().with_floor_heights(heights);
+    let mut filter = DecisionFilter::new(&spec, hierarchy);
+    let (starts, samples) = timeline(parts, seed);
+    let reference = samples.first().map_or(0.0, |s| s.hpa);
+    let mut next_sample = 0;
+    let mut last: Option<(Target, Truth)> = None;
+    for (k, part) in parts.iter().enumerate() {
+        let c = &mut counts[k];
+        c.clips = 1;
+        c.frames = part.frames.len();
+        if barometer == Barometer::FailsAfterFirstClip && k == 1 {
+            filter.lose_height();
+        }
+        let mut got_any = false;
+        for (t, scores) in &part.frames {
+            let t = starts[k] + t;
+            let sensor_on = match barometer {
+                Barometer::Absent => false,
+                Barometer::Present => true,
+                Barometer::FailsAfterFirstClip => k == 0,
+            };
+            while next_sample < samples.len() && samples[next_sample].t <= t {
+                if sensor_on {
+                    let s = samples[next_sample];
+                    filter.observe_height(s.t, height_between(reference, s.hpa));
+                }
+                next_sample += 1;
+            }
+            let ev = scores
+                .as_deref()
+                .map_or(Evidence::Unusable, Evidence::Scores);
+            if let Some(a) = filter.update(t, ev).announce {
+                let verdict = right(&a, &part.truth);
+                match (&a, verdict) {
+                    (Target::Place(_), Some(ok)) => {
+                        c.place_announcements += 1;
+                        c.right_places += usize::from(ok);
+                    }
+                    (_, Some(ok)) => {
+                        c.group_announcements += 1;
+                        c.right_groups += usize::from(ok);
+                        if matches!(a, Target::Floor(_)) {
+                            c.floor_announcements += 1;
+                            c.right_floors += usize::from(ok);
+                        }
+                    }
+                    (_, None) => c.unsure_announcements += 1,
+                }
+                if verdict == Some(true) && !got_any {
+                    c.delays.push(t - starts[k]);
+                    got_any = true;
+                }
+                last = Some((a, part.truth));
+            }
+            // What the wearer last heard, judged against where they are now.
+            if let Some((l, _)) = &last {
+                let ok = right(l, &part.truth) == Some(true);
+                c.covered_any += usize::from(ok);
+                if ok && matches!(l, Target::Place(_)) {
+                    c.covered_place += 1;
+                }
+                if ok && matches!(l, Target::Place(_) | Target::Floor(_)) {
+                    c.covered_floor += 1;
+                }
+            }
+        }
+    }
+    counts
+}
+
+/// Replay every walk every way; rows per kind of clip.
+pub fn replay_all(clips: &[ClipScores], options: &DecisionOptions, seed: u64) -> WalkRows {
+    let mut out = WalkRows::new();
+    let walks = walks(clips);
+    let Some(first) = walks.first() else {
+        return out;
+    };
+    let heights = enrolled_heights(&clips[first[0]].hierarchy, seed);
+
+    for way in Barometer::ALL {
+        let rows = out.entry(way).or_default();
+        for (w, parts) in walks.iter().enumerate() {
+            let parts = [&clips[parts[0]], &clips[parts[1]], &clips[parts[2]]];
+            let counts = replay_walk(&parts, options, &heights, way, seed.wrapping_add(w as u64));
+            for (part, c) in parts.iter().zip(&counts) {
+                rows.add(part.kind, c);
+            }
+        }
+    }
+    out
+}
