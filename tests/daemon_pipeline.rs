@@ -188,10 +188,17 @@ fn a_camera_lost_mid_walk_is_said_once_each_way_and_dark_frames_name_no_room() {
         }
     }
 
-    // And the rooms said are the rooms walked through.
+    // And the rooms said (the place, its floor or its kind of area: the
+    // demo's rooms are each the only one of their kind, which tells the
+    // kind of area but not the floor) are the rooms walked through.
     let truth: Vec<&str> = building.walk.iter().map(|w| w.place.as_str()).collect();
+    let right = |named: &str, truth: &str| match named.split_once(':') {
+        Some(("floor", f)) => truth.split("__").next() == Some(f),
+        Some(("area", a)) => truth.rsplit("__").next() == Some(a),
+        _ => named == truth,
+    };
     let rooms: Vec<(usize, &str)> = of_type("utterance")
-        .filter(|e| e["kind"] == "place")
+        .filter(|e| e["place"].is_string())
         .map(|e| {
             (
                 e["frame"].as_u64().unwrap() as usize,
@@ -201,6 +208,10 @@ fn a_camera_lost_mid_walk_is_said_once_each_way_and_dark_frames_name_no_room() {
         .collect();
     assert!(rooms.len() >= 4, "{rooms:?}");
     for (i, place) in &rooms {
-        assert_eq!(*place, truth[*i], "frame {i}");
+        assert!(
+            right(place, truth[*i]),
+            "frame {i}: said {place}, truth {}",
+            truth[*i]
+        );
     }
 }

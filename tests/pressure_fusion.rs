@@ -47,9 +47,9 @@ fn run(walk: &Walk, from: usize, seed: u64, barometer: bool) -> Vec<f64> {
                 if t < clear_until && p == 2 * from {
                     0.9
                 } else if hallway {
-                    0.7
+                    0.5
                 } else {
-                    0.4
+                    0.2
                 }
             })
             .collect();
@@ -92,5 +92,16 @@ fn a_simulated_lift_ride_moves_the_floor_belief_to_the_floor_reached() {
     // Lifts across the usual range of speeds and door times.
     for k in 0..5 {
         check(Ride::sample_lift(k), 1, 4);
+    }
+}
+
+#[test]
+fn a_simulated_stair_climb_with_landings_moves_the_floor_belief_too() {
+    // Landings halfway up each storey settle for a moment; the filter waits
+    // for a change that is a floor step.
+    check(Ride::stairs(), 0, 2);
+    check(Ride::stairs(), 3, 1);
+    for k in 0..5 {
+        check(Ride::sample_stairs(k), 1, 3);
     }
 }

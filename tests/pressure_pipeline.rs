@@ -204,11 +204,17 @@ fn a_replayed_track_reaches_the_filter_on_the_frames_clock_deterministically() {
         }
     }
 
-    // The rooms said are the rooms walked through.
+    // The rooms said (place, floor or kind of area: the demo's rooms are
+    // each the only one of their kind) are the rooms walked through.
     let truth: Vec<&str> = fx.building.walk.iter().map(|w| w.place.as_str()).collect();
+    let right = |named: &str, truth: &str| match named.split_once(':') {
+        Some(("floor", f)) => truth.split("__").next() == Some(f),
+        Some(("area", a)) => truth.rsplit("__").next() == Some(a),
+        _ => named == truth,
+    };
     let rooms: Vec<(usize, String)> = of_type(&events, "utterance")
         .iter()
-        .filter(|e| e["kind"] == "place")
+        .filter(|e| e["place"].is_string())
         .map(|e| {
             (
                 e["frame"].as_u64().unwrap() as usize,
@@ -218,7 +224,11 @@ fn a_replayed_track_reaches_the_filter_on_the_frames_clock_deterministically() {
         .collect();
     assert!(rooms.len() >= 4, "{rooms:?}");
     for (i, place) in &rooms {
-        assert_eq!(place, truth[*i], "frame {i}");
+        assert!(
+            right(place, truth[*i]),
+            "frame {i}: said {place}, truth {}",
+            truth[*i]
+        );
     }
 
     // Deterministic: the same again, line for line (but the timings).
@@ -317,7 +327,7 @@ fn a_sensor_dying_mid_walk_is_reported_once_and_recognition_goes_on_vision_only(
     assert_eq!(of_type(&events, "recognition").len(), fx.frames.len());
     let rooms = of_type(&events, "utterance")
         .iter()
-        .filter(|e| e["kind"] == "place")
+        .filter(|e| e["place"].is_string())
         .count();
     assert!(rooms >= 4, "{rooms}");
 }

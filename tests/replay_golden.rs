@@ -39,6 +39,9 @@ struct Case {
     walk: &'static [&'static str],
 }
 
+/// Held while a daemon runs (the tests of this file run in parallel).
+static SPEECH: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 const SECOND_VISIT: Case = Case {
     golden: "walk.golden.jsonl",
     floors: &[
@@ -177,6 +180,8 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
     config.speech.audio_device = "null".into();
     let events = tmp.path().join("events.jsonl");
     let wav_dir = tmp.path().join("wav");
+    // espeak-ng's state is per process: one daemon speaks at a time.
+    let speech = SPEECH.lock().unwrap_or_else(|e| e.into_inner());
     let summary = run_blocking(RunSpec {
         config,
         site,
@@ -190,6 +195,7 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
         pressure: roomsense::daemon::PressureFeed::None,
     })
     .unwrap();
+    drop(speech);
     assert_eq!(
         summary.frames as usize,
         walk.len(),
