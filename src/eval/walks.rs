@@ -267,3 +267,104 @@ pub fn replay_all(clips: &[ClipScores], options: &DecisionOptions, seed: u64) ->
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Arc;
+
+    const LABELS: [&str; 6] = [
+        "floor1__hall",
+        "floor1__lift",
+        "floor4__hall",
+        "floor4__lift",
+        "floor8__hall",
+        "floor8__lift",
+    ];
+
+    /// A clip on `label` whose frames score `scores` each.
+    fn clip(kind: WalkKind, label: &str, frames: usize, scores: [f32; 6]) -> ClipScores {
+        let labels: Vec<String> = LABELS.iter().map(|s| s.to_string()).collect();
+        let hierarchy = Arc::new(Hierarchy::from_labels(&labels));
+        let place = LABELS.iter().position(|l| *l == label).map(|p| p as u32);
+        let (floor, area) = label.split_once("__").unwrap();
+        ClipScores {
+            name: label.into(),
+            kind,
+            label: label.into(),
+            truth: Truth {
+                place,
+                floor: hierarchy
+                    .floors
+                    .iter()
+                    .position(|f| f == floor)
+                    .map(|f| f as u32),
+                area: hierarchy
+                    .areas
+                    .iter()
+                    .position(|a| a == area)
+                    .map(|a| a as u32),
+            },
+            hierarchy,
+            frames: (0..frames)
+                .map(|i| (i as f64, Some(scores.to_vec())))
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn the_barometer_carries_the_route_s_floor_to_second_visits_and_a_dead_one_does_not() {
+        // The route tells floor 1's hall clearly; the second visits (floor 4,
+        // then floor 8) only tell "a hall": every floor's hall alike.
+        let route = clip(
+            WalkKind::Route,
+            "floor1__hall",
+            12,
+            [0.9, 0.3, 0.3, 0.3, 0.3, 0.3],
+        );
+        let alike = [0.7, 0.3, 0.7, 0.3, 0.7, 0.3];
+        let visits = [
+            clip(WalkKind::SecondVisit, "floor4__hall", 30, alike),
+            clip(WalkKind::SecondVisit, "floor8__hall", 30, alike),
+        ];
+        let parts = [&route, &visits[0], &visits[1]];
+        let heights = enrolled_heights(&route.hierarchy, 1);
+        let o = DecisionOptions::default();
+        let with = replay_walk(&parts, &o, &heights, Barometer::Present, 3);
+        let without = replay_walk(&parts, &o, &heights, Barometer::Absent, 3);
+        let dies = replay_walk(&parts, &o, &heights, Barometer::FailsAfterFirstClip, 3);
+        for k in 1..3 {
+            assert!(with[k].right_floors >= 1, "part {k}: {:?}", with[k]);
+            assert_eq!(with[k].floor_announcements, with[k].right_floors);
+            assert!(with[k].floor_coverage() > 0.5, "part {k}: {:?}", with[k]);
+            assert_eq!(
+                without[k].floor_announcements, 0,
+                "part {k}: {:?}",
+                without[k]
+            );
+            // A sensor dead from the second clip on is vision only there.
+            assert_eq!(dies[k].floor_announcements, 0, "part {k}: {:?}", dies[k]);
+        }
+    }
+
+    #[test]
+    fn every_second_visit_starts_one_walk_after_a_long_route_on_another_floor() {
+        let mut clips = vec![
+            clip(WalkKind::Route, "floor1__hall", 3, [0.0; 6]),
+            clip(WalkKind::Route, "floor1__lift", MIN_ROUTE_FRAMES, [0.0; 6]),
+            clip(WalkKind::Route, "floor4__lift", MIN_ROUTE_FRAMES, [0.0; 6]),
+        ];
+        clips.push(clip(WalkKind::SecondVisit, "floor4__hall", 5, [0.0; 6]));
+        clips.push(clip(WalkKind::SecondVisit, "floor8__hall", 5, [0.0; 6]));
+        let w = walks(&clips);
+        assert_eq!(w.len(), 2);
+        for [route, visit, next] in &w {
+            assert!(clips[*route].frames.len() >= MIN_ROUTE_FRAMES);
+            assert_ne!(
+                clips[*route].label.split("__").next(),
+                clips[*visit].label.split("__").next()
+            );
+            assert_ne!(visit, next);
+        }
+    }
+}

@@ -83,6 +83,14 @@ pub const DEFAULT_MAX_FRAME_EVIDENCE: f64 = 1000.0;
 pub const DEFAULT_HEIGHT_MIN_MARGIN: f64 = 0.25;
 pub const DEFAULT_HEIGHT_FULL_MARGIN: f64 = 0.4;
 pub const DEFAULT_HEIGHT_MAX_FRAME_EVIDENCE: f64 = 4.0;
+/// Measured on the 22 walks of `eval --pressure-sim` (three floors each;
+/// chosen on them, so not a held-out figure): a floor carried over a ride
+/// keeps 0.97-0.99 of the belief it had (the kernel and the enrolled
+/// heights' error take the rest), so at 0.999 no floor was ever said after
+/// a ride; at 0.95 (or 0.9: the same) 4 floors were said on second visits,
+/// all right. Looser floor gates said more (coverage of the floor up to
+/// 52 %) but named wrong floors (precision 78-89 %).
+pub const DEFAULT_HEIGHT_ANNOUNCE_PROBABILITY: f64 = 0.95;
 /// Posterior a place or a floor must reach before it is said.
 pub const DEFAULT_ANNOUNCE_PROBABILITY: f64 = 0.999;
 /// Posterior a kind of area must reach.
@@ -170,6 +178,10 @@ pub struct DecisionOptions {
     pub height_min_margin: f64,
     pub height_full_margin: f64,
     pub height_max_frame_evidence: f64,
+    /// Posterior a floor needs before it is said while a barometer is
+    /// followed (the floor then carries over rides instead of being
+    /// re-learnt from frames on every floor).
+    pub height_announce_probability: f64,
     /// Posterior a place or a floor needs before it is said.
     pub announce_probability: f64,
     /// Posterior a kind of area needs before it is said.
@@ -204,6 +216,7 @@ impl Default for DecisionOptions {
             height_min_margin: DEFAULT_HEIGHT_MIN_MARGIN,
             height_full_margin: DEFAULT_HEIGHT_FULL_MARGIN,
             height_max_frame_evidence: DEFAULT_HEIGHT_MAX_FRAME_EVIDENCE,
+            height_announce_probability: DEFAULT_HEIGHT_ANNOUNCE_PROBABILITY,
             announce_probability: DEFAULT_ANNOUNCE_PROBABILITY,
             area_announce_probability: DEFAULT_AREA_ANNOUNCE_PROBABILITY,
             lone_kind_margin: DEFAULT_LONE_KIND_MARGIN,
@@ -284,6 +297,10 @@ impl DecisionOptions {
         for (key, p) in [
             ("announce_probability", self.announce_probability),
             ("area_announce_probability", self.area_announce_probability),
+            (
+                "height_announce_probability",
+                self.height_announce_probability,
+            ),
         ] {
             if !(p > 0.5 && p < 1.0) {
                 return Err(InvalidValue::new(
@@ -687,6 +704,17 @@ impl DecisionFilter {
     /// Move the floor belief by a settled height change of `change` metres,
     /// and make the place belief agree with it.
     fn move_floors(&mut self, change: f64) {
+        // Where the wearer was: the floor belief, or the place belief's
+        // floor marginal when that is the surer of the two (a place named
+        // from near-duplicate views says its floor).
+        let mut marginal = vec![0.0; self.floors.posterior.len()];
+        for (p, &(f, _)) in self.places.posterior.iter().zip(&self.hierarchy.of_place) {
+            marginal[f as usize] += p;
+        }
+        let surest = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+        if surest(&marginal) > surest(&self.floors.posterior) {
+            self.floors.posterior = marginal;
+        }
         let heights = &self.hierarchy.floor_heights;
         let n = heights.len();
         let mut moved = vec![0.0; n];
@@ -862,9 +890,6 @@ impl DecisionFilter {
                 b.correct(time_weight * gate, o.sharpness, cap);
             }
         }
-        if self.height.is_some() {
-            self.places_follow_floors();
-        }
         let (best, probability, runner_up_probability) = self.places.top_two();
         let certain = self.certain_target(best, probability);
         let announce = self.policy(t, &certain);
@@ -886,7 +911,12 @@ impl DecisionFilter {
         if self.spec.fallback {
             // A floor says more than a kind of area in a tower of alike floors.
             let (f, pf, _) = self.floors.top_two();
-            if pf >= bar && self.hierarchy.floors.len() > 1 {
+            let floor_bar = if self.height.is_some() {
+                self.spec.height_announce_probability
+            } else {
+                bar
+            };
+            if pf >= floor_bar && self.hierarchy.floors.len() > 1 {
                 return Target::Floor(f);
             }
             let (a, pa, _) = self.areas.top_two();
@@ -1236,6 +1266,8 @@ mod tests {
         let opts = DecisionOptions {
             min_margin: 0.05,
             full_margin: 0.2,
+            height_min_margin: 0.05,
+            height_full_margin: 0.2,
             sharpness: 40.0,
             dwell_seconds: 90.0,
             ..DecisionOptions::default()
