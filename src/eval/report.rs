@@ -473,14 +473,20 @@ fn render_timing(out: &EvalOutput, s: &mut String) {
         t.dsift * 1e3
     );
     for (name, secs) in &t.encode {
-        let m = t.knn_match.get(name).copied().unwrap_or(0.0);
-        let _ = writeln!(
-            s,
-            "  {name}: encoding {:.2}, k-NN matching against {} gallery frames {:.3}",
-            secs * 1e3,
-            out.gallery,
-            m * 1e3
-        );
+        match t.knn_match.get(name) {
+            Some(m) => {
+                let _ = writeln!(
+                    s,
+                    "  {name}: encoding {:.2}, k-NN matching against {} gallery frames {:.3}",
+                    secs * 1e3,
+                    out.gallery,
+                    m * 1e3
+                );
+            }
+            None => {
+                let _ = writeln!(s, "  {name}: encoding {:.2}", secs * 1e3);
+            }
+        }
     }
     let _ = writeln!(
         s,
