@@ -285,6 +285,42 @@ impl SequenceCounts {
         self.place_delays.extend_from_slice(&o.place_delays);
     }
 
+    /// Count announcement `a` for a walk whose truth is `truth`; whether it
+    /// was right.
+    pub(crate) fn tally(&mut self, a: &Target, truth: &Truth) -> bool {
+        let verdict = right(a, truth);
+        match (a, verdict) {
+            (Target::Place(_), Some(ok)) => {
+                self.place_announcements += 1;
+                self.right_places += usize::from(ok);
+            }
+            (_, Some(ok)) => {
+                self.group_announcements += 1;
+                self.right_groups += usize::from(ok);
+                if matches!(a, Target::Floor(_)) {
+                    self.floor_announcements += 1;
+                    self.right_floors += usize::from(ok);
+                }
+            }
+            (_, None) => self.unsure_announcements += 1,
+        }
+        verdict == Some(true)
+    }
+
+    /// Count one frame during which `last` was the last announcement.
+    pub(crate) fn cover(&mut self, last: &Target, truth: &Truth) {
+        if right(last, truth) != Some(true) {
+            return;
+        }
+        self.covered_any += 1;
+        if matches!(last, Target::Place(_)) {
+            self.covered_place += 1;
+        }
+        if matches!(last, Target::Place(_) | Target::Floor(_)) {
+            self.covered_floor += 1;
+        }
+    }
+
     /// Right exact-place announcements over exact-place announcements (1 if none).
     pub fn place_precision(&self) -> f64 {
         ratio(self.right_places, self.place_announcements)
@@ -438,23 +474,7 @@ pub fn replay_clip(clip: &ClipScores, options: &DecisionOptions) -> SequenceCoun
         let ev = f.as_deref().map_or(Evidence::Unusable, Evidence::Scores);
         let d = filter.update(t, ev);
         if let Some(a) = d.announce {
-            let verdict = right(&a, &clip.truth);
-            match (&a, verdict) {
-                (Target::Place(_), Some(ok)) => {
-                    counts.place_announcements += 1;
-                    counts.right_places += usize::from(ok);
-                }
-                (_, Some(ok)) => {
-                    counts.group_announcements += 1;
-                    counts.right_groups += usize::from(ok);
-                    if matches!(a, Target::Floor(_)) {
-                        counts.floor_announcements += 1;
-                        counts.right_floors += usize::from(ok);
-                    }
-                }
-                (_, None) => counts.unsure_announcements += 1,
-            }
-            if verdict == Some(true) {
+            if counts.tally(&a, &clip.truth) {
                 if !got_any {
                     counts.delays.push(t);
                     got_any = true;
@@ -467,15 +487,7 @@ pub fn replay_clip(clip: &ClipScores, options: &DecisionOptions) -> SequenceCoun
             last = Some(a);
         }
         if let Some(l) = &last {
-            if matches!(l, Target::Place(_)) && right(l, &clip.truth) == Some(true) {
-                counts.covered_place += 1;
-            }
-            if right(l, &clip.truth) == Some(true) {
-                counts.covered_any += 1;
-                if matches!(l, Target::Place(_) | Target::Floor(_)) {
-                    counts.covered_floor += 1;
-                }
-            }
+            counts.cover(l, &clip.truth);
         }
     }
     counts

@@ -31,7 +31,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
 use super::protocol::WalkKind;
-use super::sequence::{ClipScores, Rows, SequenceCounts, Truth, right};
+use super::sequence::{ClipScores, Rows, SequenceCounts};
 use crate::pressure::sim::{Ride, SensorModel, Walk, floor_height_m, floor_level, simulate};
 use crate::pressure::{PressureSample, height_between};
 use crate::recognizer::filter::{DecisionFilter, DecisionOptions, Evidence, Hierarchy, Target};
@@ -181,7 +181,7 @@ pub fn replay_walk(
     let (starts, samples) = timeline(parts, seed);
     let reference = samples.first().map_or(0.0, |s| s.hpa);
     let mut next_sample = 0;
-    let mut last: Option<(Target, Truth)> = None;
+    let mut last: Option<Target> = None;
     for (k, part) in parts.iter().enumerate() {
         let c = &mut counts[k];
         c.clips = 1;
@@ -208,38 +208,15 @@ pub fn replay_walk(
                 .as_deref()
                 .map_or(Evidence::Unusable, Evidence::Scores);
             if let Some(a) = filter.update(t, ev).announce {
-                let verdict = right(&a, &part.truth);
-                match (&a, verdict) {
-                    (Target::Place(_), Some(ok)) => {
-                        c.place_announcements += 1;
-                        c.right_places += usize::from(ok);
-                    }
-                    (_, Some(ok)) => {
-                        c.group_announcements += 1;
-                        c.right_groups += usize::from(ok);
-                        if matches!(a, Target::Floor(_)) {
-                            c.floor_announcements += 1;
-                            c.right_floors += usize::from(ok);
-                        }
-                    }
-                    (_, None) => c.unsure_announcements += 1,
-                }
-                if verdict == Some(true) && !got_any {
+                if c.tally(&a, &part.truth) && !got_any {
                     c.delays.push(t - starts[k]);
                     got_any = true;
                 }
-                last = Some((a, part.truth));
+                last = Some(a);
             }
             // What the wearer last heard, judged against where they are now.
-            if let Some((l, _)) = &last {
-                let ok = right(l, &part.truth) == Some(true);
-                c.covered_any += usize::from(ok);
-                if ok && matches!(l, Target::Place(_)) {
-                    c.covered_place += 1;
-                }
-                if ok && matches!(l, Target::Place(_) | Target::Floor(_)) {
-                    c.covered_floor += 1;
-                }
+            if let Some(l) = &last {
+                c.cover(l, &part.truth);
             }
         }
     }
@@ -271,6 +248,7 @@ pub fn replay_all(clips: &[ClipScores], options: &DecisionOptions, seed: u64) ->
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::eval::sequence::Truth;
     use std::sync::Arc;
 
     const LABELS: [&str; 6] = [
