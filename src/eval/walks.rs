@@ -9,7 +9,7 @@
 //! decision filter, with a ride between floors:
 //!
 //! 1. an enrolled route on some floor (vision can confirm that floor; one of
-//!    the routes with at least [`MIN_ROUTE_FRAMES`] frames, 30 s or more),
+//!    the routes with at least seven frames, 30 s or more),
 //! 2. a second visit on another floor,
 //! 3. the next second visit (often a third floor).
 //!
