@@ -15,5 +15,7 @@ pub mod enroll;
 pub mod eval;
 pub mod features;
 pub mod frame;
+#[cfg(test)]
+pub(crate) mod fuzz;
 pub mod recognizer;
 pub mod speech;
