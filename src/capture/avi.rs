@@ -166,7 +166,12 @@ impl<R: Read + Seek> AviReader<R> {
                     this.reader
                         .read_exact(&mut hdrl)
                         .map_err(|_| malformed("the file ends inside the `hdrl` headers"))?;
-                    info = Some(parse_hdrl(&hdrl[4..])?);
+                    // The list's size is outside bytes: it may not even
+                    // cover the `hdrl` tag it was read for.
+                    let items = hdrl
+                        .get(4..)
+                        .ok_or_else(|| malformed("an `hdrl` list too short for its tag"))?;
+                    info = Some(parse_hdrl(items)?);
                 } else if &kind == b"movi" {
                     this.declared_movi_end = body + h.size;
                     this.movi_end = (body + h.size).min(riff_end);
@@ -488,6 +493,23 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn an_hdrl_list_shorter_than_its_tag_is_malformed() {
+        // The 88-byte file found by attacking main: `LIST` of size 0..3
+        // whose body still starts with `hdrl` (the bytes of what follows).
+        for size in 0u32..4 {
+            let mut bytes = b"RIFF\x50\0\0\0AVI LIST".to_vec();
+            bytes.extend_from_slice(&size.to_le_bytes());
+            bytes.extend_from_slice(b"hdrl");
+            bytes.resize(88, 0);
+            let err = AviReader::new(Cursor::new(bytes)).unwrap_err();
+            assert!(
+                matches!(err, AviError::Malformed(_)),
+                "size {size}: {err:?}"
+            );
+        }
+    }
+
+    #[test]
     fn garbage_is_malformed() {
         for bytes in [
             vec![],
@@ -496,6 +518,49 @@ pub(crate) mod tests {
         ] {
             let err = AviReader::new(Cursor::new(bytes)).unwrap_err();
             assert!(matches!(err, AviError::Malformed(_)), "{err:?}");
+        }
+    }
+
+    fn read_everything(bytes: Vec<u8>) {
+        let Ok(mut r) = AviReader::new(Cursor::new(bytes)) else {
+            return;
+        };
+        // Every chunk is at least 8 bytes, so a reader that makes progress
+        // ends within len / 8 steps; more means it loops.
+        for _ in 0..100_000 {
+            match r.next_chunk() {
+                Ok(Some(_)) => {}
+                Ok(None) | Err(_) => return,
+            }
+        }
+        panic!("the reader does not end");
+    }
+
+    fn seeds() -> Vec<Vec<u8>> {
+        vec![
+            build_avi(&[vec![1u8; 5], vec![], vec![3u8; 8]], 10, b"MJPG"),
+            build_avi(&[vec![7u8; 3]], 25, b"mjpg"),
+            // The 88-byte crash found on main.
+            {
+                let mut b = b"RIFF\x50\0\0\0AVI LIST\x02\0\0\0hdrl".to_vec();
+                b.resize(88, 0);
+                b
+            },
+        ]
+    }
+
+    #[test]
+    fn fuzz_corpus_is_read_without_panicking() {
+        for s in seeds() {
+            read_everything(s);
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(crate::fuzz::config())]
+        #[test]
+        fn fuzz_avi_never_panics(bytes in crate::fuzz::outside_bytes(seeds())) {
+            read_everything(bytes);
         }
     }
 }
