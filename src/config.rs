@@ -92,17 +92,26 @@ pub struct DaemonOptions {
     pub control_socket: PathBuf,
     /// Seconds between two `info` lines with fps, dropped frames and latency.
     pub status_interval_seconds: f64,
+    /// Control clients served at once; the next is told so and closed.
+    pub max_control_connections: usize,
 }
 
 pub const DEFAULT_CONTROL_SOCKET: &str = "/run/roomsense/control.sock";
 /// Often enough to see a problem in the journal, rare enough not to flood it.
 pub const DEFAULT_STATUS_INTERVAL_SECONDS: f64 = 10.0;
+/// A button and a screen-reader script need one or two; 16 leaves room for
+/// monitoring while staying far below the unit's `LimitNOFILE=` (the camera,
+/// speech and site files need descriptors too).
+pub const DEFAULT_MAX_CONTROL_CONNECTIONS: usize = 16;
+/// Above this the cap no longer protects the unit's descriptor limit.
+pub const MAX_CONTROL_CONNECTIONS: usize = 128;
 
 impl Default for DaemonOptions {
     fn default() -> Self {
         DaemonOptions {
             control_socket: PathBuf::from(DEFAULT_CONTROL_SOCKET),
             status_interval_seconds: DEFAULT_STATUS_INTERVAL_SECONDS,
+            max_control_connections: DEFAULT_MAX_CONTROL_CONNECTIONS,
         }
     }
 }
@@ -112,6 +121,7 @@ impl Default for DaemonOptions {
 pub struct DaemonSpec {
     pub control_socket: Option<PathBuf>,
     pub status_interval: Duration,
+    pub max_control_connections: usize,
 }
 
 impl DaemonOptions {
@@ -123,7 +133,15 @@ impl DaemonOptions {
                 format!("is {s}, must be in 1..=3600"),
             ));
         }
+        let c = self.max_control_connections;
+        if !(1..=MAX_CONTROL_CONNECTIONS).contains(&c) {
+            return Err(InvalidValue::new(
+                "max_control_connections",
+                format!("is {c}, must be in 1..={MAX_CONTROL_CONNECTIONS}"),
+            ));
+        }
         Ok(DaemonSpec {
+            max_control_connections: c,
             control_socket: (!self.control_socket.as_os_str().is_empty())
                 .then(|| self.control_socket.clone()),
             status_interval: Duration::from_secs_f64(s),
@@ -294,5 +312,24 @@ mod tests {
         assert_eq!(line_of_key(text, "a.x"), Some(2));
         assert_eq!(line_of_key(text, "b.c.x"), Some(4));
         assert_eq!(line_of_key(text, "b.x"), None);
+    }
+
+    #[test]
+    fn deeply_nested_values_are_an_error_not_a_stack_overflow() {
+        for open in ["[", "{a="] {
+            let text = format!("x = {}", open.repeat(100_000));
+            assert!(parse(&text, Path::new("deep.toml")).is_err());
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(crate::fuzz::config())]
+        #[test]
+        fn fuzz_config_never_panics(text in crate::fuzz::outside_text(vec![
+            include_str!("../config/roomsense.toml").to_owned(),
+            "[daemon]\nmax_control_connections = 4\n[speech]\nrate = 170\n".to_owned(),
+        ])) {
+            let _ = parse(&text, Path::new("fuzz.toml"));
+        }
     }
 }

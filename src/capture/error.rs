@@ -112,10 +112,26 @@ pub(crate) fn io_is_transient(err: &io::Error) -> bool {
     const ENODEV: i32 = 19;
     const EPROTO: i32 = 71;
     const ETIMEDOUT: i32 = 110;
+    // Out of file descriptors (this process or the system) or memory is the
+    // state of the machine, not of the camera: it passes once whatever holds
+    // them lets go, so it must never be the reason the daemon exits.
+    const ENOMEM: i32 = 12;
+    const ENFILE: i32 = 23;
+    const EMFILE: i32 = 24;
     match err.raw_os_error() {
         Some(code) => matches!(
             code,
-            ENOENT | EIO | ENXIO | EAGAIN | EBUSY | ENODEV | EPROTO | ETIMEDOUT
+            ENOENT
+                | EIO
+                | ENXIO
+                | EAGAIN
+                | ENOMEM
+                | EBUSY
+                | ENODEV
+                | ENFILE
+                | EMFILE
+                | EPROTO
+                | ETIMEDOUT
         ),
         None => matches!(
             err.kind(),
@@ -145,6 +161,13 @@ mod tests {
         CaptureError::DeviceOpen {
             device: "/dev/video0".into(),
             source: io::Error::from_raw_os_error(code),
+        }
+    }
+
+    #[test]
+    fn running_out_of_descriptors_or_memory_is_transient() {
+        for code in [12, 23, 24] {
+            assert!(device_open(code).is_transient(), "errno {code}");
         }
     }
 

@@ -240,7 +240,7 @@ pub async fn run(spec: RunSpec, shutdown: impl Future<Output = ()>) -> anyhow::R
     let (ctl_tx, mut ctl_rx) = mpsc::channel::<ControlRequest>(8);
     let _control = match &spec.control_socket {
         Some(path) => {
-            Some(control::listen(path, ctl_tx.clone()).context("cannot start the control socket")?)
+            Some(control::listen(path, config.daemon.max_control_connections, ctl_tx.clone()).context("cannot start the control socket")?)
         }
         None => None,
     };
