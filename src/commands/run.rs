@@ -31,7 +31,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let summary = daemon::run_blocking(spec)?;
     tracing::info!(
         frames = summary.frames,
-        said = summary.said.len(),
+        said = summary.said_total,
         "stopped"
     );
     Ok(())
@@ -74,7 +74,7 @@ pub fn print_summary(s: &RunSummary) {
         s.frames,
         s.unusable_frames,
         s.dropped_frames,
-        s.said.len(),
+        s.said_total,
         s.mean_ms,
         s.p95_ms,
         s.wall_seconds

@@ -95,17 +95,35 @@ pub struct Said {
     pub text: String,
 }
 
+/// How many announcements a [`RunSummary`] keeps: a replay or the demo says
+/// far fewer; a service running for months would otherwise keep every
+/// `where` request (the count goes on in [`RunSummary::said_total`]).
+pub const SAID_KEPT: usize = 1024;
+
 /// What a run did.
 #[derive(Debug, Clone, Default)]
 pub struct RunSummary {
     pub frames: u64,
     pub unusable_frames: u64,
     pub dropped_frames: u64,
+    /// The first [`SAID_KEPT`] announcements.
     pub said: Vec<Said>,
+    /// Every announcement decided, kept or not.
+    pub said_total: u64,
     /// Per-frame recognition time (ms).
     pub mean_ms: f64,
     pub p95_ms: f64,
     pub wall_seconds: f64,
+}
+
+impl RunSummary {
+    /// Count an announcement, keeping it while there is room.
+    pub fn record(&mut self, said: Said) {
+        self.said_total += 1;
+        if self.said.len() < SAID_KEPT {
+            self.said.push(said);
+        }
+    }
 }
 
 /// Build a runtime and run (for `main`, which passes SIGTERM/SIGINT).
@@ -186,6 +204,73 @@ impl Window {
     }
 }
 
+/// Per-frame latencies of a whole run in fixed memory: counts in buckets
+/// [`LATENCY_GROWTH`] apart (1 %), from [`LATENCY_FLOOR_MS`] to past an
+/// hour, so a run of any length costs the same few KB (keeping every
+/// frame's time grew ~9 bytes a frame, forever).
+#[derive(Debug, Clone)]
+struct Latencies {
+    count: u64,
+    sum: f64,
+    buckets: Vec<u64>,
+}
+
+const LATENCY_FLOOR_MS: f64 = 0.01;
+const LATENCY_GROWTH: f64 = 1.01;
+/// 0.01 ms * 1.01^2200 is about 3.2e7 ms: nine hours, beyond any frame.
+const LATENCY_BUCKETS: usize = 2200;
+
+impl Default for Latencies {
+    fn default() -> Self {
+        Latencies {
+            count: 0,
+            sum: 0.0,
+            buckets: vec![0; LATENCY_BUCKETS],
+        }
+    }
+}
+
+impl Latencies {
+    fn bucket(ms: f64) -> usize {
+        if ms.is_nan() || ms <= LATENCY_FLOOR_MS {
+            return 0;
+        }
+        let i = ((ms / LATENCY_FLOOR_MS).ln() / LATENCY_GROWTH.ln()) as usize;
+        i.min(LATENCY_BUCKETS - 1)
+    }
+
+    fn add(&mut self, ms: f64) {
+        self.count += 1;
+        self.sum += ms;
+        self.buckets[Self::bucket(ms)] += 1;
+    }
+
+    fn mean(&self) -> f64 {
+        if self.count == 0 {
+            0.0
+        } else {
+            self.sum / self.count as f64
+        }
+    }
+
+    /// The `q` quantile, to within a bucket (1 %).
+    fn quantile(&self, q: f64) -> f64 {
+        if self.count == 0 {
+            return 0.0;
+        }
+        let rank = ((self.count - 1) as f64 * q).round() as u64;
+        let mut seen = 0;
+        for (i, &n) in self.buckets.iter().enumerate() {
+            seen += n;
+            if seen > rank {
+                // The bucket's geometric middle.
+                return LATENCY_FLOOR_MS * LATENCY_GROWTH.powf(i as f64 + 0.5);
+            }
+        }
+        LATENCY_FLOOR_MS * LATENCY_GROWTH.powf(LATENCY_BUCKETS as f64)
+    }
+}
+
 fn percentile(values: &mut [f64], q: f64) -> f64 {
     if values.is_empty() {
         return 0.0;
@@ -239,9 +324,10 @@ pub async fn run(spec: RunSpec, shutdown: impl Future<Output = ()>) -> anyhow::R
     let speaker = open_speaker(&speech_spec, spec.speech_fallback, report_tx)?;
     let (ctl_tx, mut ctl_rx) = mpsc::channel::<ControlRequest>(8);
     let _control = match &spec.control_socket {
-        Some(path) => {
-            Some(control::listen(path, config.daemon.max_control_connections, ctl_tx.clone()).context("cannot start the control socket")?)
-        }
+        Some(path) => Some(
+            control::listen(path, config.daemon.max_control_connections, ctl_tx.clone())
+                .context("cannot start the control socket")?,
+        ),
         None => None,
     };
     let mut usr1 = signal(SignalKind::user_defined1()).context("cannot watch SIGUSR1")?;
@@ -263,7 +349,7 @@ pub async fn run(spec: RunSpec, shutdown: impl Future<Output = ()>) -> anyhow::R
 
     let mut summary = RunSummary::default();
     let mut window = Window::default();
-    let mut all_ms: Vec<f64> = Vec::new();
+    let mut all_ms = Latencies::default();
     let mut last: Option<Target> = None;
     let mut last_frame: Option<u64> = None;
     let mut last_t = 0.0;
@@ -284,9 +370,11 @@ pub async fn run(spec: RunSpec, shutdown: impl Future<Output = ()>) -> anyhow::R
             })?;
         }
         if spec.echo {
-            println!("[{t:7.1} s] {}", u.text);
+            // A closed stdout (`replay | head`) stops the echo, not the replay.
+            use std::io::Write;
+            let _ = writeln!(std::io::stdout().lock(), "[{t:7.1} s] {}", u.text);
         }
-        summary.said.push(Said {
+        summary.record(Said {
             frame: u.frame,
             t,
             place: u.place.clone(),
@@ -308,7 +396,7 @@ pub async fn run(spec: RunSpec, shutdown: impl Future<Output = ()>) -> anyhow::R
                         }
                         let ms = r.timings.total() * 1e3;
                         window.add(ms);
-                        all_ms.push(ms);
+                        all_ms.add(ms);
                         last_frame = Some(r.seq);
                         last_t = r.t;
                         if let Some(log) = events.as_mut() {
@@ -440,12 +528,8 @@ pub async fn run(spec: RunSpec, shutdown: impl Future<Output = ()>) -> anyhow::R
     if let Some(log) = events.as_mut() {
         log.flush()?;
     }
-    summary.mean_ms = if all_ms.is_empty() {
-        0.0
-    } else {
-        all_ms.iter().sum::<f64>() / all_ms.len() as f64
-    };
-    summary.p95_ms = percentile(&mut all_ms, 0.95);
+    summary.mean_ms = all_ms.mean();
+    summary.p95_ms = all_ms.quantile(0.95);
     summary.wall_seconds = started.elapsed().as_secs_f64();
     if let Some(cause) = failure {
         anyhow::bail!("the frame source failed: {cause}");
@@ -473,5 +557,45 @@ fn speech_event(r: &SpeechReport) -> EventRecord {
         delivery,
         wav,
         error,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_summary_keeps_a_bounded_number_of_announcements_and_counts_all() {
+        let mut summary = RunSummary::default();
+        for i in 0..SAID_KEPT as u64 * 3 {
+            summary.record(Said {
+                frame: Some(i),
+                t: i as f64,
+                place: None,
+                text: "You are in the kitchen".into(),
+            });
+        }
+        assert_eq!(summary.said.len(), SAID_KEPT);
+        assert_eq!(summary.said_total, SAID_KEPT as u64 * 3);
+    }
+
+    #[test]
+    fn latencies_use_fixed_memory_and_quantiles_are_within_a_bucket() {
+        let mut l = Latencies::default();
+        let mut exact = Vec::new();
+        for i in 0..200_000u32 {
+            let ms = 20.0 + f64::from(i % 1000) * 0.1;
+            l.add(ms);
+            exact.push(ms);
+        }
+        assert_eq!(l.buckets.len(), LATENCY_BUCKETS);
+        let want = percentile(&mut exact, 0.95);
+        let got = l.quantile(0.95);
+        assert!((got / want - 1.0).abs() < 0.011, "{got} vs {want}");
+        assert!((l.mean() - 69.95).abs() < 1e-6, "{}", l.mean());
+        for odd in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e300] {
+            l.add(odd);
+        }
+        assert_eq!(Latencies::default().quantile(0.95), 0.0);
     }
 }

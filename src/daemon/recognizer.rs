@@ -6,12 +6,16 @@
 //! It holds the [`CaptureHandle`]; dropping the [`RecognizerThread`] stops
 //! and joins it, which in turn stops and joins the capture thread.
 //!
+//! Reloads are coalesced: a reloaded site waits in a one-place slot, newest
+//! wins, so a burst of SIGHUPs holds at most one pending site in memory
+//! (an unbounded queue of whole sites grew RSS from 70 to 300 MB).
+//!
 //! Liveness: the loop bumps a heartbeat at least every [`POLL`], frames or
 //! not, so the daemon pets systemd's watchdog only while this loop turns.
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{self, RecvTimeoutError};
+use std::sync::mpsc::RecvTimeoutError;
+use std::sync::{Arc, Mutex, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -64,10 +68,32 @@ pub struct Counters {
     pub frames: AtomicU64,
 }
 
+/// The site waiting to be used: one place, the newest reload wins.
+#[derive(Debug, Default)]
+pub struct ReloadSlot {
+    pending: Mutex<Option<Site>>,
+}
+
+impl ReloadSlot {
+    /// Offer `site`, dropping any site offered before and not yet taken.
+    /// True if one was dropped (coalesced).
+    pub fn put(&self, site: Site) -> bool {
+        let mut pending = self.pending.lock().unwrap_or_else(PoisonError::into_inner);
+        pending.replace(site).is_some()
+    }
+
+    pub fn take(&self) -> Option<Site> {
+        self.pending
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .take()
+    }
+}
+
 /// Handle of the running thread.
 #[derive(Debug)]
 pub struct RecognizerThread {
-    reload: mpsc::Sender<Site>,
+    reload: Arc<ReloadSlot>,
     stop: Arc<AtomicBool>,
     counters: Arc<Counters>,
     started: Instant,
@@ -82,7 +108,8 @@ impl RecognizerThread {
         decision: DecisionSpec,
         out: tokio_mpsc::Sender<RecognizerMsg>,
     ) -> std::io::Result<RecognizerThread> {
-        let (reload, reloads) = mpsc::channel();
+        let reload = Arc::new(ReloadSlot::default());
+        let reloads = reload.clone();
         let stop = Arc::new(AtomicBool::new(false));
         let counters = Arc::new(Counters::default());
         let started = Instant::now();
@@ -111,7 +138,9 @@ impl RecognizerThread {
 
     /// Use `site` from the next frame on.
     pub fn reload(&self, site: Site) {
-        let _ = self.reload.send(site);
+        if self.reload.put(site) {
+            tracing::info!("an earlier reload was not in use yet; only the newest is kept");
+        }
     }
 
     pub fn counters(&self) -> &Counters {
@@ -146,7 +175,7 @@ struct Worker {
     recognizer: Recognizer,
     decision: DecisionSpec,
     out: tokio_mpsc::Sender<RecognizerMsg>,
-    reloads: mpsc::Receiver<Site>,
+    reloads: Arc<ReloadSlot>,
     stop: Arc<AtomicBool>,
     counters: Arc<Counters>,
     started: Instant,
@@ -157,7 +186,7 @@ impl Worker {
     fn run(mut self) {
         while !self.stop.load(Ordering::Relaxed) {
             self.beat();
-            if let Ok(site) = self.reloads.try_recv() {
+            if let Some(site) = self.reloads.take() {
                 let (places, landmarks) = (site.places.len(), site.landmarks.len());
                 self.recognizer.replace_site(site, &self.decision);
                 if !self.send(RecognizerMsg::Reloaded { places, landmarks }) {
@@ -235,5 +264,33 @@ impl Worker {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::recognizer::landmarks::tests::tiny_model;
+
+    fn site(width: u32) -> Site {
+        let mut model = tiny_model();
+        model.processing_width = width;
+        Site {
+            dir: "site".into(),
+            model,
+            places: Vec::new(),
+            landmarks: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_burst_of_reloads_keeps_one_pending_site_the_newest() {
+        let slot = ReloadSlot::default();
+        assert!(!slot.put(site(100)));
+        for w in 101..140 {
+            assert!(slot.put(site(w)), "coalesced");
+        }
+        assert_eq!(slot.take().map(|s| s.model.processing_width), Some(139));
+        assert!(slot.take().is_none());
     }
 }
