@@ -29,6 +29,9 @@ pub fn train_codebook(args: &TrainCodebookArgs) -> anyhow::Result<()> {
     if let Some(k) = args.k {
         descriptor.k = k;
     }
+    // Refuse before training (minutes), not after; `create` checks again
+    // under the site's lock.
+    Site::check_can_create(&args.out, args.force)?;
     let dataset = Dataset::load_all(&args.labels)?;
     let dsift = DsiftOptions::default()
         .validate()
@@ -50,7 +53,7 @@ pub fn train_codebook(args: &TrainCodebookArgs) -> anyhow::Result<()> {
     );
     let model = train_model(&dataset, &spec)?;
     let site = Site::create(&args.out, model, args.force)?;
-    println!(
+    outln!(
         "site {}: descriptor {}, {} values per frame; enroll places with `roomsense enroll --site {}`",
         site.dir.display(),
         site.model.encoder.spec(),
@@ -61,8 +64,20 @@ pub fn train_codebook(args: &TrainCodebookArgs) -> anyhow::Result<()> {
 }
 
 pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
+    // Descriptors are computed on a copy without holding the site's lock
+    // (a walk lasts minutes); `commit` adds them to the site as it is then.
     let mut site = Site::load(&args.site)?;
     let before = site.landmarks.len();
+    let commit = |scratch: &Site, rename: Option<(&str, &str)>| {
+        Site::update(&args.site, |site| {
+            site.append_from(scratch, before)?;
+            if let Some((place, name)) = rename {
+                site.place_index(place, Some(name));
+            }
+            anyhow::Ok(())
+        })
+        .map(|(site, ())| site)
+    };
     if !args.labels.is_empty() {
         let dataset = Dataset::load_all(&args.labels)?;
         let n = enroll_labels(&mut site, &dataset, &args.label)?;
@@ -71,8 +86,8 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
                 "--name {name:?} applies to one --place; with --labels every place keeps its derived name (rename with `roomsense landmarks rename`)"
             );
         }
-        site.save_landmarks()?;
-        println!(
+        site = commit(&site, None)?;
+        outln!(
             "enrolled {n} frames from {} file(s) into {}",
             args.labels.len(),
             site.dir.display()
@@ -111,16 +126,17 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
             limit,
             &cspec.quality,
         )?;
-        site.save_landmarks()?;
-        println!(
-            "enrolled {} frames of {place} into {} ({} unusable, {} thinned out by --every)",
+        site = commit(&site, args.name.as_deref().map(|n| (place, n)))?;
+        outln!(
+            "enrolled {} frames of {place} into {} ({} unusable, {} undecodable, {} thinned out by --every)",
             report.enrolled,
             site.dir.display(),
             report.unusable,
+            report.undecodable,
             report.thinned
         );
     }
-    println!(
+    outln!(
         "{} landmarks over {} places (was {before}); `systemctl reload roomsense` makes a running daemon use them",
         site.landmarks.len(),
         site.places.len()
@@ -133,7 +149,7 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
         LandmarksAction::List { site, all } => {
             let site = Site::load(site)?;
             let spec = site.model.encoder.spec();
-            println!(
+            outln!(
                 "site {}: descriptor {} ({} values), processing width {}, {} places, {} landmarks",
                 site.dir.display(),
                 spec,
@@ -150,13 +166,13 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 .max()
                 .unwrap_or(5)
                 .max(5);
-            println!("{:<w$}  {:>9}  spoken as", "place", "landmarks");
+            outln!("{:<w$}  {:>9}  spoken as", "place", "landmarks");
             for (p, n) in site.places.iter().zip(&counts) {
-                println!("{:<w$}  {:>9}  \"{}\"", p.label, n, p.spoken);
+                outln!("{:<w$}  {:>9}  \"{}\"", p.label, n, p.spoken);
             }
             if *all {
                 for l in &site.landmarks {
-                    println!("{}\t{}", site.places[l.place as usize].label, l.source);
+                    outln!("{}\t{}", site.places[l.place as usize].label, l.source);
                 }
             }
         }
@@ -165,32 +181,34 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
             place,
             source,
         } => {
-            let mut site = Site::load(site)?;
-            let n = site.remove(place, source.as_deref());
-            if n == 0 {
-                bail!(
-                    "no landmark of {place:?}{} in {}",
-                    source
-                        .as_ref()
-                        .map(|s| format!(" from {s:?}"))
-                        .unwrap_or_default(),
-                    site.dir.display()
-                );
-            }
-            site.save_landmarks()?;
-            println!(
+            let (site, n) = Site::update(site, |site| {
+                let n = site.remove(place, source.as_deref());
+                if n == 0 {
+                    bail!(
+                        "no landmark of {place:?}{} in {}",
+                        source
+                            .as_ref()
+                            .map(|s| format!(" from {s:?}"))
+                            .unwrap_or_default(),
+                        site.dir.display()
+                    );
+                }
+                Ok(n)
+            })?;
+            outln!(
                 "removed {n} landmarks of {place}; {} left",
                 site.landmarks.len()
             );
         }
         LandmarksAction::Rename { site, place, name } => {
-            let mut site = Site::load(site)?;
-            if !site.places.iter().any(|p| &p.label == place) {
-                bail!("no place {place:?} in {}", site.dir.display());
-            }
-            site.place_index(place, Some(name));
-            site.save_landmarks()?;
-            println!("{place} is now spoken as \"{name}\"");
+            Site::update(site, |site| {
+                if !site.places.iter().any(|p| &p.label == place) {
+                    bail!("no place {place:?} in {}", site.dir.display());
+                }
+                site.place_index(place, Some(name));
+                Ok(())
+            })?;
+            outln!("{place} is now spoken as \"{name}\"");
         }
     }
     Ok(())

@@ -207,7 +207,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    let tmp = dir.join(temporary_name(&name));
     let result = (|| {
         let mut f = File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -220,6 +220,35 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
         let _ = std::fs::remove_file(&tmp);
     }
     result.map_err(err)
+}
+
+/// The temporary-file name [`write_atomic`] uses for `name`.
+fn temporary_name(name: &str) -> String {
+    format!(".{name}{TEMP_MARK}{}", std::process::id())
+}
+
+const TEMP_MARK: &str = ".tmp-";
+
+/// Remove temporary files a killed [`write_atomic`] left in `dir`. Only call
+/// it holding the folder's writer lock (no write can be in progress then).
+pub fn remove_stale_temporaries(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with('.') && name.contains(TEMP_MARK) {
+            let p = e.path();
+            match std::fs::remove_file(&p) {
+                Ok(()) => {
+                    tracing::info!(path = %p.display(), "removed the temporary file of an interrupted write")
+                }
+                Err(err) => {
+                    tracing::warn!(path = %p.display(), cause = %err, "cannot remove a stale temporary file")
+                }
+            }
+        }
+    }
 }
 
 /// Little-endian payload writer.
@@ -317,6 +346,10 @@ impl<'a> Reader<'a> {
         let n = self.u32()? as usize;
         let b = self.take(n)?;
         String::from_utf8(b.to_vec()).map_err(|e| format!("text is not UTF-8: {e}"))
+    }
+    /// Bytes not read yet: the most any declared count can still cover.
+    pub fn remaining(&self) -> usize {
+        self.buf.len() - self.pos
     }
     pub fn finish(&self) -> Result<(), String> {
         if self.pos == self.buf.len() {

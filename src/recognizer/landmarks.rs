@@ -15,10 +15,27 @@
 //! model is written under its own name *before* `landmarks.bin` is switched
 //! to it, and old models are deleted only after. So a crash or a full disk at
 //! any moment leaves the previous site loadable, never a mix of the two.
+//!
+//! One writer at a time: every writer holds an exclusive `flock` on
+//! `<site>/.lock` while it changes the site ([`Site::create`],
+//! [`Site::update`]), and [`Site::load`] holds a shared one while it reads
+//! both files, so a reader never sees landmarks whose model a concurrent
+//! `train-codebook --force` just deleted, and two enrolments cannot both
+//! read the old landmarks and each write their own (one place lost). A
+//! writer waits for the lock; a reader waits at most [`READ_WAIT`] (the
+//! daemon's reload must not stall its loop past the watchdog), then says the
+//! site is busy. The lock is advisory and dies with its process, so a
+//! `kill -9` never leaves a site locked; the temporary file such a kill
+//! leaves is removed by the next writer.
+//!
 //! On-disk records are converted explicitly to the in-memory types here;
 //! nothing else parses these files.
 
+use std::fs::File;
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use rustix::fs::{FlockOperation, flock};
 
 use super::binfile::{self, FileError, Header, Reader, Writer};
 use super::matcher::Gallery;
@@ -29,6 +46,13 @@ use crate::features::dsift::{DsiftOptions, DsiftSpec};
 use crate::features::whiten::Whitening;
 
 pub const LANDMARKS_FILE: &str = "landmarks.bin";
+/// The advisory lock every writer holds (its contents are unused).
+pub const LOCK_FILE: &str = ".lock";
+/// How long a reader waits for a writer to finish: a commit is one atomic
+/// write of a few MB; the daemon's reload waits inside its loop, which must
+/// pet a 10 s watchdog every 5 s.
+pub const READ_WAIT: Duration = Duration::from_secs(2);
+const LOCK_POLL: Duration = Duration::from_millis(20);
 const MODEL_MAGIC: &[u8; 8] = b"RSMODEL1";
 const LANDMARKS_MAGIC: &[u8; 8] = b"RSLANDMK";
 /// Bump when the payload layout changes; old files are then refused by name.
@@ -65,6 +89,20 @@ pub enum LandmarkError {
     UnknownKind { path: PathBuf, code: u16 },
     #[error("{path}: {reason}")]
     Invalid { path: PathBuf, reason: String },
+    #[error("cannot lock site {path}: {source}")]
+    Lock {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error(
+        "site {path} is being changed by another roomsense (waited {waited:?}); try again when it is done"
+    )]
+    Busy { path: PathBuf, waited: Duration },
+    #[error(
+        "the model of site {path} changed while enrolling (another `train-codebook --force`); nothing was saved, enroll again"
+    )]
+    ModelChanged { path: PathBuf },
     #[error("landmark descriptor has {got} values, the model makes {want}")]
     WrongLength { got: usize, want: usize },
 }
@@ -285,6 +323,78 @@ pub struct Landmark {
     pub descriptor: Vec<f32>,
 }
 
+/// A held lock on a site; dropping it (or the process ending) releases it.
+#[derive(Debug)]
+pub struct SiteLock {
+    _file: File,
+}
+
+impl SiteLock {
+    /// The writer's lock: waits for other writers and readers to finish,
+    /// then removes what a killed writer left (its temporary files).
+    pub fn exclusive(dir: &Path) -> Result<SiteLock, LandmarkError> {
+        let err = |source| LandmarkError::Lock {
+            path: dir.to_owned(),
+            source,
+        };
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(dir.join(LOCK_FILE))
+            .map_err(err)?;
+        match flock(&file, FlockOperation::NonBlockingLockExclusive) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                tracing::info!(site = %dir.display(), "waiting for another roomsense to finish changing the site");
+                flock(&file, FlockOperation::LockExclusive).map_err(|e| err(e.into()))?;
+            }
+            Err(e) => return Err(err(e.into())),
+        }
+        binfile::remove_stale_temporaries(dir);
+        Ok(SiteLock { _file: file })
+    }
+
+    /// The reader's lock, waiting at most [`READ_WAIT`]. `None` if the site
+    /// has no lock file and none can be made (a read-only copy: nobody can
+    /// write it either).
+    pub fn shared(dir: &Path) -> Result<Option<SiteLock>, LandmarkError> {
+        let path = dir.join(LOCK_FILE);
+        let opened = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .or_else(|_| File::open(&path));
+        let Ok(file) = opened else {
+            return Ok(None);
+        };
+        let started = Instant::now();
+        loop {
+            match flock(&file, FlockOperation::NonBlockingLockShared) {
+                Ok(()) => return Ok(Some(SiteLock { _file: file })),
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    if started.elapsed() >= READ_WAIT {
+                        return Err(LandmarkError::Busy {
+                            path: dir.to_owned(),
+                            waited: READ_WAIT,
+                        });
+                    }
+                    std::thread::sleep(LOCK_POLL);
+                }
+                Err(source) => {
+                    return Err(LandmarkError::Lock {
+                        path: dir.to_owned(),
+                        source: source.into(),
+                    });
+                }
+            }
+        }
+    }
+}
+
 /// A loaded site.
 #[derive(Debug, Clone)]
 pub struct Site {
@@ -321,20 +431,59 @@ pub fn spoken_name(label: &str) -> String {
         .join(", ")
 }
 
+/// The longest spoken name or place label: a sentence, not a document.
+pub const MAX_NAME_LEN: usize = 200;
+
+/// A place label must say something when spoken ("____" says nothing and
+/// would be announced as "You are in ").
+pub fn check_label(label: &str) -> Result<(), String> {
+    if label.len() > MAX_NAME_LEN {
+        return Err(format!(
+            "is {} bytes long, at most {MAX_NAME_LEN}",
+            label.len()
+        ));
+    }
+    if label.chars().any(char::is_control) {
+        return Err("holds control characters".into());
+    }
+    if !spoken_name(label).chars().any(char::is_alphanumeric) {
+        return Err(format!(
+            "{label:?} has nothing to say (its spoken form is empty)"
+        ));
+    }
+    Ok(())
+}
+
+/// A name to speak must have a letter or digit in it.
+pub fn check_spoken(name: &str) -> Result<(), String> {
+    if name.len() > MAX_NAME_LEN {
+        return Err(format!(
+            "is {} bytes long, at most {MAX_NAME_LEN}",
+            name.len()
+        ));
+    }
+    if name.chars().any(char::is_control) {
+        return Err("holds control characters".into());
+    }
+    if !name.chars().any(char::is_alphanumeric) {
+        return Err(format!("{name:?} has nothing to say"));
+    }
+    Ok(())
+}
+
 impl Site {
     /// Create a site with `model` and no landmarks (refuses to overwrite a
     /// site unless `force`; then the old landmarks are dropped, as they were
     /// computed with the old model).
     pub fn create(dir: &Path, model: SiteModel, force: bool) -> Result<Site, LandmarkError> {
-        if dir.join(LANDMARKS_FILE).exists() && !force {
-            return Err(LandmarkError::Exists {
-                path: dir.to_owned(),
-            });
-        }
+        Site::check_can_create(dir, force)?;
         std::fs::create_dir_all(dir).map_err(|source| LandmarkError::CreateDir {
             path: dir.to_owned(),
             source,
         })?;
+        let _lock = SiteLock::exclusive(dir)?;
+        // Again under the lock: another writer may have made it meanwhile.
+        Site::check_can_create(dir, force)?;
         let site = Site {
             dir: dir.to_owned(),
             model,
@@ -352,14 +501,84 @@ impl Site {
         Ok(site)
     }
 
-    /// Load and check both files.
-    pub fn load(dir: &Path) -> Result<Site, LandmarkError> {
+    /// Whether [`Site::create`] would refuse `dir` (call it before spending
+    /// minutes on training a model for it).
+    pub fn check_can_create(dir: &Path, force: bool) -> Result<(), LandmarkError> {
         let lm_path = dir.join(LANDMARKS_FILE);
-        if !lm_path.exists() {
-            return Err(LandmarkError::NotASite {
+        match std::fs::symlink_metadata(&lm_path) {
+            Ok(_) if !force => Err(LandmarkError::Exists {
                 path: dir.to_owned(),
+            }),
+            Ok(_) => Ok(()),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+            Err(source) => Err(LandmarkError::File(FileError::Read {
+                path: lm_path,
+                source,
+            })),
+        }
+    }
+
+    /// Load the site, change it with `change` and save it, holding the
+    /// writer's lock throughout: no other writer's change can be lost.
+    pub fn update<T, E>(
+        dir: &Path,
+        change: impl FnOnce(&mut Site) -> Result<T, E>,
+    ) -> Result<(Site, T), E>
+    where
+        E: From<LandmarkError>,
+    {
+        Site::require_site(dir)?;
+        let _lock = SiteLock::exclusive(dir)?;
+        let mut site = Site::load_unlocked(dir)?;
+        let out = change(&mut site)?;
+        site.save_landmarks()?;
+        Ok((site, out))
+    }
+
+    /// Add to `self` (the site as it is now, under the writer's lock) the
+    /// landmarks `scratch` holds from index `from` on: what an enrolment
+    /// computed on a copy loaded earlier. Refused if the model changed since.
+    pub fn append_from(&mut self, scratch: &Site, from: usize) -> Result<usize, LandmarkError> {
+        if self.model.fingerprint() != scratch.model.fingerprint() {
+            return Err(LandmarkError::ModelChanged {
+                path: self.dir.clone(),
             });
         }
+        let new = scratch.landmarks.get(from..).unwrap_or(&[]);
+        for l in new {
+            let place = &scratch.places[l.place as usize];
+            let known = self.places.iter().any(|p| p.label == place.label);
+            let spoken = (!known).then_some(place.spoken.as_str());
+            self.add(&place.label, spoken, l.source.clone(), l.descriptor.clone())?;
+        }
+        Ok(new.len())
+    }
+
+    fn require_site(dir: &Path) -> Result<(), LandmarkError> {
+        let lm_path = dir.join(LANDMARKS_FILE);
+        match std::fs::metadata(&lm_path) {
+            Ok(_) => Ok(()),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(LandmarkError::NotASite {
+                path: dir.to_owned(),
+            }),
+            // Permission denied and the like are not "not a site".
+            Err(source) => Err(LandmarkError::File(FileError::Read {
+                path: lm_path,
+                source,
+            })),
+        }
+    }
+
+    /// Load and check both files (under the reader's lock).
+    pub fn load(dir: &Path) -> Result<Site, LandmarkError> {
+        Site::require_site(dir)?;
+        let _lock = SiteLock::shared(dir)?;
+        Site::load_unlocked(dir)
+    }
+
+    fn load_unlocked(dir: &Path) -> Result<Site, LandmarkError> {
+        let lm_path = dir.join(LANDMARKS_FILE);
+        Site::require_site(dir)?;
         let (lm_header, lm_payload) = binfile::read(&lm_path, LANDMARKS_MAGIC, LANDMARKS_VERSION)?;
         let model_path = model_file(dir, lm_header.fingerprint);
         let (header, payload) = binfile::read(&model_path, MODEL_MAGIC, MODEL_VERSION)?;
@@ -449,6 +668,14 @@ impl Site {
         source: String,
         descriptor: Vec<f32>,
     ) -> Result<(), LandmarkError> {
+        let bad_name = |reason: String| LandmarkError::Invalid {
+            path: self.dir.clone(),
+            reason: format!("place {reason}"),
+        };
+        check_label(label).map_err(bad_name)?;
+        if let Some(s) = spoken {
+            check_spoken(s).map_err(|r| bad_name(format!("name {r}")))?;
+        }
         if descriptor.len() != self.model.encoder.len() {
             return Err(LandmarkError::WrongLength {
                 got: descriptor.len(),
@@ -510,6 +737,10 @@ pub fn model_file(dir: &Path, fingerprint: u64) -> PathBuf {
     dir.join(format!("model-{fingerprint:016x}.bin"))
 }
 
+/// The smallest landmark record without its descriptor values: place (u32),
+/// source length (u32), descriptor length (u64).
+const LANDMARK_MIN_LEN: usize = 4 + 4 + 8;
+
 fn parse_landmarks(
     path: &Path,
     header: &Header,
@@ -536,6 +767,18 @@ fn parse_landmarks(
         let label = r.str().map_err(invalid)?;
         let spoken = r.str().map_err(invalid)?;
         places.push(Place { label, spoken });
+    }
+    // The header's count is outside bytes: check it against what the payload
+    // can hold before it sizes an allocation (a crafted count of 2^32 - 1
+    // with a recomputed checksum would otherwise ask for hundreds of GB).
+    let min_record = LANDMARK_MIN_LEN + 4 * header.dim as usize;
+    let room = r.remaining() / min_record.max(1);
+    if header.count as usize > room {
+        return Err(invalid(format!(
+            "header says {} landmarks, the {} bytes left hold at most {room}",
+            header.count,
+            r.remaining()
+        )));
     }
     let mut landmarks = Vec::with_capacity(header.count as usize);
     for i in 0..header.count {
@@ -701,6 +944,161 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn a_crafted_landmark_count_is_refused_before_allocating() {
+        let dir = tempfile::tempdir().unwrap();
+        let site = Site::create(dir.path(), tiny_model(), false).unwrap();
+        let mut w = Writer::default();
+        w.u32(0);
+        let header = Header {
+            magic: *LANDMARKS_MAGIC,
+            version: LANDMARKS_VERSION,
+            kind: site.model.encoder.kind().code(),
+            dim: site.model.encoder.len() as u32,
+            count: u32::MAX,
+            fingerprint: site.model.fingerprint(),
+        };
+        // A valid container (checksum recomputed) with a lying count.
+        std::fs::write(
+            dir.path().join(LANDMARKS_FILE),
+            binfile::encode(&header, &w.buf),
+        )
+        .unwrap();
+        let err = Site::load(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("4294967295 landmarks"), "{err}");
+    }
+
+    #[test]
+    fn concurrent_writers_lose_no_place() {
+        let dir = tempfile::tempdir().unwrap();
+        Site::create(dir.path(), tiny_model(), false).unwrap();
+        let writers: Vec<_> = (0..8)
+            .map(|i| {
+                let dir = dir.path().to_owned();
+                std::thread::spawn(move || {
+                    // As `enroll` does: compute on a copy, commit under the lock.
+                    let mut scratch = Site::load(&dir).unwrap();
+                    let before = scratch.landmarks.len();
+                    scratch
+                        .add(
+                            &format!("place{i}"),
+                            None,
+                            "x".into(),
+                            vec![0.0, 1.0, 2.0, 3.0],
+                        )
+                        .unwrap();
+                    Site::update(&dir, |site| site.append_from(&scratch, before)).unwrap();
+                })
+            })
+            .collect();
+        for w in writers {
+            w.join().unwrap();
+        }
+        let site = Site::load(dir.path()).unwrap();
+        assert_eq!(site.places.len(), 8, "{:?}", site.places);
+        assert_eq!(site.landmarks.len(), 8);
+    }
+
+    #[test]
+    fn a_writer_excludes_readers_for_a_bounded_wait_and_other_writers_until_done() {
+        let dir = tempfile::tempdir().unwrap();
+        Site::create(dir.path(), tiny_model(), false).unwrap();
+        let lock = SiteLock::exclusive(dir.path()).unwrap();
+        let started = Instant::now();
+        assert!(matches!(
+            Site::load(dir.path()),
+            Err(LandmarkError::Busy { .. })
+        ));
+        assert!(started.elapsed() >= READ_WAIT);
+        let d = dir.path().to_owned();
+        let writer = std::thread::spawn(move || {
+            Site::update(&d, |site| site.add("b", None, "y".into(), vec![0.0; 4])).unwrap();
+        });
+        std::thread::sleep(Duration::from_millis(200));
+        assert!(!writer.is_finished(), "a second writer waits");
+        drop(lock);
+        writer.join().unwrap();
+        assert_eq!(Site::load(dir.path()).unwrap().places.len(), 1);
+    }
+
+    #[test]
+    fn an_enrolment_against_a_model_replaced_meanwhile_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut scratch = Site::create(dir.path(), tiny_model(), false).unwrap();
+        scratch.add("a", None, "x".into(), vec![0.0; 4]).unwrap();
+        let mut other = tiny_model();
+        other.processing_width = 640;
+        Site::create(dir.path(), other, true).unwrap();
+        let err = Site::update(dir.path(), |site| site.append_from(&scratch, 0)).unwrap_err();
+        assert!(matches!(err, LandmarkError::ModelChanged { .. }), "{err}");
+        let site = Site::load(dir.path()).unwrap();
+        assert_eq!(site.model.processing_width, 640);
+        assert!(site.landmarks.is_empty());
+    }
+
+    #[test]
+    fn a_killed_writers_temporary_file_goes_at_the_next_write() {
+        let dir = tempfile::tempdir().unwrap();
+        let site = Site::create(dir.path(), tiny_model(), false).unwrap();
+        let stale = dir.path().join(".landmarks.bin.tmp-999999");
+        std::fs::write(&stale, b"half a file").unwrap();
+        Site::load(dir.path()).unwrap();
+        assert!(stale.exists(), "readers leave it (a writer may be running)");
+        Site::update(dir.path(), |_| Ok::<_, LandmarkError>(())).unwrap();
+        assert!(!stale.exists());
+        assert_eq!(
+            Site::load(dir.path()).unwrap().model.fingerprint(),
+            site.model.fingerprint()
+        );
+    }
+
+    #[test]
+    fn permission_denied_is_not_reported_as_not_a_site() {
+        let dir = tempfile::tempdir().unwrap();
+        Site::create(dir.path(), tiny_model(), false).unwrap();
+        // A folder we may not search (root ignores modes: make it a file
+        // path through a regular file instead, which fails with ENOTDIR).
+        let file = dir.path().join("plain");
+        std::fs::write(&file, b"").unwrap();
+        let err = Site::load(&file.join("site")).unwrap_err();
+        assert!(!matches!(err, LandmarkError::NotASite { .. }), "{err}");
+        assert!(err.to_string().contains("cannot read"), "{err}");
+    }
+
+    #[test]
+    fn train_into_an_existing_site_is_refused_up_front() {
+        let dir = tempfile::tempdir().unwrap();
+        Site::check_can_create(dir.path(), false).unwrap();
+        Site::create(dir.path(), tiny_model(), false).unwrap();
+        assert!(matches!(
+            Site::check_can_create(dir.path(), false),
+            Err(LandmarkError::Exists { .. })
+        ));
+        Site::check_can_create(dir.path(), true).unwrap();
+    }
+
+    #[test]
+    fn places_and_names_that_say_nothing_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut site = Site::create(dir.path(), tiny_model(), false).unwrap();
+        for label in ["", "____", "__", " ", "-_-", "a\nb"] {
+            assert!(
+                site.add(label, None, "x".into(), vec![0.0; 4]).is_err(),
+                "label {label:?}"
+            );
+        }
+        for name in ["", "   ", ",.", "x\u{7}"] {
+            assert!(
+                site.add("kitchen", Some(name), "x".into(), vec![0.0; 4])
+                    .is_err(),
+                "name {name:?}"
+            );
+        }
+        assert!(site.landmarks.is_empty() && site.places.is_empty());
+        site.add("kitchen", Some("the kitchen"), "x".into(), vec![0.0; 4])
+            .unwrap();
+    }
+
+    #[test]
     fn not_a_site_says_how_to_make_one() {
         let dir = tempfile::tempdir().unwrap();
         let err = Site::load(dir.path()).unwrap_err().to_string();
@@ -718,5 +1116,80 @@ pub(crate) mod tests {
             Site::load(dir.path()),
             Err(LandmarkError::File(FileError::Truncated { .. }))
         ));
+    }
+
+    /// Both files of a small site with two places, as bytes.
+    fn site_bytes() -> (Vec<u8>, Vec<u8>) {
+        static BYTES: std::sync::OnceLock<(Vec<u8>, Vec<u8>)> = std::sync::OnceLock::new();
+        BYTES.get_or_init(make_site_bytes).clone()
+    }
+
+    fn make_site_bytes() -> (Vec<u8>, Vec<u8>) {
+        let dir = tempfile::tempdir().unwrap();
+        let mut site = Site::create(dir.path(), tiny_model(), false).unwrap();
+        site.add(
+            "floor1__hall",
+            None,
+            "a.jpg".into(),
+            vec![0.5, 0.1, 0.2, 0.3],
+        )
+        .unwrap();
+        site.add("kitchen", Some("the kitchen"), "b.jpg".into(), vec![0.1; 4])
+            .unwrap();
+        site.save_landmarks().unwrap();
+        let model = std::fs::read(model_file(dir.path(), site.model.fingerprint())).unwrap();
+        let landmarks = std::fs::read(dir.path().join(LANDMARKS_FILE)).unwrap();
+        (model, landmarks)
+    }
+
+    /// Make mutated bytes a valid container again (length and checksum), as
+    /// an attacker recomputing the CRC would: the parsers behind the
+    /// checksum get the fuzzing, not just the checksum.
+    fn reseal(mut bytes: Vec<u8>, fix_len: bool) -> Vec<u8> {
+        let n = bytes.len();
+        if n < binfile::HEADER_LEN + 4 {
+            return bytes;
+        }
+        if fix_len {
+            let payload = (n - binfile::HEADER_LEN - 4) as u64;
+            bytes[32..40].copy_from_slice(&payload.to_le_bytes());
+        }
+        let crc = crc32fast::hash(&bytes[..n - 4]);
+        bytes[n - 4..].copy_from_slice(&crc.to_le_bytes());
+        bytes
+    }
+
+    fn load_bytes(model: &[u8], landmarks: &[u8]) {
+        let p = Path::new("fuzz");
+        let Ok((mh, mp)) = binfile::decode(p, model, MODEL_MAGIC, MODEL_VERSION) else {
+            return;
+        };
+        let Ok(model) = SiteModel::from_file(p, &mh, mp) else {
+            return;
+        };
+        let _ = model.scales();
+        if let Ok((lh, lp)) = binfile::decode(p, landmarks, LANDMARKS_MAGIC, LANDMARKS_VERSION)
+            && let Ok((places, lms)) = parse_landmarks(p, &lh, lp, &model)
+        {
+            assert!(lms.iter().all(|l| (l.place as usize) < places.len()));
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(crate::fuzz::config())]
+        #[test]
+        fn fuzz_site_files_never_panic(
+            model in crate::fuzz::outside_bytes(vec![site_bytes().0]),
+            landmarks in crate::fuzz::outside_bytes(vec![site_bytes().1]),
+            which in 0u8..3,
+            fix_len in proptest::bool::ANY,
+        ) {
+            let (good_model, good_landmarks) = site_bytes();
+            match which {
+                0 => load_bytes(&reseal(model, fix_len), &good_landmarks),
+                1 => load_bytes(&good_model, &reseal(landmarks, fix_len)),
+                _ => load_bytes(&reseal(model, fix_len), &reseal(landmarks, fix_len)),
+            }
+        }
     }
 }
