@@ -143,10 +143,10 @@ pub struct EnrollArgs {
     #[arg(long, default_value = "place")]
     pub label: String,
     /// A helper's walk: the place being enrolled (e.g. floor10__hallway).
-    #[arg(long, required_unless_present = "labels")]
+    #[arg(long, required_unless_present = "labels", value_parser = parse_place)]
     pub place: Option<String>,
     /// The name to speak (default: derived from the label, "floor 10, hallway").
-    #[arg(long)]
+    #[arg(long, value_parser = parse_name)]
     pub name: Option<String>,
     /// Frames of the walk: a folder of images.
     #[arg(long, conflicts_with_all = ["video", "camera"])]
@@ -157,7 +157,7 @@ pub struct EnrollArgs {
     /// Frames of the walk: a V4L2 camera, for --seconds.
     #[arg(long, value_name = "DEV")]
     pub camera: Option<PathBuf>,
-    #[arg(long, default_value_t = 10.0, requires = "camera")]
+    #[arg(long, default_value_t = 10.0, requires = "camera", value_parser = parse_seconds)]
     pub seconds: f64,
     /// Keep one frame in N of a video or camera walk (consecutive frames are near duplicates).
     #[arg(long, default_value_t = 1)]
@@ -199,7 +199,7 @@ pub enum LandmarksAction {
         site: PathBuf,
         #[arg(long)]
         place: String,
-        #[arg(long)]
+        #[arg(long, value_parser = parse_name)]
         name: String,
     },
 }
@@ -320,4 +320,104 @@ pub struct DsiftArgs {
 #[derive(Debug, Args)]
 pub struct CheckConfigArgs {
     pub file: PathBuf,
+}
+
+/// The longest camera walk `enroll --seconds` takes: an hour is far more than
+/// a place needs (a few seconds of walking), and bounds the landmarks kept.
+pub const MAX_ENROLL_SECONDS: f64 = 3600.0;
+
+fn parse_seconds(text: &str) -> Result<f64, String> {
+    let s: f64 = text.trim().parse().map_err(|e| format!("{e}"))?;
+    if s.is_finite() && s > 0.0 && s <= MAX_ENROLL_SECONDS {
+        Ok(s)
+    } else {
+        Err(format!(
+            "is {s}, must be a number of seconds in (0, {MAX_ENROLL_SECONDS}]"
+        ))
+    }
+}
+
+fn parse_place(text: &str) -> Result<String, String> {
+    roomsense::recognizer::landmarks::check_label(text)?;
+    Ok(text.to_owned())
+}
+
+fn parse_name(text: &str) -> Result<String, String> {
+    roomsense::recognizer::landmarks::check_spoken(text)?;
+    Ok(text.to_owned())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn enroll(extra: &[&str]) -> Result<Cli, clap::Error> {
+        let mut args = vec!["roomsense", "enroll", "--site", "s"];
+        args.extend_from_slice(extra);
+        Cli::try_parse_from(args)
+    }
+
+    #[test]
+    fn enroll_seconds_must_be_a_sane_duration() {
+        for bad in ["NaN", "inf", "-inf", "1e300", "-1", "0", "3601"] {
+            let seconds = format!("--seconds={bad}");
+            let err = enroll(&["--place", "kitchen", "--camera", "/dev/video0", &seconds])
+                .err()
+                .unwrap_or_else(|| panic!("--seconds {bad} accepted"));
+            assert!(err.to_string().contains("seconds"), "{bad}: {err}");
+        }
+        assert!(
+            enroll(&[
+                "--place",
+                "kitchen",
+                "--camera",
+                "/dev/video0",
+                "--seconds",
+                "20"
+            ])
+            .is_ok()
+        );
+    }
+
+    #[test]
+    fn places_and_names_that_say_nothing_are_usage_errors() {
+        for (flag, value) in [
+            ("--place", ""),
+            ("--place", "____"),
+            ("--place", "__ __"),
+            ("--name", ""),
+            ("--name", "   "),
+        ] {
+            let mut args = vec!["--video", "v.mp4", flag, value];
+            if flag == "--name" {
+                args.extend_from_slice(&["--place", "kitchen"]);
+            }
+            assert!(enroll(&args).is_err(), "{flag} {value:?} accepted");
+        }
+        assert!(
+            Cli::try_parse_from([
+                "roomsense",
+                "landmarks",
+                "rename",
+                "--site",
+                "s",
+                "--place",
+                "a",
+                "--name",
+                " "
+            ])
+            .is_err()
+        );
+        assert!(
+            enroll(&[
+                "--video",
+                "v.mp4",
+                "--place",
+                "kitchen",
+                "--name",
+                "the kitchen"
+            ])
+            .is_ok()
+        );
+    }
 }
