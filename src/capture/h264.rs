@@ -6,6 +6,9 @@
 //! Invariants: parsing never panics on malformed input (every read is
 //! bounds-checked and reports what was cut short).
 
+/// The widest or tallest video decoded (4K; the same bound as still images).
+pub const MAX_VIDEO_SIDE: u32 = crate::capture::still::MAX_IMAGE_SIDE;
+
 /// What we need to know from a sequence parameter set (ITU-T H.264 7.3.2.1.1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SpsInfo {
@@ -57,6 +60,12 @@ impl SpsInfo {
             ))
         } else if !self.frame_mbs_only {
             Some("interlaced video (only progressive is supported)".to_owned())
+        } else if self.width > MAX_VIDEO_SIDE || self.height > MAX_VIDEO_SIDE {
+            // Refused before the decoder allocates its frame buffers.
+            Some(format!(
+                "frames of {}x{} (at most {MAX_VIDEO_SIDE}x{MAX_VIDEO_SIDE})",
+                self.width, self.height
+            ))
         } else {
             None
         }
@@ -148,7 +157,7 @@ pub fn parse_sps(nal: &[u8]) -> Result<SpsInfo, String> {
         if chroma_format_idc == 3 {
             let _separate_colour_plane = r.flag()?;
         }
-        bit_depth_luma = r.ue()? + 8;
+        bit_depth_luma = r.ue()?.saturating_add(8);
         let _bit_depth_chroma = r.ue()?;
         let _qpprime_bypass = r.flag()?;
         if r.flag()? {
@@ -181,8 +190,8 @@ pub fn parse_sps(nal: &[u8]) -> Result<SpsInfo, String> {
     }
     let _max_num_ref_frames = r.ue()?;
     let _gaps_allowed = r.flag()?;
-    let width_mbs = r.ue()? + 1;
-    let height_map_units = r.ue()? + 1;
+    let width_mbs = r.ue()?.saturating_add(1);
+    let height_map_units = r.ue()?.saturating_add(1);
     let frame_mbs_only = r.flag()?;
     if !frame_mbs_only {
         let _mbaff = r.flag()?;
@@ -199,8 +208,10 @@ pub fn parse_sps(nal: &[u8]) -> Result<SpsInfo, String> {
             2 => (2, 1),
             _ => (1, 1),
         };
-        let crop_x = sub_w * (left.saturating_add(right));
-        let crop_y = sub_h * frame_height_factor * (top.saturating_add(bottom));
+        let crop_x = left.saturating_add(right).saturating_mul(sub_w);
+        let crop_y = top
+            .saturating_add(bottom)
+            .saturating_mul(sub_h * frame_height_factor);
         width = width.saturating_sub(crop_x);
         height = height.saturating_sub(crop_y);
     }
@@ -266,14 +277,14 @@ pub fn avcc_to_annexb(sample: &[u8], length_size: usize, out: &mut Vec<u8>) -> R
     }
     let mut p = 0;
     while p < sample.len() {
-        let Some(len_bytes) = sample.get(p..p + length_size) else {
+        let Some(len_bytes) = sample.get(p..p.saturating_add(length_size)) else {
             return Err(format!("a NAL length is cut short at byte {p}"));
         };
         let len = len_bytes
             .iter()
             .fold(0usize, |acc, &b| (acc << 8) | usize::from(b));
         p += length_size;
-        let Some(nal) = sample.get(p..p + len) else {
+        let Some(nal) = p.checked_add(len).and_then(|end| sample.get(p..end)) else {
             return Err(format!(
                 "a NAL unit of {len} bytes at byte {p} runs past the sample end ({})",
                 sample.len()
@@ -343,5 +354,42 @@ mod tests {
         let err = avcc_to_annexb(&[0, 0, 0, 9, 0x65], 4, &mut out).unwrap_err();
         assert!(err.contains("runs past"), "{err}");
         assert!(avcc_to_annexb(&[0, 0], 4, &mut out).is_err());
+    }
+
+    fn sps_seeds() -> Vec<Vec<u8>> {
+        vec![HIGH_640X360.to_vec(), HIGH_320X240_FULL_RANGE.to_vec()]
+    }
+
+    #[test]
+    fn an_sps_claiming_a_huge_frame_is_unsupported() {
+        let mut sps = parse_sps(HIGH_640X360).unwrap();
+        assert_eq!(sps.unsupported_reason(), None);
+        sps.width = 16384;
+        assert!(sps.unsupported_reason().unwrap().contains("16384"));
+    }
+
+    proptest::proptest! {
+        #![proptest_config(crate::fuzz::config())]
+        #[test]
+        fn fuzz_sps_never_panics(bytes in crate::fuzz::outside_bytes(sps_seeds())) {
+            if let Ok(sps) = parse_sps(&bytes) {
+                let _ = sps.unsupported_reason();
+            }
+        }
+
+        #[test]
+        fn fuzz_access_units_never_panic(
+            bytes in crate::fuzz::outside_bytes(vec![
+                [&[0, 0, 0, 31][..], HIGH_640X360, &[0, 0, 0, 4, 0x68, 0xeb, 0xe3, 0xcb]].concat(),
+                [&[0, 31][..], HIGH_320X240_FULL_RANGE].concat(),
+            ]),
+            length_size in 0usize..6,
+        ) {
+            let mut out = Vec::new();
+            if avcc_to_annexb(&bytes, length_size, &mut out).is_ok() {
+                // Each NAL gains a 4-byte start code and loses its length prefix.
+                proptest::prop_assert!(out.len() <= bytes.len() * 4 + 4);
+            }
+        }
     }
 }

@@ -8,6 +8,12 @@
 //! back before decoding ([`with_default_huffman_tables`]).
 //!
 //! Errors name the file and say what was wrong with it.
+//!
+//! Bounds (images are outside bytes): an image wider or taller than
+//! [`MAX_IMAGE_SIDE`] is refused from its header, before any pixel buffer is
+//! allocated (a 30 KB JPEG may claim 16384x16384: 256 MB of luma); a JPEG
+//! with no end-of-image marker after its last scan (a truncated file or
+//! frame) is an error rather than a frame the decoder silently pads with grey.
 
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
@@ -32,6 +38,10 @@ pub enum StillError {
     Decode { path: PathBuf, reason: String },
 }
 
+/// The widest or tallest image decoded: 4K camera frames fit; a site's
+/// frames are downscaled to a few hundred pixels anyway.
+pub const MAX_IMAGE_SIDE: u32 = 4096;
+
 /// Decode an image file to luma.
 pub fn decode_gray_file(path: &Path) -> Result<GrayImage, StillError> {
     let bytes = std::fs::read(path).map_err(|source| StillError::Read {
@@ -49,7 +59,16 @@ pub fn decode_gray(bytes: &[u8]) -> Result<GrayImage, String> {
     if bytes.starts_with(&[0xFF, 0xD8]) {
         return decode_jpeg_luma(bytes);
     }
-    let img = image::load_from_memory(bytes).map_err(|e| e.to_string())?;
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| e.to_string())?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(MAX_IMAGE_SIDE);
+    // RGBA8 of the largest allowed image, plus the decoder's own buffers.
+    limits.max_alloc = Some(2 * 4 * u64::from(MAX_IMAGE_SIDE) * u64::from(MAX_IMAGE_SIDE));
+    reader.limits(limits);
+    let img = reader.decode().map_err(|e| e.to_string())?;
     let rgb = img.to_rgb8();
     Ok(gray_from_rgb(rgb.width(), rgb.height(), rgb.as_raw()))
 }
@@ -57,8 +76,26 @@ pub fn decode_gray(bytes: &[u8]) -> Result<GrayImage, String> {
 /// JPEG to its luma plane, without a round trip through RGB.
 pub fn decode_jpeg_luma(bytes: &[u8]) -> Result<GrayImage, String> {
     let bytes = with_default_huffman_tables(bytes);
-    let options = DecoderOptions::default().jpeg_set_out_colorspace(ColorSpace::Luma);
+    let side = MAX_IMAGE_SIDE as usize;
+    let options = DecoderOptions::default()
+        .jpeg_set_out_colorspace(ColorSpace::Luma)
+        .set_max_width(side)
+        .set_max_height(side);
+    // Not the decoder's strict mode: it refuses ffmpeg's and cameras' MJPEG
+    // frames over details that do not matter here.
+    if !ends_after_last_scan(&bytes) {
+        return Err("jpeg is cut short (no end-of-image marker after its last scan)".into());
+    }
     let mut decoder = JpegDecoder::new_with_options(ZCursor::new(&bytes[..]), options);
+    decoder.decode_headers().map_err(|e| format!("{e:?}"))?;
+    if let Some(info) = decoder.info()
+        && (u32::from(info.width) > MAX_IMAGE_SIDE || u32::from(info.height) > MAX_IMAGE_SIDE)
+    {
+        return Err(format!(
+            "jpeg of {}x{} is larger than {MAX_IMAGE_SIDE}x{MAX_IMAGE_SIDE}",
+            info.width, info.height
+        ));
+    }
     let pixels = decoder.decode().map_err(|e| format!("{e:?}"))?;
     let info = decoder.info().ok_or("jpeg without a frame header")?;
     let (w, h) = (u32::from(info.width), u32::from(info.height));
@@ -67,6 +104,17 @@ pub fn decode_jpeg_luma(bytes: &[u8]) -> Result<GrayImage, String> {
     }
     GrayImage::from_raw(w, h, pixels)
         .ok_or_else(|| format!("jpeg decoded to the wrong number of pixels for {w}x{h}"))
+}
+
+/// Whether an end-of-image marker (FF D9) follows the last start of scan
+/// (FF DA). In entropy-coded data FF is always followed by 00 or a restart
+/// marker, so FF D9 after the scan is the real end (thumbnails in EXIF come
+/// before the main image's scan).
+fn ends_after_last_scan(jpeg: &[u8]) -> bool {
+    let Some(sos) = jpeg.windows(2).rposition(|w| w == [0xFF, 0xDA]) else {
+        return false;
+    };
+    jpeg[sos..].windows(2).any(|w| w == [0xFF, 0xD9])
 }
 
 /// The standard Huffman tables (T.81 Annex K.3, Tables K.3-K.6) as one DHT
@@ -169,6 +217,51 @@ mod tests {
         assert!(max_diff <= 6, "max diff {max_diff}");
     }
 
+    fn gradient_jpeg(w: u32, h: u32) -> Vec<u8> {
+        let rgb = image::RgbImage::from_fn(w, h, |x, y| {
+            image::Rgb([
+                (x * 4 % 256) as u8,
+                (y * 8 % 256) as u8,
+                ((x ^ y) % 256) as u8,
+            ])
+        });
+        let mut jpeg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 90)
+            .encode_image(&rgb)
+            .unwrap();
+        jpeg
+    }
+
+    #[test]
+    fn a_truncated_jpeg_is_an_error_not_a_padded_frame() {
+        let jpeg = gradient_jpeg(256, 128);
+        assert!(decode_gray(&jpeg).is_ok());
+        for keep in [jpeg.len() * 3 / 4, jpeg.len() / 2, jpeg.len() - 20] {
+            assert!(
+                decode_gray(&jpeg[..keep]).is_err(),
+                "cut at {keep} of {}",
+                jpeg.len()
+            );
+        }
+    }
+
+    #[test]
+    fn an_image_claiming_a_huge_size_is_refused_from_its_header() {
+        let mut jpeg = gradient_jpeg(64, 32);
+        // Rewrite the frame header (SOF0: FF C0, len, precision, height, width).
+        let sof = jpeg.windows(2).position(|w| w == [0xFF, 0xC0]).unwrap();
+        jpeg[sof + 5..sof + 7].copy_from_slice(&16384u16.to_be_bytes());
+        jpeg[sof + 7..sof + 9].copy_from_slice(&16384u16.to_be_bytes());
+        let err = decode_gray(&jpeg).unwrap_err();
+        assert!(err.contains("16384"), "{err}");
+        // And a PNG (through `image`) the same.
+        let mut png = Vec::new();
+        image::codecs::png::PngEncoder::new(&mut png)
+            .write_image(&vec![0u8; 5000], 5000, 1, image::ExtendedColorType::L8)
+            .unwrap();
+        assert!(decode_gray(&png).is_err());
+    }
+
     /// Remove every DHT segment, as a UVC camera's MJPEG frames come.
     fn strip_huffman_tables(jpeg: &[u8]) -> Vec<u8> {
         let mut out = vec![0xFF, 0xD8];
@@ -242,5 +335,25 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("/nonexistent/x.png"), "{err}");
+    }
+
+    proptest::proptest! {
+        #![proptest_config(crate::fuzz::config())]
+        #[test]
+        fn fuzz_images_never_panic(bytes in crate::fuzz::outside_bytes({
+            let mut png = Vec::new();
+            image::codecs::png::PngEncoder::new(&mut png)
+                .write_image(&[7u8; 48], 8, 6, image::ExtendedColorType::L8)
+                .unwrap();
+            vec![
+                gradient_jpeg(16, 8),
+                strip_huffman_tables(&gradient_jpeg(24, 16)),
+                png,
+            ]
+        })) {
+            if let Ok(img) = decode_gray(&bytes) {
+                proptest::prop_assert!(img.width() <= MAX_IMAGE_SIDE && img.height() <= MAX_IMAGE_SIDE);
+            }
+        }
     }
 }

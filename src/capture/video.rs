@@ -335,7 +335,7 @@ impl std::fmt::Debug for Mp4H264 {
 /// Scan the top-level boxes for `moov`: the `mp4` crate rejects a file whose
 /// `mdat` claims more bytes than the file has, which is exactly a recording
 /// cut short, so it is only shown the file up to the end of `moov`.
-fn moov_end(file: &mut File, path: &Path) -> Result<u64, CaptureError> {
+fn moov_end(file: &mut File, path: &Path) -> Result<(u64, u64), CaptureError> {
     let container_err = |reason: String| CaptureError::Container {
         path: path.to_owned(),
         container: "mp4",
@@ -369,7 +369,7 @@ fn moov_end(file: &mut File, path: &Path) -> Result<u64, CaptureError> {
                     "the file ends inside its index (`moov`): it was cut short".to_owned(),
                 ));
             }
-            return Ok(at + size);
+            return Ok((at, at + size));
         }
         if at + size > len {
             break;
@@ -383,6 +383,124 @@ fn moov_end(file: &mut File, path: &Path) -> Result<u64, CaptureError> {
     ))
 }
 
+/// The largest `moov` read into memory to be checked: an hour of 30 fps
+/// video has an index of a few MB.
+const MAX_MOOV_LEN: u64 = 64 << 20;
+
+/// Boxes the `mp4` crate reads children of, and the bytes of fields before
+/// their first child (ISO/IEC 14496-12: `stsd` is a full box with an entry
+/// count; a visual sample entry has 78 bytes of fields).
+const CONTAINERS: &[(&[u8; 4], usize)] = &[
+    (b"moov", 0),
+    (b"trak", 0),
+    (b"mdia", 0),
+    (b"minf", 0),
+    (b"stbl", 0),
+    (b"edts", 0),
+    (b"dinf", 0),
+    (b"udta", 0),
+    (b"mvex", 0),
+    (b"moof", 0),
+    (b"traf", 0),
+    (b"stsd", 8),
+    (b"avc1", 78),
+    (b"hev1", 78),
+    (b"hvc1", 78),
+    (b"mp4a", 28),
+    (b"ilst", 0),
+];
+
+/// Where the children of a `kind` box start in its contents `inner`, if it
+/// has children the `mp4` crate walks. `meta` is a full box in ISO files
+/// and a plain container in QuickTime ones (the crate accepts both); every
+/// item of an `ilst` is a container of `data` boxes.
+fn children_at(kind: [u8; 4], parent: Option<[u8; 4]>, inner: &[u8]) -> Option<usize> {
+    if &kind == b"meta" {
+        return Some(if inner.get(0..4) == Some(&[0, 0, 0, 0]) {
+            4
+        } else {
+            0
+        });
+    }
+    if parent.as_ref() == Some(b"ilst") {
+        return Some(0);
+    }
+    CONTAINERS
+        .iter()
+        .find(|(k, _)| **k == kind)
+        .map(|(_, skip)| *skip)
+}
+
+/// Check that every box inside `body` (the contents of a box, after its
+/// header and `skip` bytes of fields) has a size of at least its header
+/// and fits inside its parent, recursively through [`CONTAINERS`]. The
+/// `mp4` crate trusts these sizes: a child of size 0 makes it loop forever
+/// (it skips 0 bytes), and a child larger than its parent lets a count in it
+/// pass the crate's "fits in the box" checks and size an allocation.
+fn check_boxes(body: &[u8], depth: usize) -> Result<(), String> {
+    check_children(body, None, depth)
+}
+
+fn check_children(body: &[u8], parent: Option<[u8; 4]>, depth: usize) -> Result<(), String> {
+    if depth > 16 {
+        return Err("boxes nested more than 16 deep".to_owned());
+    }
+    let mut at = 0usize;
+    while at < body.len() {
+        let rest = &body[at..];
+        if rest.len() < 8 {
+            return Err(format!("{} stray bytes at the end of a box", rest.len()));
+        }
+        let size32 = u32::from_be_bytes([rest[0], rest[1], rest[2], rest[3]]);
+        let kind = [rest[4], rest[5], rest[6], rest[7]];
+        let (size, header) = match size32 {
+            1 if rest.len() >= 16 => {
+                let mut b = [0u8; 8];
+                b.copy_from_slice(&rest[8..16]);
+                (u64::from_be_bytes(b), 16)
+            }
+            _ => (u64::from(size32), 8),
+        };
+        let size = usize::try_from(size).unwrap_or(usize::MAX);
+        if size < header || size > rest.len() {
+            return Err(format!(
+                "a `{}` box of {size} bytes where {} are left in its parent",
+                String::from_utf8_lossy(&kind),
+                rest.len()
+            ));
+        }
+        let inner = &rest[header..size];
+        if let Some(children) = children_at(kind, parent, inner).and_then(|at| inner.get(at..)) {
+            check_children(children, Some(kind), depth + 1)?;
+        }
+        at += size;
+    }
+    Ok(())
+}
+
+/// Read the `moov` box at `start..end` and [`check_boxes`] it.
+fn check_moov(file: &mut File, path: &Path, start: u64, end: u64) -> Result<(), CaptureError> {
+    let container_err = |reason: String| CaptureError::Container {
+        path: path.to_owned(),
+        container: "mp4",
+        reason,
+    };
+    let len = end - start;
+    if len > MAX_MOOV_LEN {
+        return Err(container_err(format!(
+            "an index (`moov`) of {len} bytes (at most {MAX_MOOV_LEN})"
+        )));
+    }
+    let mut moov = vec![0u8; len as usize];
+    file.seek(SeekFrom::Start(start))
+        .and_then(|_| file.read_exact(&mut moov))
+        .map_err(|source| CaptureError::Open {
+            path: path.to_owned(),
+            source,
+        })?;
+    check_boxes(&moov, 0).map_err(|e| container_err(format!("malformed index: {e}")))
+}
+
 impl Mp4H264 {
     fn open(path: &Path, mut file: File) -> Result<Self, CaptureError> {
         let container_err = |reason: String| CaptureError::Container {
@@ -394,7 +512,8 @@ impl Mp4H264 {
             path: path.to_owned(),
             reason,
         };
-        let header_len = moov_end(&mut file, path)?;
+        let (moov_start, header_len) = moov_end(&mut file, path)?;
+        check_moov(&mut file, path, moov_start, header_len)?;
         file.seek(SeekFrom::Start(0))
             .map_err(|source| CaptureError::Open {
                 path: path.to_owned(),
@@ -668,5 +787,91 @@ mod tests {
             err.contains("unfinished.mp4") && err.contains("moov"),
             "{err}"
         );
+    }
+
+    /// Kept corpus: 3 frames of 64x48 H.264 High (ffmpeg testsrc,
+    /// `-movflags +faststart`) and 2 of MJPEG AVI.
+    const TINY_MP4: &[u8] = include_bytes!("../../tests/data/fuzz/tiny.mp4");
+    const TINY_AVI: &[u8] = include_bytes!("../../tests/data/fuzz/tiny.avi");
+
+    fn open_and_drain(path: &Path, bytes: &[u8]) -> usize {
+        std::fs::write(path, bytes).unwrap();
+        let Ok(mut src) = VideoSource::open(path, 32) else {
+            return 0;
+        };
+        let mut frames = 0;
+        // A few frames reach the decoder; a source that never ends is a bug.
+        for _ in 0..64 {
+            match src.next_frame() {
+                Ok(Some(_)) => frames += 1,
+                Ok(None) | Err(_) => return frames,
+            }
+        }
+        frames
+    }
+
+    #[test]
+    fn a_box_of_size_zero_inside_moov_is_malformed_not_a_hang() {
+        // Found by the fuzzer: the `mp4` crate skips a child of size 0 by 0
+        // bytes, forever.
+        let bytes = include_bytes!("../../tests/data/fuzz/moov-child-of-size-0.mp4");
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("hang.mp4");
+        std::fs::write(&p, bytes).unwrap();
+        let err = VideoSource::open(&p, 32).unwrap_err().to_string();
+        assert!(err.contains("malformed index"), "{err}");
+    }
+
+    #[test]
+    fn box_sizes_are_checked_against_their_parent() {
+        let boxed = |kind: &[u8; 4], body: &[u8]| {
+            let mut v = ((body.len() + 8) as u32).to_be_bytes().to_vec();
+            v.extend_from_slice(kind);
+            v.extend_from_slice(body);
+            v
+        };
+        let good = boxed(b"trak", &boxed(b"tkhd", &[0; 12]));
+        assert_eq!(check_boxes(&good, 0), Ok(()));
+        let mut zero = good.clone();
+        zero[8..12].copy_from_slice(&0u32.to_be_bytes());
+        assert!(check_boxes(&zero, 0).is_err());
+        let mut big = good.clone();
+        big[8..12].copy_from_slice(&1000u32.to_be_bytes());
+        assert!(check_boxes(&big, 0).is_err());
+        assert!(check_boxes(&good[..good.len() - 1], 0).is_err());
+    }
+
+    /// Triage: `ROOMSENSE_FUZZ_ONE=FILE cargo test --lib fuzz_one_file`.
+    #[test]
+    fn fuzz_one_file() {
+        if let Some(p) = std::env::var_os("ROOMSENSE_FUZZ_ONE") {
+            let dir = tempfile::tempdir().unwrap();
+            let frames = open_and_drain(&dir.path().join("v"), &std::fs::read(p).unwrap());
+            eprintln!("{frames} frames");
+        }
+    }
+
+    #[test]
+    fn the_fuzz_corpus_decodes() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("v");
+        assert_eq!(open_and_drain(&p, TINY_MP4), 3);
+        assert_eq!(open_and_drain(&p, TINY_AVI), 2);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(crate::fuzz::config())]
+        #[test]
+        fn fuzz_mp4_and_avi_files_never_panic(
+            bytes in crate::fuzz::outside_bytes(vec![TINY_MP4.to_vec(), TINY_AVI.to_vec()])
+        ) {
+            thread_local! {
+                static DIR: tempfile::TempDir = tempfile::tempdir().unwrap();
+            }
+            if let Ok(p) = std::env::var("ROOMSENSE_FUZZ_LAST") {
+                std::fs::write(p, &bytes).unwrap();
+            }
+            DIR.with(|d| open_and_drain(&d.path().join("v"), &bytes));
+        }
     }
 }
