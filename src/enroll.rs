@@ -35,8 +35,14 @@ pub enum EnrollError {
     Site(#[from] LandmarkError),
     #[error(transparent)]
     Capture(#[from] CaptureError),
-    #[error("{what} gave no usable frame to enroll (all {skipped} were dark, covered or blurred)")]
-    NothingUsable { what: String, skipped: usize },
+    #[error(
+        "{what} gave no usable frame to enroll ({unusable} were dark, covered or blurred; {undecodable} could not be decoded)"
+    )]
+    NothingUsable {
+        what: String,
+        unusable: usize,
+        undecodable: u64,
+    },
 }
 
 /// How to train a site's model.
@@ -122,6 +128,8 @@ pub struct WalkReport {
     pub enrolled: usize,
     /// Frames the quality gate refused.
     pub unusable: usize,
+    /// Frames the decoder refused (corrupt or truncated images).
+    pub undecodable: u64,
     /// Frames skipped by `every`.
     pub thinned: usize,
 }
@@ -163,11 +171,58 @@ pub fn enroll_walk(
         site.add(place, spoken, source_name, d)?;
         report.enrolled += 1;
     }
+    report.undecodable = source.skipped();
     if report.enrolled == 0 {
         return Err(EnrollError::NothingUsable {
             what,
-            skipped: report.unusable,
+            unusable: report.unusable,
+            undecodable: report.undecodable,
         });
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::capture::images::ImageFolderSource;
+    use crate::recognizer::landmarks::tests::tiny_model;
+
+    #[test]
+    fn frames_the_decoder_refused_are_not_called_dark_or_blurred() {
+        let dir = tempfile::tempdir().unwrap();
+        let walk = dir.path().join("walk");
+        std::fs::create_dir(&walk).unwrap();
+        for i in 0..3 {
+            std::fs::write(
+                walk.join(format!("{i}.jpg")),
+                [0xFF, 0xD8, 0xFF, 0x00, 1, 2],
+            )
+            .unwrap();
+        }
+        let mut site = Site::create(&dir.path().join("site"), tiny_model(), false).unwrap();
+        let mut source = ImageFolderSource::open(&walk, 0, Duration::from_secs(1)).unwrap();
+        let err = enroll_walk(
+            &mut site,
+            &mut source,
+            "kitchen",
+            None,
+            1,
+            None,
+            &QualitySpec::default(),
+        )
+        .unwrap_err();
+        assert!(
+            matches!(
+                err,
+                EnrollError::NothingUsable {
+                    unusable: 0,
+                    undecodable: 3,
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        assert!(err.to_string().contains("3 could not be decoded"), "{err}");
+    }
 }

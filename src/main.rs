@@ -14,6 +14,8 @@ fn main() -> ExitCode {
     init_logging(cli.log.as_deref());
     match commands::run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
+        // The exit status of a program killed by SIGPIPE, without the panic.
+        Err(err) if err.downcast_ref::<commands::StdoutClosed>().is_some() => ExitCode::from(141),
         Err(err) => {
             // `{:#}` prints the whole context chain on one line.
             eprintln!("roomsense: error: {err:#}");

@@ -4,7 +4,7 @@ use crate::cli::CheckConfigArgs;
 
 pub fn run(args: &CheckConfigArgs) -> anyhow::Result<()> {
     let config = roomsense::config::load(&args.file)?;
-    println!(
+    outln!(
         "{}: ok (site {}, camera {}, speech backend {}, voice {})",
         args.file.display(),
         config.site.display(),

@@ -32,7 +32,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     let t = Instant::now();
     let building = generate(&BuildingSpec::default())?;
     let files = write(&building, &dir.join("building"))?;
-    println!(
+    outln!(
         "1. generated a building of {} rooms ({} enrolment views, a walk of {} frames) in {:.1} s: {}",
         building.rooms.len(),
         building.enrolment.len(),
@@ -41,7 +41,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         files.dir.display()
     );
     for r in &building.rooms {
-        println!("     {:<22} \"{}\"", r.label, r.spoken);
+        outln!("     {:<22} \"{}\"", r.label, r.spoken);
     }
 
     let t = Instant::now();
@@ -60,7 +60,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     let mut site = Site::create(&site_dir, model, true)?;
     enroll_labels(&mut site, &enrolment, "place")?;
     site.save_landmarks()?;
-    println!(
+    outln!(
         "2. trained a {DESCRIPTOR} model and enrolled {} landmarks of {} places in {:.1} s: {}",
         site.landmarks.len(),
         site.places.len(),
@@ -68,7 +68,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         site_dir.display()
     );
 
-    println!("3. walking through the building (3 frames with a hand over the lens); what it says:");
+    outln!("3. walking through the building (3 frames with a hand over the lens); what it says:");
     let config = Config::defaults().map_err(|e| anyhow!("default config: {e}"))?;
     let summary = daemon::run_blocking(RunSpec {
         config,
@@ -105,12 +105,12 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
             _ => place == t,
         });
     }
-    println!(
+    outln!(
         "4. {right} of {named} announcements named the right place (or its floor / kind of area)"
     );
-    print_summary(&summary);
+    print_summary(&summary)?;
     if let Some(e) = &args.events {
-        println!("   events: {}", e.display());
+        outln!("   events: {}", e.display());
     }
     Ok(())
 }

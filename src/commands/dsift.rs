@@ -63,7 +63,7 @@ pub fn run(args: &DsiftArgs) -> anyhow::Result<()> {
         }
         let out = output_path(args, image);
         npy::write_f32(&out, dense.len(), COLUMNS, &rows)?;
-        println!(
+        outln!(
             "{}: {}x{} -> {} keypoints, {:.3} ms per computation ({} repeats) -> {}",
             image.display(),
             gray.width(),

@@ -1,6 +1,6 @@
 //! `run` (the service) and `replay` (the same pipeline on a recording).
 
-use anyhow::{Context, anyhow};
+use anyhow::{Context, anyhow, bail};
 use roomsense::capture::{SourceKind, Speed};
 use roomsense::config::{self, Config};
 use roomsense::daemon::{self, FrameInput, RunSpec, RunSummary};
@@ -63,13 +63,16 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         speech_fallback: true,
     };
     let summary = daemon::run_blocking(spec)?;
-    print_summary(&summary);
+    print_summary(&summary)?;
+    if summary.frames == 0 {
+        bail!("no frame of the recording could be decoded: nothing was replayed");
+    }
     Ok(())
 }
 
-pub fn print_summary(s: &RunSummary) {
+pub fn print_summary(s: &RunSummary) -> anyhow::Result<()> {
     let memory = peak_resident_mb().map_or(String::new(), |mb| format!("; peak memory {mb:.0} MB"));
-    println!(
+    outln!(
         "{} frames ({} unusable, {} dropped), {} announcements; recognition {:.1} ms per frame (p95 {:.1} ms); {:.1} s{memory}",
         s.frames,
         s.unusable_frames,
@@ -79,6 +82,7 @@ pub fn print_summary(s: &RunSummary) {
         s.p95_ms,
         s.wall_seconds
     );
+    Ok(())
 }
 
 /// The process's peak resident memory (VmHWM, Linux), in MB.
