@@ -363,4 +363,27 @@ mod tests {
             Err(DatasetError::BadFrameIndex { line: 2, .. })
         ));
     }
+
+    proptest::proptest! {
+        #![proptest_config(crate::fuzz::config())]
+        #[test]
+        fn fuzz_labels_csv_never_panics(text in crate::fuzz::outside_text(vec![
+            "path,place,floor,clip,frame,split\nf/a.jpg,floor1__hall,floor1,c1,0,gallery\nf/b.jpg,floor1__hall,floor1,c1,1,query\n".to_owned(),
+            "path,frame\n\"q\"\"uoted\",7\n".to_owned(),
+        ])) {
+            thread_local! {
+                static DIR: tempfile::TempDir = tempfile::tempdir().unwrap();
+            }
+            DIR.with(|d| {
+                let p = d.path().join("labels.csv");
+                std::fs::write(&p, text.as_bytes()).unwrap();
+                if let Ok(ds) = Dataset::load(&p) {
+                    let _ = ds.in_walk_order();
+                    for f in &ds.frames {
+                        let _ = (f.clip(), f.frame_index());
+                    }
+                }
+            });
+        }
+    }
 }
