@@ -242,7 +242,8 @@ fn skip_scaling_list(r: &mut Bits, size: usize) -> Result<(), String> {
     for _ in 0..size {
         if next != 0 {
             let delta = r.se()?;
-            next = (last + delta + 256).rem_euclid(256);
+            // delta is outside bytes (up to +-2^31): no i32 overflow.
+            next = (i64::from(last) + i64::from(delta)).rem_euclid(256) as i32;
         }
         if next != 0 {
             last = next;
