@@ -12,7 +12,7 @@ use std::process::{Command, Output};
 
 /// The ceiling for `systemd-analyze security`'s overall exposure (0 = fully
 /// sandboxed, 10 = not sandboxed at all; systemd labels scores this low "SAFE").
-const MAX_EXPOSURE: f64 = 2.0;
+const MAX_EXPOSURE: f64 = 1.0;
 
 fn unit_path() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("systemd/roomsense.service")
@@ -87,7 +87,7 @@ fn overall_exposure(report: &str) -> Option<f64> {
 }
 
 #[test]
-fn exposure_is_at_most_two() {
+fn exposure_is_at_most_one() {
     let unit = unit_path();
     let output = systemd_analyze(&[
         "security",
@@ -210,4 +210,14 @@ fn state_and_runtime_directories() {
     check("StateDirectory", "roomsense");
     check("RuntimeDirectory", "roomsense");
     check("ProtectSystem", "strict");
+}
+
+#[test]
+fn memory_descriptors_and_tasks_are_capped() {
+    // Sized from measurement (see the comments in the unit): a runaway
+    // (a leak, a reload storm, a flood of control connections) hits these
+    // caps and the unit restarts, instead of the board swapping to death.
+    check("MemoryMax", "384M");
+    check("LimitNOFILE", "128");
+    check("TasksMax", "32");
 }
