@@ -190,7 +190,13 @@ pub fn read(path: &Path, magic: &[u8; 8], version: u32) -> Result<(Header, Vec<u
         source,
     })?;
     let (h, payload) = decode(path, &bytes, magic, version)?;
-    Ok((h, payload.to_vec()))
+    let len = payload.len();
+    // In place, not a copy: a site's model is tens of MB, and a reload
+    // already holds the site in use.
+    let mut bytes = bytes;
+    bytes.truncate(HEADER_LEN + len);
+    bytes.drain(..HEADER_LEN);
+    Ok((h, bytes))
 }
 
 /// Replace `path` with `bytes` atomically (temp file, fsync, rename, fsync dir).
