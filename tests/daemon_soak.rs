@@ -1,0 +1,209 @@
+//! The daemon pipeline over many frames while a client keeps asking
+//! "where" on the control socket and the site is reloaded with bursts of
+//! SIGHUP: resident memory must be flat once warm (every `where`, every
+//! frame time and every queued reload used to be kept forever).
+//!
+//! The CI run is short (1000 frames, about ten seconds); the
+//! ignored long run (`cargo test --test daemon_soak -- --ignored`) walks
+//! 100 000 frames (`ROOMSENSE_SOAK_FRAMES` sets another count). Figures measured by hand are in the report of the commit
+//! that added this file and below the thresholds here.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use roomsense::capture::{CaptureError, FrameSource, Speed};
+use roomsense::config::Config;
+use roomsense::daemon::{self, FrameInput, RunSpec};
+use roomsense::dataset::Dataset;
+use roomsense::demo::{BuildingSpec, DESCRIPTOR, generate, write};
+use roomsense::enroll::{TrainSpec, enroll_labels, train_model};
+use roomsense::features::DEFAULT_PROCESSING_WIDTH;
+use roomsense::features::DescriptorSpec;
+use roomsense::features::codebook::{DEFAULT_SAMPLE, KmeansOptions};
+use roomsense::features::dsift::DsiftOptions;
+use roomsense::frame::{Frame, resize_to_width};
+use roomsense::recognizer::landmarks::Site;
+
+/// Growth of resident memory tolerated between the end of the warm-up
+/// (a third of the run) and the end.
+const MAX_GROWTH_KB: u64 = 8 * 1024;
+
+/// The demo walk, looped `frames` times over, as a camera that never stops.
+struct Looping {
+    walk: Vec<Frame>,
+    next: u64,
+    frames: u64,
+    seen: Arc<AtomicU64>,
+}
+
+impl FrameSource for Looping {
+    fn next_frame(&mut self) -> Result<Option<Frame>, CaptureError> {
+        if self.next == self.frames {
+            return Ok(None);
+        }
+        let mut f = self.walk[(self.next % self.walk.len() as u64) as usize].clone();
+        f.seq = self.next;
+        f.captured_at = Duration::from_millis(self.next * 100);
+        self.next += 1;
+        self.seen.store(self.next, Ordering::Relaxed);
+        Ok(Some(f))
+    }
+
+    fn describe(&self) -> String {
+        "looping walk".into()
+    }
+}
+
+fn resident_kb() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap();
+    let line = status.lines().find(|l| l.starts_with("VmRSS:")).unwrap();
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+fn ask_where(socket: &Path) -> Option<String> {
+    let mut s = UnixStream::connect(socket).ok()?;
+    s.write_all(b"where\n").ok()?;
+    let mut line = String::new();
+    BufReader::new(s).read_line(&mut line).ok()?;
+    Some(line)
+}
+
+fn soak(frames: u64) {
+    let dir = tempfile::tempdir().unwrap();
+    let building = generate(&BuildingSpec::default()).unwrap();
+    let files = write(&building, &dir.path().join("building")).unwrap();
+    let enrolment = Dataset::load(&files.enroll_csv).unwrap();
+    let spec = TrainSpec {
+        descriptor: DESCRIPTOR.parse::<DescriptorSpec>().unwrap(),
+        processing_width: DEFAULT_PROCESSING_WIDTH,
+        dsift: DsiftOptions::default().validate().unwrap(),
+        kmeans: KmeansOptions::default(),
+        sample: DEFAULT_SAMPLE,
+    };
+    let model = train_model(&enrolment, &spec).unwrap();
+    let site_dir = dir.path().join("site");
+    let mut site = Site::create(&site_dir, model, true).unwrap();
+    enroll_labels(&mut site, &enrolment, "place").unwrap();
+    site.save_landmarks().unwrap();
+    let walk: Vec<Frame> = building
+        .walk
+        .iter()
+        .enumerate()
+        .map(|(i, w)| Frame {
+            seq: i as u64,
+            captured_at: w.t,
+            gray: resize_to_width(&w.image, DEFAULT_PROCESSING_WIDTH),
+        })
+        .collect();
+
+    let seen = Arc::new(AtomicU64::new(0));
+    let mut source = Some(Looping {
+        walk,
+        next: 0,
+        frames,
+        seen: seen.clone(),
+    });
+    let factory = Box::new(move || match source.take() {
+        Some(s) => Ok(Box::new(s) as Box<dyn FrameSource>),
+        None => Err(CaptureError::NotReopenable {
+            what: "the looping walk".into(),
+        }),
+    });
+
+    // A client asking "where" as fast as it is answered, and SIGHUP bursts;
+    // memory sampled as the frames go by.
+    let socket = dir.path().join("control.sock");
+    let done = Arc::new(AtomicBool::new(false));
+    let pressure = {
+        let (socket, done, seen) = (socket.clone(), done.clone(), seen.clone());
+        std::thread::spawn(move || {
+            let (mut asked, mut hups) = (0u64, 0u64);
+            let mut samples = Vec::new();
+            while ask_where(&socket).is_none() {
+                if done.load(Ordering::Relaxed) {
+                    return (asked, hups, samples);
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            while !done.load(Ordering::Relaxed) {
+                for _ in 0..20 {
+                    asked += u64::from(ask_where(&socket).is_some());
+                    // About a thousand a second: pressure, not a benchmark.
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                if asked % 2000 < 20 {
+                    for _ in 0..10 {
+                        let pid = std::process::id().to_string();
+                        let _ = std::process::Command::new("kill")
+                            .args(["-HUP", &pid])
+                            .status();
+                        hups += 1;
+                    }
+                }
+                samples.push((seen.load(Ordering::Relaxed), resident_kb()));
+            }
+            (asked, hups, samples)
+        })
+    };
+    let mut config = Config::defaults().unwrap();
+    config.daemon.status_interval = Duration::from_secs(1);
+    let summary = daemon::run_blocking(RunSpec {
+        config,
+        site,
+        source: FrameInput::Factory(factory, Speed::Max),
+        speed: Speed::Max,
+        events: None,
+        wav_dir: None,
+        control_socket: Some(socket),
+        echo: false,
+        speech_fallback: true,
+    })
+    .unwrap();
+    done.store(true, Ordering::Relaxed);
+    let (asked, hups, samples) = pressure.join().unwrap();
+    assert_eq!(summary.frames, frames);
+    assert!(asked > 100, "only {asked} where requests answered");
+    assert!(hups > 0, "no reload was asked for");
+    let warm = frames / 3;
+    let after_warmup = samples
+        .iter()
+        .filter(|(f, _)| *f >= warm && *f < warm * 2)
+        .map(|(_, kb)| *kb)
+        .max()
+        .unwrap();
+    let at_end = samples
+        .iter()
+        .filter(|(f, _)| *f >= warm * 2)
+        .map(|(_, kb)| *kb)
+        .max()
+        .unwrap();
+    eprintln!(
+        "{frames} frames, {asked} where requests, {hups} SIGHUPs: resident {after_warmup} kB after warm-up, {at_end} kB at the end ({} samples)",
+        samples.len()
+    );
+    assert!(
+        at_end <= after_warmup + MAX_GROWTH_KB,
+        "resident memory grew from {after_warmup} kB to {at_end} kB"
+    );
+}
+
+#[test]
+fn memory_is_flat_under_where_requests_and_reload_bursts() {
+    soak(1000);
+}
+
+#[test]
+#[ignore = "long: about ten minutes of recognition; run by hand"]
+fn memory_is_flat_over_a_long_walk() {
+    let frames = std::env::var("ROOMSENSE_SOAK_FRAMES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(100_000);
+    soak(frames);
+}
