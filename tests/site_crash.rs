@@ -10,6 +10,8 @@
 //! checkout (`ROOMSENSE_DATA`, or `<CARGO_MANIFEST_DIR>/../shared/data`)
 //! for two real frames to enroll.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
