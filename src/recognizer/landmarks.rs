@@ -766,6 +766,10 @@ fn parse_landmarks(
     for _ in 0..n_places {
         let label = r.str().map_err(invalid)?;
         let spoken = r.str().map_err(invalid)?;
+        // What `add` refuses is refused from a file too: a crafted site
+        // must not make the daemon say "You are in ".
+        check_label(&label).map_err(|e| invalid(format!("place {e}")))?;
+        check_spoken(&spoken).map_err(|e| invalid(format!("place {label:?}: name {e}")))?;
         places.push(Place { label, spoken });
     }
     // The header's count is outside bytes: check it against what the payload
@@ -1096,6 +1100,11 @@ pub(crate) mod tests {
         assert!(site.landmarks.is_empty() && site.places.is_empty());
         site.add("kitchen", Some("the kitchen"), "x".into(), vec![0.0; 4])
             .unwrap();
+        // And from a file, as a crafted landmarks.bin would hold them.
+        site.places[0].spoken = "  ".into();
+        site.save_landmarks().unwrap();
+        let err = Site::load(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("nothing to say"), "{err}");
     }
 
     #[test]
