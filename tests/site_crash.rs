@@ -16,10 +16,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use roomsense::features::codebook::Codebook;
-use roomsense::features::descriptor::{DescriptorKind, Encoder};
-use roomsense::features::dsift::DsiftOptions;
-use roomsense::recognizer::landmarks::{LANDMARKS_FILE, Site, SiteModel};
+use roomsense::recognizer::landmarks::{LANDMARKS_FILE, Site};
+
+mod common;
 
 const DEFAULT_RUNS: usize = 300;
 
@@ -36,26 +35,9 @@ fn data_dir() -> PathBuf {
     dir
 }
 
-/// A small untrained MDT model: what is tested is the store, not recognition.
-fn tiny_model() -> SiteModel {
-    let centroids = (0..128 * 4).map(|i| (i % 7) as f32 / 7.0).collect();
-    let codebook = Codebook::from_centroids(128, centroids).unwrap();
-    SiteModel {
-        processing_width: 160,
-        dsift: DsiftOptions::default().validate().unwrap(),
-        encoder: Encoder::untrained(DescriptorKind::Mdt, codebook),
-    }
-}
-
 /// The site every run starts from: places a (2 landmarks) and b (2).
 fn make_site(dir: &Path) {
-    let mut site = Site::create(dir, tiny_model(), true).unwrap();
-    let len = site.model.encoder.len();
-    for (place, source) in [("a", "a1"), ("a", "a2"), ("b", "b1"), ("b", "b2")] {
-        site.add(place, None, source.into(), vec![0.25; len])
-            .unwrap();
-    }
-    site.save_landmarks().unwrap();
+    common::tiny_site(dir);
 }
 
 /// What a loaded site holds: (label, spoken, landmarks) per place.

@@ -1,0 +1,108 @@
+//! The binary's edges: what a command does when its output, its input or
+//! its target is not what it expects. Each case was a bug: a panic on a
+//! closed stdout, a replay that "succeeded" without a single frame, a
+//! `train-codebook` that trained for minutes before refusing the folder.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::io::Read;
+use std::process::{Command, Output, Stdio};
+
+mod common;
+
+fn roomsense(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_roomsense"))
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn a_closed_stdout_ends_the_command_quietly() {
+    let dir = tempfile::tempdir().unwrap();
+    common::tiny_site(dir.path());
+    let site = dir.path().to_str().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_roomsense"))
+        .args(["landmarks", "list", "--all", "--site", site])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The reader goes away before the command writes its first line.
+    drop(child.stdout.take());
+    let mut stderr = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
+    let status = child.wait().unwrap();
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(status.code(), Some(141), "{stderr}");
+}
+
+#[test]
+fn a_replay_where_no_frame_decodes_fails() {
+    let dir = tempfile::tempdir().unwrap();
+    let site = dir.path().join("site");
+    common::tiny_site(&site);
+    let walk = dir.path().join("walk");
+    std::fs::create_dir(&walk).unwrap();
+    for i in 0..3 {
+        std::fs::write(
+            walk.join(format!("{i}.jpg")),
+            [0xFF, 0xD8, 0xFF, 0x00, 1, 2],
+        )
+        .unwrap();
+    }
+    let out = roomsense(&[
+        "replay",
+        "--site",
+        site.to_str().unwrap(),
+        "--frames",
+        walk.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(stderr.contains("no frame"), "{stderr}");
+}
+
+#[test]
+fn train_codebook_refuses_an_existing_site_before_reading_anything() {
+    let dir = tempfile::tempdir().unwrap();
+    common::tiny_site(dir.path());
+    // The labels do not even exist: the refusal comes first.
+    let out = roomsense(&[
+        "train-codebook",
+        "--labels",
+        "/nonexistent/labels.csv",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("already holds a site"), "{stderr}");
+}
+
+#[test]
+fn enroll_refuses_nonsense_durations_and_silent_names_without_panicking() {
+    let dir = tempfile::tempdir().unwrap();
+    common::tiny_site(dir.path());
+    let site = dir.path().to_str().unwrap();
+    for args in [
+        vec!["--place", "c", "--camera", "/dev/null", "--seconds=NaN"],
+        vec!["--place", "c", "--camera", "/dev/null", "--seconds=1e300"],
+        vec!["--place", "c", "--camera", "/dev/null", "--seconds=-1"],
+        vec!["--place", "____", "--images", site],
+        vec!["--place", "c", "--name", "", "--images", site],
+    ] {
+        let mut all = vec!["enroll", "--site", site];
+        all.extend_from_slice(&args);
+        let out = roomsense(&all);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    }
+}
