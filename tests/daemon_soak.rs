@@ -20,15 +20,10 @@ use std::time::Duration;
 use roomsense::capture::{CaptureError, FrameSource, Speed};
 use roomsense::config::Config;
 use roomsense::daemon::{self, FrameInput, RunSpec};
-use roomsense::dataset::Dataset;
-use roomsense::demo::{BuildingSpec, DESCRIPTOR, generate, write};
-use roomsense::enroll::{TrainSpec, enroll_labels, train_model};
 use roomsense::features::DEFAULT_PROCESSING_WIDTH;
-use roomsense::features::DescriptorSpec;
-use roomsense::features::codebook::{DEFAULT_SAMPLE, KmeansOptions};
-use roomsense::features::dsift::DsiftOptions;
 use roomsense::frame::{Frame, resize_to_width};
-use roomsense::recognizer::landmarks::Site;
+
+mod common;
 
 /// Growth of resident memory tolerated between the end of the warm-up
 /// (a third of the run) and the end.
@@ -76,21 +71,7 @@ fn ask_where(socket: &Path) -> Option<String> {
 
 fn soak(frames: u64) {
     let dir = tempfile::tempdir().unwrap();
-    let building = generate(&BuildingSpec::default()).unwrap();
-    let files = write(&building, &dir.path().join("building")).unwrap();
-    let enrolment = Dataset::load(&files.enroll_csv).unwrap();
-    let spec = TrainSpec {
-        descriptor: DESCRIPTOR.parse::<DescriptorSpec>().unwrap(),
-        processing_width: DEFAULT_PROCESSING_WIDTH,
-        dsift: DsiftOptions::default().validate().unwrap(),
-        kmeans: KmeansOptions::default(),
-        sample: DEFAULT_SAMPLE,
-    };
-    let model = train_model(&enrolment, &spec).unwrap();
-    let site_dir = dir.path().join("site");
-    let mut site = Site::create(&site_dir, model, true).unwrap();
-    enroll_labels(&mut site, &enrolment, "place").unwrap();
-    site.save_landmarks().unwrap();
+    let (building, site) = common::demo_site(dir.path());
     let walk: Vec<Frame> = building
         .walk
         .iter()

@@ -12,7 +12,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -21,19 +21,6 @@ use roomsense::recognizer::landmarks::{LANDMARKS_FILE, Site};
 mod common;
 
 const DEFAULT_RUNS: usize = 300;
-
-fn data_dir() -> PathBuf {
-    let dir = std::env::var_os("ROOMSENSE_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let labels = dir.join("ie-tower/labels.csv");
-    assert!(
-        labels.is_file(),
-        "the shared data is missing: looked for {} (set ROOMSENSE_DATA)",
-        labels.display()
-    );
-    dir
-}
 
 /// The site every run starts from: places a (2 landmarks) and b (2).
 fn make_site(dir: &Path) {
@@ -149,7 +136,7 @@ fn a_site_survives_kill_9_at_any_point_of_a_write() {
     let tmp = tempfile::tempdir().unwrap();
     let walk = tmp.path().join("walk");
     std::fs::create_dir(&walk).unwrap();
-    let frames = data_dir().join("ie-tower/gallery/basement0__basement_lift");
+    let frames = common::data_dir().join("ie-tower/gallery/basement0__basement_lift");
     for (i, n) in [1, 2].iter().enumerate() {
         let name = format!("b0_basement_lift_c030_frame_{n:06}.jpg");
         std::fs::copy(frames.join(&name), walk.join(format!("{i}.jpg"))).unwrap();

@@ -434,41 +434,33 @@ pub fn spoken_name(label: &str) -> String {
 /// The longest spoken name or place label: a sentence, not a document.
 pub const MAX_NAME_LEN: usize = 200;
 
-/// A place label must say something when spoken ("____" says nothing and
-/// would be announced as "You are in ").
-pub fn check_label(label: &str) -> Result<(), String> {
-    if label.len() > MAX_NAME_LEN {
+/// What both a label and a name must be: short, one line, and saying
+/// something once `spoken` (a letter or a digit).
+fn check_text(text: &str, spoken: &str) -> Result<(), String> {
+    if text.len() > MAX_NAME_LEN {
         return Err(format!(
             "is {} bytes long, at most {MAX_NAME_LEN}",
-            label.len()
+            text.len()
         ));
     }
-    if label.chars().any(char::is_control) {
+    if text.chars().any(char::is_control) {
         return Err("holds control characters".into());
     }
-    if !spoken_name(label).chars().any(char::is_alphanumeric) {
-        return Err(format!(
-            "{label:?} has nothing to say (its spoken form is empty)"
-        ));
+    if !spoken.chars().any(char::is_alphanumeric) {
+        return Err(format!("{text:?} has nothing to say"));
     }
     Ok(())
 }
 
+/// A place label must say something when spoken ("____" says nothing and
+/// would be announced as "You are in ").
+pub fn check_label(label: &str) -> Result<(), String> {
+    check_text(label, &spoken_name(label))
+}
+
 /// A name to speak must have a letter or digit in it.
 pub fn check_spoken(name: &str) -> Result<(), String> {
-    if name.len() > MAX_NAME_LEN {
-        return Err(format!(
-            "is {} bytes long, at most {MAX_NAME_LEN}",
-            name.len()
-        ));
-    }
-    if name.chars().any(char::is_control) {
-        return Err("holds control characters".into());
-    }
-    if !name.chars().any(char::is_alphanumeric) {
-        return Err(format!("{name:?} has nothing to say"));
-    }
-    Ok(())
+    check_text(name, name)
 }
 
 impl Site {

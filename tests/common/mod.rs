@@ -2,11 +2,16 @@
 
 #![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
+use roomsense::dataset::Dataset;
+use roomsense::demo::{Building, BuildingSpec, DESCRIPTOR, generate, write};
+use roomsense::enroll::{TrainSpec, enroll_labels, train_model};
 use roomsense::features::codebook::Codebook;
+use roomsense::features::codebook::{DEFAULT_SAMPLE, KmeansOptions};
 use roomsense::features::descriptor::{DescriptorKind, Encoder};
 use roomsense::features::dsift::DsiftOptions;
+use roomsense::features::{DEFAULT_PROCESSING_WIDTH, DescriptorSpec};
 use roomsense::recognizer::landmarks::{Site, SiteModel};
 
 /// A small untrained MDT model: for tests of the store and the commands,
@@ -31,4 +36,39 @@ pub fn tiny_site(dir: &Path) -> Site {
     }
     site.save_landmarks().unwrap();
     site
+}
+
+/// The shared benchmark data (`ROOMSENSE_DATA`, or
+/// `<CARGO_MANIFEST_DIR>/../shared/data`); fails saying where it looked.
+pub fn data_dir() -> PathBuf {
+    let dir = std::env::var_os("ROOMSENSE_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
+    let labels = dir.join("ie-tower/labels.csv");
+    assert!(
+        labels.is_file(),
+        "the shared data is missing: looked for {} (set ROOMSENSE_DATA)",
+        labels.display()
+    );
+    dir
+}
+
+/// The demo building in `dir/building` and its site in `dir/site`, trained
+/// and enrolled as `roomsense demo` does.
+pub fn demo_site(dir: &Path) -> (Building, Site) {
+    let building = generate(&BuildingSpec::default()).unwrap();
+    let files = write(&building, &dir.join("building")).unwrap();
+    let enrolment = Dataset::load(&files.enroll_csv).unwrap();
+    let spec = TrainSpec {
+        descriptor: DESCRIPTOR.parse::<DescriptorSpec>().unwrap(),
+        processing_width: DEFAULT_PROCESSING_WIDTH,
+        dsift: DsiftOptions::default().validate().unwrap(),
+        kmeans: KmeansOptions::default(),
+        sample: DEFAULT_SAMPLE,
+    };
+    let model = train_model(&enrolment, &spec).unwrap();
+    let mut site = Site::create(&dir.join("site"), model, true).unwrap();
+    enroll_labels(&mut site, &enrolment, "place").unwrap();
+    site.save_landmarks().unwrap();
+    (building, site)
 }
