@@ -117,14 +117,23 @@ impl Dataset {
 
     /// Load one labels CSV.
     pub fn load(path: &Path) -> Result<Dataset, DatasetError> {
+        let file = std::fs::File::open(path).map_err(|e| DatasetError::Read {
+            path: path.to_owned(),
+            source: e.into(),
+        })?;
+        Dataset::parse(path, file)
+    }
+
+    /// Parse a labels CSV read from `path` (paths in it are relative to
+    /// its folder).
+    pub fn parse(path: &Path, input: impl std::io::Read) -> Result<Dataset, DatasetError> {
         let read_err = |source| DatasetError::Read {
             path: path.to_owned(),
             source,
         };
         let mut reader = csv::ReaderBuilder::new()
             .trim(csv::Trim::All)
-            .from_path(path)
-            .map_err(read_err)?;
+            .from_reader(input);
         let headers = reader.headers().map_err(read_err)?.clone();
         let path_idx = headers
             .iter()
@@ -371,19 +380,12 @@ mod tests {
             "path,place,floor,clip,frame,split\nf/a.jpg,floor1__hall,floor1,c1,0,gallery\nf/b.jpg,floor1__hall,floor1,c1,1,query\n".to_owned(),
             "path,frame\n\"q\"\"uoted\",7\n".to_owned(),
         ])) {
-            thread_local! {
-                static DIR: tempfile::TempDir = tempfile::tempdir().unwrap();
-            }
-            DIR.with(|d| {
-                let p = d.path().join("labels.csv");
-                std::fs::write(&p, text.as_bytes()).unwrap();
-                if let Ok(ds) = Dataset::load(&p) {
-                    let _ = ds.in_walk_order();
-                    for f in &ds.frames {
-                        let _ = (f.clip(), f.frame_index());
-                    }
+            if let Ok(ds) = Dataset::parse(Path::new("fuzz/labels.csv"), text.as_bytes()) {
+                let _ = ds.in_walk_order();
+                for f in &ds.frames {
+                    let _ = (f.clip(), f.frame_index());
                 }
-            });
+            }
         }
     }
 }
