@@ -69,6 +69,28 @@ fn ask_where(socket: &Path) -> Option<String> {
     Some(line)
 }
 
+/// The daemon runs with this many malloc arenas (`Environment=` in the
+/// unit); with glibc's default (8 per core) a reload storm fragments the
+/// per-thread arenas and resident memory creeps (126 -> 136 MB over 20 000
+/// frames and 790 SIGHUPs, measured) although nothing leaks (70 MB flat
+/// with one arena).
+const MALLOC_ARENAS: &str = "2";
+
+/// Run `test` again in a child process with the unit's malloc settings,
+/// unless this is that child.
+fn in_unit_environment(test: &str) -> bool {
+    if std::env::var("MALLOC_ARENA_MAX").as_deref() == Ok(MALLOC_ARENAS) {
+        return true;
+    }
+    let status = std::process::Command::new(std::env::current_exe().unwrap())
+        .args([test, "--exact", "--include-ignored", "--nocapture"])
+        .env("MALLOC_ARENA_MAX", MALLOC_ARENAS)
+        .status()
+        .unwrap();
+    assert!(status.success(), "{test} failed in the unit's environment");
+    false
+}
+
 fn soak(frames: u64) {
     let dir = tempfile::tempdir().unwrap();
     let (building, site) = common::demo_site(dir.path());
@@ -164,8 +186,19 @@ fn soak(frames: u64) {
         .map(|(_, kb)| *kb)
         .max()
         .unwrap();
+    // The peak of each sixth of the run, to see the curve.
+    let curve: Vec<u64> = (0..6)
+        .map(|i| {
+            samples
+                .iter()
+                .filter(|(f, _)| *f * 6 / frames.max(1) == i)
+                .map(|(_, kb)| *kb)
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
     eprintln!(
-        "{frames} frames, {asked} where requests, {hups} SIGHUPs: resident {after_warmup} kB after warm-up, {at_end} kB at the end ({} samples)",
+        "{frames} frames, {asked} where requests, {hups} SIGHUPs: resident {after_warmup} kB after warm-up, {at_end} kB at the end (peak per sixth of the run, kB: {curve:?}; {} samples)",
         samples.len()
     );
     assert!(
@@ -176,12 +209,17 @@ fn soak(frames: u64) {
 
 #[test]
 fn memory_is_flat_under_where_requests_and_reload_bursts() {
-    soak(1000);
+    if in_unit_environment("memory_is_flat_under_where_requests_and_reload_bursts") {
+        soak(1000);
+    }
 }
 
 #[test]
 #[ignore = "long: about ten minutes of recognition; run by hand"]
 fn memory_is_flat_over_a_long_walk() {
+    if !in_unit_environment("memory_is_flat_over_a_long_walk") {
+        return;
+    }
     let frames = std::env::var("ROOMSENSE_SOAK_FRAMES")
         .ok()
         .and_then(|v| v.parse().ok())
