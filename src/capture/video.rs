@@ -512,6 +512,7 @@ impl Mp4H264 {
             path: path.to_owned(),
             reason,
         };
+        let file_len = file.metadata().map_or(u64::MAX, |m| m.len());
         let (moov_start, header_len) = moov_end(&mut file, path)?;
         check_moov(&mut file, path, moov_start, header_len)?;
         file.seek(SeekFrom::Start(0))
@@ -557,6 +558,14 @@ impl Mp4H264 {
         let track_id = track.track_id();
         let timescale = track.timescale().max(1);
         let sample_count = track.sample_count();
+        // A sample is at least a byte of the file: a larger count (a
+        // constant-size `stsz` claiming 2^32 samples) would be replayed as
+        // billions of empty samples, a hang found by the fuzzer.
+        if u64::from(sample_count) > file_len {
+            return Err(container_err(format!(
+                "the sample table lists {sample_count} samples, more than the file's {file_len} bytes"
+            )));
+        }
         let Some(avc1) = track.trak.mdia.minf.stbl.stsd.avc1.as_ref() else {
             return Err(container_err("no avc1 entry".to_owned()));
         };
@@ -820,6 +829,18 @@ mod tests {
         std::fs::write(&p, bytes).unwrap();
         let err = VideoSource::open(&p, 32).unwrap_err().to_string();
         assert!(err.contains("malformed index"), "{err}");
+    }
+
+    #[test]
+    fn a_sample_count_larger_than_the_file_is_malformed_not_a_hang() {
+        // Found by the fuzzer: `stsz` with a constant sample size and a
+        // count of 2^32 - 1-ish, in 2437 bytes.
+        let bytes = include_bytes!("../../tests/data/fuzz/sample-count-past-the-file.mp4");
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("many.mp4");
+        std::fs::write(&p, bytes).unwrap();
+        let err = VideoSource::open(&p, 32).unwrap_err().to_string();
+        assert!(err.contains("more than the file"), "{err}");
     }
 
     #[test]
