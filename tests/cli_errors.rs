@@ -21,7 +21,15 @@ fn roomsense(args: &[&str]) -> Output {
 #[test]
 fn a_closed_stdout_ends_the_command_quietly() {
     let dir = tempfile::tempdir().unwrap();
-    common::tiny_site(dir.path());
+    // More output than a pipe holds (64 KiB), so the command is still
+    // writing whenever the reader goes: the test does not race it.
+    let mut tiny = common::tiny_site(dir.path());
+    let len = tiny.model.encoder.len();
+    for i in 0..2000 {
+        let source = format!("{i:0>100}");
+        tiny.add("a", None, source, vec![0.25; len]).unwrap();
+    }
+    tiny.save_landmarks().unwrap();
     let site = dir.path().to_str().unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_roomsense"))
         .args(["landmarks", "list", "--all", "--site", site])
@@ -29,7 +37,7 @@ fn a_closed_stdout_ends_the_command_quietly() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // The reader goes away before the command writes its first line.
+    // The reader goes away (whether or not the command has written yet).
     drop(child.stdout.take());
     let mut stderr = String::new();
     child
