@@ -15,6 +15,8 @@ pub mod enroll;
 pub mod eval;
 pub mod features;
 pub mod frame;
+#[cfg(test)]
+pub(crate) mod fuzz;
 pub mod pressure;
 pub mod recognizer;
 pub mod speech;

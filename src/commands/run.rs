@@ -1,6 +1,6 @@
 //! `run` (the service) and `replay` (the same pipeline on a recording).
 
-use anyhow::{Context, anyhow};
+use anyhow::{Context, anyhow, bail};
 use roomsense::capture::{SourceKind, Speed};
 use roomsense::config::{self, Config};
 use roomsense::daemon::{self, FrameInput, PressureFeed, RunSpec, RunSummary};
@@ -33,7 +33,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let summary = daemon::run_blocking(spec)?;
     tracing::info!(
         frames = summary.frames,
-        said = summary.said.len(),
+        said = summary.said_total,
         "stopped"
     );
     Ok(())
@@ -76,22 +76,26 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         pressure,
     };
     let summary = daemon::run_blocking(spec)?;
-    print_summary(&summary);
+    print_summary(&summary)?;
+    if summary.frames == 0 {
+        bail!("no frame of the recording could be decoded: nothing was replayed");
+    }
     Ok(())
 }
 
-pub fn print_summary(s: &RunSummary) {
+pub fn print_summary(s: &RunSummary) -> anyhow::Result<()> {
     let memory = peak_resident_mb().map_or(String::new(), |mb| format!("; peak memory {mb:.0} MB"));
-    println!(
+    outln!(
         "{} frames ({} unusable, {} dropped), {} announcements; recognition {:.1} ms per frame (p95 {:.1} ms); {:.1} s{memory}",
         s.frames,
         s.unusable_frames,
         s.dropped_frames,
-        s.said.len(),
+        s.said_total,
         s.mean_ms,
         s.p95_ms,
         s.wall_seconds
     );
+    Ok(())
 }
 
 /// The process's peak resident memory (VmHWM, Linux), in MB.

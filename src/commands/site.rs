@@ -37,6 +37,9 @@ pub fn train_codebook(args: &TrainCodebookArgs) -> anyhow::Result<()> {
     if let Some(k) = args.k {
         descriptor.k = k;
     }
+    // Refuse before training (minutes), not after; `create` checks again
+    // under the site's lock.
+    Site::check_can_create(&args.out, args.force)?;
     let dataset = Dataset::load_all(&args.labels)?;
     let dsift = DsiftOptions::default()
         .validate()
@@ -58,7 +61,7 @@ pub fn train_codebook(args: &TrainCodebookArgs) -> anyhow::Result<()> {
     );
     let model = train_model(&dataset, &spec)?;
     let site = Site::create(&args.out, model, args.force)?;
-    println!(
+    outln!(
         "site {}: descriptor {}, {} values per frame; enroll places with `roomsense enroll --site {}`",
         site.dir.display(),
         site.model.encoder.spec(),
@@ -69,6 +72,8 @@ pub fn train_codebook(args: &TrainCodebookArgs) -> anyhow::Result<()> {
 }
 
 pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
+    // Descriptors are computed on a copy without holding the site's lock
+    // (a walk lasts minutes); `commit` adds them to the site as it is then.
     let mut site = Site::load(&args.site)?;
     let before = site.landmarks.len();
     let track = args
@@ -76,6 +81,16 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
         .as_deref()
         .map(pressure::read_track)
         .transpose()?;
+    let commit = |scratch: &Site, rename: Option<(&str, &str)>| {
+        Site::update(&args.site, |site| {
+            site.append_from(scratch, before)?;
+            if let Some((place, name)) = rename {
+                site.place_index(place, Some(name));
+            }
+            anyhow::Ok(())
+        })
+        .map(|(site, ())| site)
+    };
     if !args.labels.is_empty() {
         let dataset = Dataset::load_all(&args.labels)?;
         let n = enroll_labels(&mut site, &dataset, &args.label)?;
@@ -84,7 +99,7 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
                 "--name {name:?} applies to one --place; with --labels every place keeps its derived name (rename with `roomsense landmarks rename`)"
             );
         }
-        site.save_landmarks()?;
+        site = commit(&site, None)?;
         if let Some(samples) = &track {
             let config = load_config(args)?;
             let spans = labels_floor_spans(&dataset, &args.label, config.capture.image_interval);
@@ -92,7 +107,7 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
             let merged = record_floor_heights(&mut site, &session)?;
             report_floors(&site, &session, &merged);
         }
-        println!(
+        outln!(
             "enrolled {n} frames from {} file(s) into {}",
             args.labels.len(),
             site.dir.display()
@@ -133,7 +148,7 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
             limit,
             &cspec.quality,
         )?;
-        site.save_landmarks()?;
+        site = commit(&site, args.name.as_deref().map(|n| (place, n)))?;
         let floor = floor_of_label(place);
         if let Some(samples) = &track {
             // One place, one floor: the whole track is on it.
@@ -157,7 +172,7 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
                 })
                 .collect();
             if readings.is_empty() {
-                println!("the barometer gave no reading during the walk: no floor height recorded");
+                outln!("the barometer gave no reading during the walk: no floor height recorded");
             } else {
                 let mean = readings.iter().sum::<f64>() / readings.len() as f64;
                 let merged = record_floor_reading(&mut site, floor, mean)?;
@@ -165,15 +180,16 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
                 report_floors(&site, &session, &merged);
             }
         }
-        println!(
-            "enrolled {} frames of {place} into {} ({} unusable, {} thinned out by --every)",
+        outln!(
+            "enrolled {} frames of {place} into {} ({} unusable, {} undecodable, {} thinned out by --every)",
             report.enrolled,
             site.dir.display(),
             report.unusable,
+            report.undecodable,
             report.thinned
         );
     }
-    println!(
+    outln!(
         "{} landmarks over {} places (was {before}); `systemctl reload roomsense` makes a running daemon use them",
         site.landmarks.len(),
         site.places.len()
@@ -267,7 +283,7 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
         LandmarksAction::List { site, all } => {
             let site = Site::load(site)?;
             let spec = site.model.encoder.spec();
-            println!(
+            outln!(
                 "site {}: descriptor {} ({} values), processing width {}, {} places, {} landmarks",
                 site.dir.display(),
                 spec,
@@ -284,13 +300,13 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 .max()
                 .unwrap_or(5)
                 .max(5);
-            println!("{:<w$}  {:>9}  spoken as", "place", "landmarks");
+            outln!("{:<w$}  {:>9}  spoken as", "place", "landmarks");
             for (p, n) in site.places.iter().zip(&counts) {
-                println!("{:<w$}  {:>9}  \"{}\"", p.label, n, p.spoken);
+                outln!("{:<w$}  {:>9}  \"{}\"", p.label, n, p.spoken);
             }
             if *all {
                 for l in &site.landmarks {
-                    println!("{}\t{}", site.places[l.place as usize].label, l.source);
+                    outln!("{}\t{}", site.places[l.place as usize].label, l.source);
                 }
             }
         }
@@ -299,32 +315,34 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
             place,
             source,
         } => {
-            let mut site = Site::load(site)?;
-            let n = site.remove(place, source.as_deref());
-            if n == 0 {
-                bail!(
-                    "no landmark of {place:?}{} in {}",
-                    source
-                        .as_ref()
-                        .map(|s| format!(" from {s:?}"))
-                        .unwrap_or_default(),
-                    site.dir.display()
-                );
-            }
-            site.save_landmarks()?;
-            println!(
+            let (site, n) = Site::update(site, |site| {
+                let n = site.remove(place, source.as_deref());
+                if n == 0 {
+                    bail!(
+                        "no landmark of {place:?}{} in {}",
+                        source
+                            .as_ref()
+                            .map(|s| format!(" from {s:?}"))
+                            .unwrap_or_default(),
+                        site.dir.display()
+                    );
+                }
+                Ok(n)
+            })?;
+            outln!(
                 "removed {n} landmarks of {place}; {} left",
                 site.landmarks.len()
             );
         }
         LandmarksAction::Rename { site, place, name } => {
-            let mut site = Site::load(site)?;
-            if !site.places.iter().any(|p| &p.label == place) {
-                bail!("no place {place:?} in {}", site.dir.display());
-            }
-            site.place_index(place, Some(name));
-            site.save_landmarks()?;
-            println!("{place} is now spoken as \"{name}\"");
+            Site::update(site, |site| {
+                if !site.places.iter().any(|p| &p.label == place) {
+                    bail!("no place {place:?} in {}", site.dir.display());
+                }
+                site.place_index(place, Some(name));
+                Ok(())
+            })?;
+            outln!("{place} is now spoken as \"{name}\"");
         }
     }
     Ok(())
