@@ -166,6 +166,7 @@ fn soak(frames: u64) {
         control_socket: Some(socket),
         echo: false,
         speech_fallback: true,
+        pressure: daemon::PressureFeed::None,
     })
     .unwrap();
     done.store(true, Ordering::Relaxed);

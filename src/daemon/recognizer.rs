@@ -428,6 +428,7 @@ mod tests {
             model,
             places: Vec::new(),
             landmarks: Vec::new(),
+            floor_heights: Default::default(),
         }
     }
 
