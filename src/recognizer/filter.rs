@@ -42,13 +42,13 @@ use crate::config::InvalidValue;
 // routes 100 % precision, 42.6 % coverage; second visits 90.9 % (10 of 11
 // right), 26.3 %; unenrolled floors 98.4 %, no place and no floor named. The
 // previous defaults, calibrated on routes and second visits pooled, named
-// 23 places on unenrolled floors and 2 wrong ones on second visits.
+// 26 places on unenrolled floors (all wrong) and 2 wrong ones on second visits.
 
 /// Expected time in one place before moving on: a room or a stretch of
 /// hallway takes tens of seconds to a minute or two to walk through.
 pub const DEFAULT_DWELL_SECONDS: f64 = 30.0;
 /// Likelihood sharpness: a frame whose best place leads by a correlation of
-/// 0.3 (and so passes the gate at half weight) multiplies its odds by
+/// 0.3 (and so passes the gate with a third of its weight) multiplies its odds by
 /// exp(80 * 0.3 * 0.33) ~ 3000.
 pub const DEFAULT_SHARPNESS: f64 = 80.0;
 /// Frames closer than this are not independent evidence (a 15 fps camera
