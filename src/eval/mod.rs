@@ -571,7 +571,6 @@ fn run_sequences(
     let usable: Vec<bool> = extracted.times.iter().map(|t| t.usable).collect();
     let runs = spec.runs.max(1);
     let mut sequences: Vec<SequenceResult> = Vec::new();
-    let mut trainings = 0usize;
     for run in 0..runs {
         let seed = spec.seed.wrapping_add(run as u64);
         for choice in &spec.descriptors {
@@ -589,7 +588,6 @@ fn run_sequences(
                     &mut timing,
                     progress,
                 )?;
-                trainings += 1;
                 clips.extend(sequence::clip_scores(
                     plan,
                     &dataset.frames,
@@ -609,11 +607,13 @@ fn run_sequences(
             merge_sequence(&mut sequences, result);
         }
     }
+    // Each descriptor was trained and encoded once per run and site.
+    let per_descriptor = (runs * plans.len()).max(1) as f64;
     timing
         .encode
         .values_mut()
-        .for_each(|v| *v /= trainings.max(1) as f64 / spec.descriptors.len().max(1) as f64);
-    timing.codebook_training_seconds /= trainings.max(1) as f64;
+        .for_each(|v| *v /= per_descriptor);
+    timing.codebook_training_seconds /= per_descriptor * spec.descriptors.len().max(1) as f64;
     timing.total_seconds = started.elapsed().as_secs_f64();
     Ok(sequence_output(
         spec,

@@ -447,7 +447,7 @@ fn mean(values: impl Iterator<Item = f64>) -> f64 {
 
 /// Is `target` right for `truth`? (None: names nothing.) On an unenrolled
 /// floor every place and floor named is wrong; the kind of area may be right.
-pub(crate) fn right(target: &Target, truth: &Truth) -> Option<bool> {
+fn right(target: &Target, truth: &Truth) -> Option<bool> {
     match target {
         Target::Place(p) => Some(truth.place == Some(*p)),
         Target::Floor(f) => Some(truth.floor == Some(*f)),

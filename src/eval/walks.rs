@@ -32,7 +32,9 @@ use rand_distr::{Distribution, Normal};
 
 use super::protocol::WalkKind;
 use super::sequence::{ClipScores, Rows, SequenceCounts};
-use crate::pressure::sim::{Ride, SensorModel, Walk, floor_height_m, floor_level, simulate};
+use crate::pressure::sim::{
+    Ride, STOREY_M, SensorModel, Walk, floor_height_m, floor_level, simulate,
+};
 use crate::pressure::{PressureSample, height_between};
 use crate::recognizer::filter::{DecisionFilter, DecisionOptions, Evidence, Hierarchy, Target};
 
@@ -133,33 +135,22 @@ fn timeline(parts: &[&ClipScores; 3], seed: u64) -> ([f64; 3], Vec<PressureSampl
     let mut here = height(parts[0]);
     for part in &parts[1..] {
         let there = height(part);
-        if (there - here).abs() > 0.1 {
-            let storeys = ((there - here) / floor_height_m(1)).round().abs() as i32;
-            let ride = if storeys >= LIFT_FROM_STOREYS {
-                Ride::lift()
-            } else {
-                Ride::stairs()
-            };
-            walk = walk.ride(there, ride);
-        }
-        walk = walk
-            .stay(WALK_TO_RIDE_SECONDS + duration(part) + WALK_TO_RIDE_SECONDS)
-            .clone();
+        let storeys = ((there - here) / STOREY_M).round().abs() as i32;
+        let ride = if storeys >= LIFT_FROM_STOREYS {
+            Ride::lift()
+        } else {
+            Ride::stairs()
+        };
+        // One visit a clip: no ride when it is on the same floor.
+        let seconds = WALK_TO_RIDE_SECONDS + duration(part) + WALK_TO_RIDE_SECONDS;
+        walk = walk.visit(there, seconds, ride);
         here = there;
     }
-    // Clip starts: the first at 0; a later one WALK_TO_RIDE_SECONDS into
-    // its stay.
-    let stays: Vec<f64> = walk
-        .spans()
-        .iter()
-        .filter(|s| !s.riding)
-        .map(|s| s.start)
-        .collect();
-    let starts = [
-        0.0,
-        stays.get(1).map_or(0.0, |s| s + WALK_TO_RIDE_SECONDS),
-        stays.get(2).map_or(0.0, |s| s + WALK_TO_RIDE_SECONDS),
-    ];
+    // The i-th stay holds the i-th clip; a later clip starts
+    // WALK_TO_RIDE_SECONDS into its stay.
+    let stays = walk.stays();
+    let start = |i: usize| stays.get(i).map_or(0.0, |s| s.start + WALK_TO_RIDE_SECONDS);
+    let starts = [0.0, start(1), start(2)];
     let samples = simulate(&walk, &SensorModel::default(), seed).samples;
     (starts, samples)
 }
