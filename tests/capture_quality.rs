@@ -15,8 +15,6 @@
 // Test helpers may panic: a panic is a test failure with its message.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::{Path, PathBuf};
-
 use image::{GrayImage, Luma};
 use roomsense::capture::quality::{FrameQuality, QualityMeasures, QualitySpec, classify, measure};
 use roomsense::capture::still::decode_gray_file;
@@ -28,18 +26,8 @@ const SAMPLE_STEP: usize = 25;
 /// Real frames flagged that the test tolerates (fraction).
 const MAX_REAL_FLAGGED: f64 = 0.01;
 
-fn data_dir() -> PathBuf {
-    let dir = std::env::var_os("ROOMSENSE_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let labels = dir.join("ie-tower/labels.csv");
-    assert!(
-        labels.is_file(),
-        "the shared data is missing: looked for {} (set ROOMSENSE_DATA to the folder holding ie-tower/)",
-        labels.display()
-    );
-    dir
-}
+mod common;
+use common::data_dir;
 
 fn gaussian_blur(img: &GrayImage, sigma: f32) -> GrayImage {
     let radius = (3.0 * sigma).ceil() as i32;

@@ -31,18 +31,8 @@ const CLIP_FRAMES: usize = 12;
 /// Frame rate the clips are encoded at.
 const CLIP_FPS: u32 = 10;
 
-fn data_dir() -> PathBuf {
-    let dir = std::env::var_os("ROOMSENSE_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let labels = dir.join("ie-tower/labels.csv");
-    assert!(
-        labels.is_file(),
-        "the shared data is missing: looked for {} (set ROOMSENSE_DATA to the folder holding ie-tower/)",
-        labels.display()
-    );
-    dir
-}
+mod common;
+use common::data_dir;
 
 fn ffmpeg(args: &[&str]) {
     let out = Command::new("ffmpeg")

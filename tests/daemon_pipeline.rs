@@ -15,17 +15,13 @@ use image::GrayImage;
 use roomsense::capture::{BackoffSpec, CaptureError, FrameSource, Speed};
 use roomsense::config::Config;
 use roomsense::daemon::{self, FrameInput, RunSpec};
-use roomsense::dataset::Dataset;
-use roomsense::demo::{BuildingSpec, DESCRIPTOR, WalkFrame, generate, write};
-use roomsense::enroll::{TrainSpec, enroll_labels, train_model};
+use roomsense::demo::WalkFrame;
 use roomsense::features::DEFAULT_PROCESSING_WIDTH;
-use roomsense::features::DescriptorSpec;
-use roomsense::features::codebook::{DEFAULT_SAMPLE, KmeansOptions};
-use roomsense::features::dsift::DsiftOptions;
 use roomsense::frame::{Frame, resize_to_width};
-use roomsense::recognizer::landmarks::Site;
 
 /// Frames of the walk the camera delivers before it is unplugged.
+mod common;
+
 const BEFORE_UNPLUG: usize = 25;
 
 /// One opening of the fake camera: frames until the script says unplug.
@@ -62,21 +58,8 @@ fn frame(seq: usize, w: &WalkFrame, gray: GrayImage) -> Frame {
 #[test]
 fn a_camera_lost_mid_walk_is_said_once_each_way_and_dark_frames_name_no_room() {
     let dir = tempfile::tempdir().unwrap();
-    let building = generate(&BuildingSpec::default()).unwrap();
-    let files = write(&building, &dir.path().join("building")).unwrap();
-
     // The demo's site: its descriptor and enrolment, as `roomsense demo` makes it.
-    let enrolment = Dataset::load(&files.enroll_csv).unwrap();
-    let spec = TrainSpec {
-        descriptor: DESCRIPTOR.parse::<DescriptorSpec>().unwrap(),
-        processing_width: DEFAULT_PROCESSING_WIDTH,
-        dsift: DsiftOptions::default().validate().unwrap(),
-        kmeans: KmeansOptions::default(),
-        sample: DEFAULT_SAMPLE,
-    };
-    let model = train_model(&enrolment, &spec).unwrap();
-    let mut site = Site::create(&dir.path().join("site"), model, true).unwrap();
-    enroll_labels(&mut site, &enrolment, "place").unwrap();
+    let (building, site) = common::demo_site(dir.path());
 
     // The walk at the processing width; the frames after the unplug are
     // dimmed to near black for a few seconds (a lamp goes out).

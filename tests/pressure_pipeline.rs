@@ -15,12 +15,9 @@ use roomsense::capture::{BackoffSpec, CaptureError, FrameSource, Speed};
 use roomsense::config::Config;
 use roomsense::daemon::{self, FrameInput, PressureFeed, RunSpec};
 use roomsense::dataset::Dataset;
-use roomsense::demo::{Building, BuildingSpec, DESCRIPTOR, generate, write};
-use roomsense::enroll::{TrainSpec, enroll_labels, record_floor_heights, train_model};
+use roomsense::demo::Building;
+use roomsense::enroll::record_floor_heights;
 use roomsense::features::DEFAULT_PROCESSING_WIDTH;
-use roomsense::features::DescriptorSpec;
-use roomsense::features::codebook::{DEFAULT_SAMPLE, KmeansOptions};
-use roomsense::features::dsift::DsiftOptions;
 use roomsense::frame::{Frame, resize_to_width};
 use roomsense::pressure::sim::{Ride, SensorModel, Walk, simulate};
 use roomsense::pressure::thread::PressureFactory;
@@ -28,6 +25,8 @@ use roomsense::pressure::{
     PressureError, PressureSource, PressureThreadSpec, height_between, read_track, write_track,
 };
 use roomsense::recognizer::landmarks::Site;
+
+mod common;
 
 struct Fixture {
     _dir: tempfile::TempDir,
@@ -43,21 +42,8 @@ fn fixture() -> &'static Fixture {
     static FIXTURE: OnceLock<Fixture> = OnceLock::new();
     FIXTURE.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
-        let building = generate(&BuildingSpec::default()).unwrap();
-        let files = write(&building, &dir.path().join("building")).unwrap();
-        let enrolment = Dataset::load(&files.enroll_csv).unwrap();
-        let spec = TrainSpec {
-            descriptor: DESCRIPTOR.parse::<DescriptorSpec>().unwrap(),
-            processing_width: DEFAULT_PROCESSING_WIDTH,
-            dsift: DsiftOptions::default().validate().unwrap(),
-            kmeans: KmeansOptions::default(),
-            sample: DEFAULT_SAMPLE,
-        };
-        let model = train_model(&enrolment, &spec).unwrap();
-        let site_dir = dir.path().join("site");
-        let mut site = Site::create(&site_dir, model, true).unwrap();
-        enroll_labels(&mut site, &enrolment, "place").unwrap();
-        site.save_landmarks().unwrap();
+        let (building, mut site) = common::demo_site(dir.path());
+        let site_dir = site.dir.clone();
         // Another session's zero: only the difference is kept.
         let session = BTreeMap::from([("floor1".to_owned(), 41.0), ("floor2".to_owned(), 44.6)]);
         record_floor_heights(&mut site, &session).unwrap();

@@ -58,18 +58,8 @@ const UNENROLLED_FLOOR: Case = Case {
     walk: &["f12_elevator_main", "f12_hallway_left", "f12_stairs_back"],
 };
 
-fn data_dir() -> PathBuf {
-    let root = std::env::var_os("ROOMSENSE_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let dir = root.join("ie-tower");
-    assert!(
-        dir.join("labels.csv").exists(),
-        "benchmark data not found at {} (set ROOMSENSE_DATA to the folder holding ie-tower/)",
-        dir.display()
-    );
-    dir
-}
+mod common;
+use common::data_dir;
 
 fn write_csv(path: &Path, rows: &[&LabelledFrame]) {
     let mut w = csv::Writer::from_path(path).unwrap();
@@ -135,7 +125,7 @@ fn a_walk_through_an_unenrolled_floor_names_no_place_and_no_floor() {
 /// Replay `case` and compare its announcements with the golden file;
 /// returns them.
 fn replay_case(case: &Case) -> Vec<serde_json::Value> {
-    let data = Dataset::load(&data_dir().join("labels.csv")).unwrap();
+    let data = Dataset::load(&data_dir().join("ie-tower/labels.csv")).unwrap();
     let on_floors = |f: &&LabelledFrame| case.floors.contains(&f.get("floor").unwrap_or(""));
     let enrolled: Vec<&LabelledFrame> = data
         .frames

@@ -47,7 +47,7 @@ pub fn data_dir() -> PathBuf {
     let labels = dir.join("ie-tower/labels.csv");
     assert!(
         labels.is_file(),
-        "the shared data is missing: looked for {} (set ROOMSENSE_DATA)",
+        "the shared data is missing: looked for {} (set ROOMSENSE_DATA to the folder holding ie-tower/)",
         labels.display()
     );
     dir
