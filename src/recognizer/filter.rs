@@ -79,18 +79,35 @@ pub const DEFAULT_AREA_FULL_MARGIN: f64 = 0.3;
 /// [`DecisionOptions::height_max_frame_evidence`].
 pub const DEFAULT_MAX_FRAME_EVIDENCE: f64 = 1000.0;
 /// The floor level's gate and per-frame cap while a barometer is followed
-/// (see [`DecisionOptions::height_min_margin`]).
-pub const DEFAULT_HEIGHT_MIN_MARGIN: f64 = 0.25;
-pub const DEFAULT_HEIGHT_FULL_MARGIN: f64 = 0.4;
-pub const DEFAULT_HEIGHT_MAX_FRAME_EVIDENCE: f64 = 4.0;
-/// Measured on the 22 walks of `eval --pressure-sim` (three floors each;
-/// chosen on them, so not a held-out figure): a floor carried over a ride
-/// keeps 0.97-0.99 of the belief it had (the kernel and the enrolled
-/// heights' error take the rest), so at 0.999 no floor was ever said after
-/// a ride; at 0.95 (or 0.9: the same) 4 floors were said on second visits,
-/// all right. Looser floor gates said more (coverage of the floor up to
-/// 52 %) but named wrong floors (precision 78-89 %).
-pub const DEFAULT_HEIGHT_ANNOUNCE_PROBABILITY: f64 = 0.95;
+/// (see [`DecisionOptions::height_min_margin`]). Looser than vision alone's
+/// (0.25 / 0.4): a route's frames lead by 0.1-0.3 and are right in 89 % of
+/// frames from 0.1, so its floor can be confirmed, and the level budget
+/// below keeps a second visit's alike-floor frames from adding up.
+pub const DEFAULT_HEIGHT_MIN_MARGIN: f64 = 0.05;
+pub const DEFAULT_HEIGHT_FULL_MARGIN: f64 = 0.2;
+pub const DEFAULT_HEIGHT_MAX_FRAME_EVIDENCE: f64 = 8.0;
+/// While a barometer is followed, the frames seen on one level (between two
+/// rides) may move the floor belief by at most as much as takes a uniform
+/// belief to this posterior: `ln(p / (1 - p)) + ln(floors - 1)` nats (5.9
+/// for 25 floors). Frames of one stay see one place over and over, so their
+/// errors are not independent: a second visit that looks like another floor
+/// in every frame is one mistaken observation, not forty. With a budget per
+/// level, one level can at most undo what another confirmed (the floor then
+/// goes unsaid), and levels that agree add up. Measured on the 22 walks of
+/// `eval --pressure-sim` (chosen on them, three sensor-noise seeds; not
+/// held out): without a budget, gates loose enough for routes to confirm
+/// their floor let second visits name wrong floors (e.g. 16 of 18 right);
+/// with it, 21/21, 22/22 and 20/21 floors right on second visits, during
+/// 46-51 % of their frames (was 13 %).
+pub const DEFAULT_HEIGHT_LEVEL_PROBABILITY: f64 = 0.94;
+/// Posterior a floor needs while a barometer is followed. A floor carried
+/// over a ride keeps 0.97-0.99 of its belief (the level prior leaks, and the
+/// enrolled heights have their error), so 0.999 never said a floor after a
+/// ride; with the level budget at 0.94, one level alone can just reach 0.9.
+/// Measured with the gates above on the 22 walks (not held out): 0.9 names
+/// 21/21 floors right on second visits, 0.95 only 9 (one level cannot get
+/// there, and later levels add little).
+pub const DEFAULT_HEIGHT_ANNOUNCE_PROBABILITY: f64 = 0.9;
 /// Posterior a place or a floor must reach before it is said.
 pub const DEFAULT_ANNOUNCE_PROBABILITY: f64 = 0.999;
 /// Posterior a kind of area must reach.
@@ -122,6 +139,14 @@ pub const MIN_FLOOR_GAP_M: f64 = 1.5;
 /// 1-6 cm), and an enrolled height carries its own error of a few tenths.
 /// 0.6 m leaves a neighbouring floor (3-4 m away) a weight below 1e-5.
 pub const HEIGHT_SIGMA_M: f64 = 0.6;
+/// A ride may end on a floor nobody enrolled: that hypothesis weighs as much
+/// as an enrolled floor this many [`HEIGHT_SIGMA_M`] from where the ride
+/// ended (2.4 m, two thirds of a storey; at 3 sigmas its share, about 1 %
+/// of every ride, lowered the walks' second-visit floor coverage from 46 to
+/// 41 % and named a wrong floor), and its share of the belief spreads over
+/// every floor, so the floor goes unsaid instead of jumping to the nearest
+/// enrolled one.
+pub const UNENROLLED_FLOOR_SIGMAS: f64 = 4.0;
 /// A vertical move is applied to the floor belief once the height has stayed
 /// within [`SETTLE_BAND_M`] for this long (the lift has stopped, the stairs
 /// reached a landing): during the ride nothing is decided.
@@ -178,6 +203,9 @@ pub struct DecisionOptions {
     pub height_min_margin: f64,
     pub height_full_margin: f64,
     pub height_max_frame_evidence: f64,
+    /// The posterior the frames of one level visit alone may take a floor
+    /// to (from uniform) while a barometer is followed: their budget.
+    pub height_level_probability: f64,
     /// Posterior a floor needs before it is said while a barometer is
     /// followed (the floor then carries over rides instead of being
     /// re-learnt from frames on every floor).
@@ -216,6 +244,7 @@ impl Default for DecisionOptions {
             height_min_margin: DEFAULT_HEIGHT_MIN_MARGIN,
             height_full_margin: DEFAULT_HEIGHT_FULL_MARGIN,
             height_max_frame_evidence: DEFAULT_HEIGHT_MAX_FRAME_EVIDENCE,
+            height_level_probability: DEFAULT_HEIGHT_LEVEL_PROBABILITY,
             height_announce_probability: DEFAULT_HEIGHT_ANNOUNCE_PROBABILITY,
             announce_probability: DEFAULT_ANNOUNCE_PROBABILITY,
             area_announce_probability: DEFAULT_AREA_ANNOUNCE_PROBABILITY,
@@ -301,6 +330,7 @@ impl DecisionOptions {
                 "height_announce_probability",
                 self.height_announce_probability,
             ),
+            ("height_level_probability", self.height_level_probability),
         ] {
             if !(p > 0.5 && p < 1.0) {
                 return Err(InvalidValue::new(
@@ -480,20 +510,36 @@ impl Belief {
         }
     }
 
-    /// Bayes with the likelihood exp(weight · sharpness · score), computed
-    /// relative to the best score so nothing overflows.
-    fn correct(&mut self, weight: f64, sharpness: f64, cap: f64) {
+    /// This frame's log-likelihood of each class, weight · sharpness ·
+    /// score relative to the best score (so nothing overflows), no class
+    /// lower than `-cap`; None when the frame brings nothing.
+    fn log_likelihoods(
+        &self,
+        weight: f64,
+        sharpness: f64,
+        cap: f64,
+    ) -> Option<impl Iterator<Item = f64> + '_> {
         let max = self
             .scores
             .iter()
             .copied()
             .fold(f32::NEG_INFINITY, f32::max);
-        if !max.is_finite() || weight <= 0.0 {
+        (max.is_finite() && weight > 0.0).then(move || {
+            self.scores
+                .iter()
+                .map(move |&s| (weight * sharpness * f64::from(s - max)).max(-cap))
+        })
+    }
+
+    /// Bayes with the likelihood exp(weight · sharpness · score).
+    fn correct(&mut self, weight: f64, sharpness: f64, cap: f64) {
+        let Some(ll) = self.log_likelihoods(weight, sharpness, cap) else {
             return;
-        }
+        };
+        let ll: Vec<f64> = ll.collect();
         let mut total = 0.0;
-        for (p, &s) in self.posterior.iter_mut().zip(&self.scores) {
-            *p *= (weight * sharpness * f64::from(s - max)).max(-cap).exp();
+        for (p, l) in self.posterior.iter_mut().zip(ll) {
+            *p *= l.exp();
             total += *p;
         }
         if total > 0.0 && total.is_finite() {
@@ -608,6 +654,56 @@ impl HeightTrack {
     }
 }
 
+/// The floor belief on one level while a barometer is followed: what it was
+/// on arrival and what vision has said since, kept apart so that the frames
+/// of one level move it by at most [`DecisionOptions::height_level_evidence`].
+#[derive(Debug, Clone)]
+struct LevelEvidence {
+    /// The floor belief on arrival (after the ride moved it), leaking
+    /// towards uniform with [`HEIGHT_FLOOR_DWELL_SECONDS`].
+    prior: Vec<f64>,
+    /// Vision's summed log-likelihood per floor since arrival, relative to
+    /// the best floor (which is at 0).
+    evidence: Vec<f64>,
+}
+
+impl LevelEvidence {
+    fn arrive(prior: &[f64]) -> LevelEvidence {
+        LevelEvidence {
+            prior: prior.to_vec(),
+            evidence: vec![0.0; prior.len()],
+        }
+    }
+
+    fn add(&mut self, ll: impl Iterator<Item = f64>) {
+        for (e, l) in self.evidence.iter_mut().zip(ll) {
+            *e += l;
+        }
+        let best = self
+            .evidence
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
+        if best.is_finite() {
+            self.evidence.iter_mut().for_each(|e| *e -= best);
+        }
+    }
+
+    /// The floor belief: the prior times the level's evidence, no floor
+    /// lowered by more than `budget` nats against the best.
+    fn posterior(&self, budget: f64, out: &mut Belief) {
+        for ((p, &prior), &e) in out
+            .posterior
+            .iter_mut()
+            .zip(&self.prior)
+            .zip(&self.evidence)
+        {
+            *p = prior * e.max(-budget).exp();
+        }
+        out.normalise();
+    }
+}
+
 /// HMM forward filters (places, floors, kinds of area) plus the speaking
 /// policy. Each level has its own belief, fed the frame's best correlation
 /// per class of that level and gated by that level's margin: a frame that
@@ -627,6 +723,8 @@ pub struct DecisionFilter {
     uncertain_since: Option<f64>,
     /// Set while a barometer reports heights and the site knows floor heights.
     height: Option<HeightTrack>,
+    /// The floor belief's parts on the current level, while heights are followed.
+    level: Option<LevelEvidence>,
 }
 
 impl DecisionFilter {
@@ -643,6 +741,7 @@ impl DecisionFilter {
             last_announcement_t: None,
             uncertain_since: None,
             height: None,
+            level: None,
         }
     }
 
@@ -666,6 +765,7 @@ impl DecisionFilter {
             Some(track) if t >= track.last_t => track,
             _ => {
                 self.height = Some(HeightTrack::new(t, height_m));
+                self.level = Some(LevelEvidence::arrive(&self.floors.posterior));
                 return;
             }
         };
@@ -692,7 +792,19 @@ impl DecisionFilter {
 
     /// The barometer is gone (or failed): floors are vision's alone again.
     pub fn lose_height(&mut self) {
-        self.height = None;
+        // What the floor belief owed to the barometer no longer holds: a
+        // ride the sensor does not see would leave it on the old floor.
+        if self.height.take().is_some() {
+            self.floors.reset();
+            // A floor or place said with the barometer's help is stale: say
+            // what vision alone is sure of, or at once that it is unsure.
+            if matches!(self.announced, Some(Target::Floor(_) | Target::Place(_))) {
+                self.announced = None;
+                self.candidate = None;
+                self.uncertain_since = self.last_t.map(|t| t - self.spec.unsure_after_seconds);
+            }
+        }
+        self.level = None;
     }
 
     /// Whether heights are being followed (a sensor reports and the site
@@ -734,17 +846,16 @@ impl DecisionFilter {
                     })
                 })
                 .collect();
-            let total: f64 = weights.iter().sum();
-            if total > 1e-12 {
-                for (m, w) in moved.iter_mut().zip(&weights) {
-                    *m += mass * w / total;
-                }
-            } else {
-                moved.iter_mut().for_each(|m| *m += mass * uniform);
+            let unenrolled = (-0.5 * UNENROLLED_FLOOR_SIGMAS * UNENROLLED_FLOOR_SIGMAS).exp();
+            let total: f64 = weights.iter().sum::<f64>() + unenrolled;
+            for (m, w) in moved.iter_mut().zip(&weights) {
+                *m += mass * (w / total + unenrolled / total * uniform);
             }
         }
         self.floors.posterior = moved;
         self.floors.normalise();
+        // A new level: its frames start a new budget.
+        self.level = Some(LevelEvidence::arrive(&self.floors.posterior));
         self.places_follow_floors();
         // A new floor: what was certain before the ride is not now.
         self.candidate = None;
@@ -812,6 +923,7 @@ impl DecisionFilter {
         if let Some(track) = &mut self.height {
             // The belief starts afresh; the height it refers to is now.
             track.reference = track.recent.back().map_or(track.reference, |r| r.1);
+            self.level = Some(LevelEvidence::arrive(&self.floors.posterior));
         }
     }
 
@@ -826,12 +938,14 @@ impl DecisionFilter {
             b.predict(stay);
         }
         // With the barometer followed, the floor changes only through
-        // [`Self::observe_height`].
-        self.floors.predict(if self.height.is_some() {
-            (-dt / HEIGHT_FLOOR_DWELL_SECONDS).exp()
+        // [`Self::observe_height`]; the level's prior leaks, not its evidence.
+        if let Some(level) = &mut self.level {
+            let leak = (-dt / HEIGHT_FLOOR_DWELL_SECONDS).exp();
+            let moved = (1.0 - leak) / level.prior.len().max(1) as f64;
+            level.prior.iter_mut().for_each(|p| *p = leak * *p + moved);
         } else {
-            stay
-        });
+            self.floors.predict(stay);
+        }
         if let Evidence::Scores(scores) = evidence {
             let time_weight = (dt / self.spec.evidence_seconds).min(1.0);
             self.places.scores.clear();
@@ -859,36 +973,42 @@ impl DecisionFilter {
             } else {
                 f64::INFINITY
             };
-            let (floor_lo, floor_hi, floor_cap) = if self.height.is_some() {
-                (
+            let gate = |b: &Belief, lo: f64, hi: f64, lone: f64| {
+                let m = margin(&b.scores).min(lone);
+                time_weight * ((m - lo) / (hi - lo)).clamp(0.0, 1.0)
+            };
+            let w = gate(&self.places, o.min_margin, o.full_margin, lone_cap);
+            self.places.correct(w, o.sharpness, o.max_frame_evidence);
+            let w = gate(
+                &self.areas,
+                o.area_min_margin,
+                o.area_full_margin,
+                f64::INFINITY,
+            );
+            self.areas.correct(w, o.sharpness, o.max_frame_evidence);
+            if let Some(level) = &mut self.level {
+                let w = gate(
+                    &self.floors,
                     o.height_min_margin,
                     o.height_full_margin,
-                    o.height_max_frame_evidence,
-                )
-            } else {
-                (o.min_margin, o.full_margin, o.max_frame_evidence)
-            };
-            for (b, lo, hi, lone, cap) in [
-                (
-                    &mut self.places,
-                    o.min_margin,
-                    o.full_margin,
                     lone_cap,
-                    o.max_frame_evidence,
-                ),
-                (&mut self.floors, floor_lo, floor_hi, lone_cap, floor_cap),
-                (
-                    &mut self.areas,
-                    o.area_min_margin,
-                    o.area_full_margin,
-                    f64::INFINITY,
-                    o.max_frame_evidence,
-                ),
-            ] {
-                let m = margin(&b.scores).min(lone);
-                let gate = ((m - lo) / (hi - lo)).clamp(0.0, 1.0);
-                b.correct(time_weight * gate, o.sharpness, cap);
+                );
+                if let Some(ll) =
+                    self.floors
+                        .log_likelihoods(w, o.sharpness, o.height_max_frame_evidence)
+                {
+                    level.add(ll);
+                }
+            } else {
+                let w = gate(&self.floors, o.min_margin, o.full_margin, lone_cap);
+                self.floors.correct(w, o.sharpness, o.max_frame_evidence);
             }
+        }
+        if let Some(level) = &self.level {
+            let p = self.spec.height_level_probability;
+            let others = (self.floors.posterior.len().max(2) - 1) as f64;
+            let budget = (p / (1.0 - p)).ln() + others.ln();
+            level.posterior(budget, &mut self.floors);
         }
         let (best, probability, runner_up_probability) = self.places.top_two();
         let certain = self.certain_target(best, probability);
@@ -1299,7 +1419,8 @@ mod tests {
         }
         assert!(f.follows_height());
         let (f1, f3) = (floor_of(&f, "f1"), floor_of(&f, "f3"));
-        assert!(f.floor_posterior()[f1] > 0.99);
+        // One level's frames alone reach at most height_level_probability.
+        assert!(f.floor_posterior()[f1] > 0.9, "{:?}", f.floor_posterior());
         // ... then a lift goes up 7 m in 6 s and stops.
         heights(&mut f, 5.0, 6.0, |t| 100.0 + 7.0 * (t - 5.0) / 6.0);
         heights(&mut f, 11.0, 6.0, |_| 107.0);
@@ -1310,6 +1431,108 @@ mod tests {
             .map(|p| f.posterior()[p])
             .sum();
         assert!(on_f3 > 0.99, "{:?}", f.posterior());
+    }
+
+    /// Confirm floor 1 from vision at height 0, then ride one storey up to
+    /// floor 2, where every frame looks like floor 3 (an alike floor): what
+    /// is announced, and floor 3's posterior at the end.
+    fn alike_floor_after_a_ride(level_probability: f64) -> (Vec<Target>, f64) {
+        let labels = ["f1__hallway", "f2__hallway", "f3__hallway"];
+        let floor_heights: BTreeMap<String, f64> = [("f1", 0.0), ("f2", 3.5), ("f3", 7.0)]
+            .into_iter()
+            .map(|(f, h)| (f.to_owned(), h))
+            .collect();
+        let h = Hierarchy::from_labels(&labels).with_floor_heights(&floor_heights);
+        // Vision alone's place gate (0.25) keeps these margins from the
+        // places; the floor takes them through the barometer's looser gate.
+        let opts = DecisionOptions {
+            sharpness: 40.0,
+            height_level_probability: level_probability,
+            ..DecisionOptions::default()
+        };
+        let mut f = DecisionFilter::new(&opts.validate().unwrap(), h);
+        let mut said = Vec::new();
+        let mut frame = |f: &mut DecisionFilter, t: f64, s: &[f32; 3]| {
+            f.observe_height(t, if t < 20.0 { 0.0 } else { 3.5 });
+            said.extend(f.update(t, Evidence::Scores(s)).announce);
+        };
+        for i in 0..15 {
+            frame(&mut f, f64::from(i), &[0.7, 0.55, 0.55]);
+        }
+        heights(&mut f, 15.0, 10.0, |t| if t < 20.0 { 0.0 } else { 3.5 });
+        for i in 0..40 {
+            frame(&mut f, 25.0 + f64::from(i), &[0.55, 0.55, 0.7]);
+        }
+        let f3 = floor_of(&f, "f3");
+        (said, f.floor_posterior()[f3])
+    }
+
+    #[test]
+    fn one_level_that_looks_like_another_floor_cannot_name_it() {
+        let f3 = Target::Floor(2);
+        let (said, p3) = alike_floor_after_a_ride(DEFAULT_HEIGHT_LEVEL_PROBABILITY);
+        assert!(
+            said.contains(&Target::Floor(0)),
+            "floor 1 confirmed: {said:?}"
+        );
+        assert!(!said.contains(&f3), "{said:?}");
+        assert!(p3 < DEFAULT_HEIGHT_ANNOUNCE_PROBABILITY, "{p3}");
+        // Without the budget, forty alike frames outvote the barometer.
+        let (said, _) = alike_floor_after_a_ride(0.999_999);
+        assert!(said.contains(&f3), "{said:?}");
+    }
+
+    #[test]
+    fn a_ride_to_a_floor_nobody_enrolled_leaves_the_floor_unsaid() {
+        let mut f = tower();
+        let s = [0.6, 0.6, 0.6, 0.6, 0.9, 0.6];
+        heights(&mut f, 0.0, 5.0, |_| 7.0);
+        for i in 0..5 {
+            f.update(f64::from(i), Evidence::Scores(&s));
+        }
+        let f3 = floor_of(&f, "f3");
+        assert!(f.floor_posterior()[f3] > 0.9, "{:?}", f.floor_posterior());
+        // One storey above the top enrolled floor.
+        heights(&mut f, 5.0, 6.0, |t| 7.0 + 3.5 * (t - 5.0) / 6.0);
+        heights(&mut f, 11.0, 6.0, |_| 10.5);
+        let surest = f.floor_posterior().iter().copied().fold(0.0, f64::max);
+        assert!(surest < 0.5, "{:?}", f.floor_posterior());
+        let d = f.update(17.0, Evidence::Unusable);
+        assert!(
+            !matches!(d.certain, Target::Floor(_) | Target::Place(_)),
+            "{d:?}"
+        );
+    }
+
+    #[test]
+    fn a_floor_said_with_the_barometer_is_withdrawn_when_the_sensor_dies() {
+        let (said, _) = alike_floor_after_a_ride(DEFAULT_HEIGHT_LEVEL_PROBABILITY);
+        assert!(said.contains(&Target::Floor(0)), "{said:?}");
+        let labels = ["f1__hallway", "f2__hallway", "f3__hallway"];
+        let floor_heights: BTreeMap<String, f64> = [("f1", 0.0), ("f2", 3.5), ("f3", 7.0)]
+            .into_iter()
+            .map(|(f, h)| (f.to_owned(), h))
+            .collect();
+        let h = Hierarchy::from_labels(&labels).with_floor_heights(&floor_heights);
+        let opts = DecisionOptions {
+            sharpness: 40.0,
+            ..DecisionOptions::default()
+        };
+        let mut f = DecisionFilter::new(&opts.validate().unwrap(), h);
+        let mut said = Vec::new();
+        for i in 0..15 {
+            let t = f64::from(i);
+            f.observe_height(t, 0.0);
+            said.extend(f.update(t, Evidence::Scores(&[0.7, 0.55, 0.55])).announce);
+        }
+        assert_eq!(said, vec![Target::Floor(0)]);
+        // The sensor dies; a ride it did not see may follow. Frames that
+        // vision alone cannot place (margins under its gate) must not keep
+        // the floor: the wearer hears at once that it is unsure.
+        f.lose_height();
+        let d = f.update(20.0, Evidence::Scores(&[0.6, 0.5, 0.5]));
+        assert_eq!(d.announce, Some(Target::Unsure), "{d:?}");
+        assert!(f.floor_posterior().iter().all(|&p| p < 0.5));
     }
 
     #[test]
