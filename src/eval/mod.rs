@@ -202,6 +202,9 @@ pub struct SequenceResult {
     /// Walks of three floors (with `pressure_sim`), per way of replaying,
     /// with the given decision options.
     pub walks: walks::WalkRows,
+    /// The same walks with the barometer, the floor level's settings
+    /// calibrated leave-one-walk-out (held out).
+    pub walks_calibrated: walks::WalkCalibration,
 }
 
 /// Everything an evaluation measured.
@@ -661,10 +664,13 @@ fn sequence_result(
         chosen,
         on_all,
     } = sequence::calibrate(clips, &spec.decision, spec.target_precision);
-    let walks = if spec.pressure_sim {
-        walks::replay_all(clips, &spec.decision, spec.seed)
+    let (walks, walks_calibrated) = if spec.pressure_sim {
+        (
+            walks::replay_all(clips, &spec.decision, spec.seed),
+            walks::calibrate(clips, &spec.decision, spec.target_precision, spec.seed),
+        )
     } else {
-        walks::WalkRows::new()
+        Default::default()
     };
     SequenceResult {
         descriptor: descriptor.to_owned(),
@@ -674,6 +680,7 @@ fn sequence_result(
         // The all-clip setting is reported for the first run only.
         on_all: on_all.filter(|_| keep_on_all),
         walks,
+        walks_calibrated,
     }
 }
 
@@ -687,6 +694,10 @@ fn merge_sequence(sequences: &mut Vec<SequenceResult>, r: SequenceResult) {
             }
             for (way, rows) in r.walks {
                 s.walks.entry(way).or_default().merge(&rows);
+            }
+            s.walks_calibrated.nested.merge(&r.walks_calibrated.nested);
+            for (k, v) in r.walks_calibrated.chosen {
+                *s.walks_calibrated.chosen.entry(k).or_default() += v;
             }
         }
         None => sequences.push(r),

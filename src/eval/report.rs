@@ -306,13 +306,15 @@ fn render_walks(q: &super::SequenceResult, s: &mut String) {
         "cov.floor",
         "cov"
     );
-    for (way, rows) in &q.walks {
+    let held_out = ("held out", &q.walks_calibrated.nested);
+    let ways = q.walks.iter().map(|(way, rows)| (way.name(), rows));
+    for (way, rows) in ways.chain((!q.walks_calibrated.chosen.is_empty()).then_some(held_out)) {
         for (kind, c) in rows.present() {
             let named = c.place_announcements + c.floor_announcements;
             let _ = writeln!(
                 s,
                 "  {:<16}{:<18}{:>7}{:>10}{:>7}{:>7}{:>12}{:>10}{:>11}{:>8}",
-                way.name(),
+                way,
                 kind.name(),
                 c.frames,
                 format!("{named} ({})", c.right_places + c.right_floors),
@@ -323,6 +325,15 @@ fn render_walks(q: &super::SequenceResult, s: &mut String) {
                 pct(c.floor_coverage()),
                 pct(c.coverage()),
             );
+        }
+    }
+    if !q.walks_calibrated.chosen.is_empty() {
+        let _ = writeln!(
+            s,
+            "  held out = with barometer, the floor level's settings chosen leave-one-walk-out (walks sharing a clip left out\n  together) for the worst row's named precision at the target and the most second-visit floor coverage. Chosen, per walk:"
+        );
+        for (setting, n) in &q.walks_calibrated.chosen {
+            let _ = writeln!(s, "    {n} x {setting}");
         }
     }
 }

@@ -236,6 +236,139 @@ pub fn replay_all(clips: &[ClipScores], options: &DecisionOptions, seed: u64) ->
     out
 }
 
+/// The floor level's settings while a barometer is followed that
+/// [`calibrate`] tries: gate, per-frame cap, level budget and bar.
+pub fn height_grid(base: &DecisionOptions) -> Vec<DecisionOptions> {
+    let mut out = Vec::new();
+    for (height_min_margin, height_full_margin) in
+        [(0.05, 0.2), (0.1, 0.2), (0.15, 0.3), (0.25, 0.4)]
+    {
+        for height_max_frame_evidence in [2.0, 4.0, 8.0] {
+            // 0.999999: as good as no budget.
+            for height_level_probability in [0.9, 0.94, 0.97, 0.999_999] {
+                for height_announce_probability in [0.9, 0.95, 0.99] {
+                    out.push(DecisionOptions {
+                        height_min_margin,
+                        height_full_margin,
+                        height_max_frame_evidence,
+                        height_level_probability,
+                        height_announce_probability,
+                        ..base.clone()
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The calibrated floor-level parameters, as config keys.
+pub fn describe_height(o: &DecisionOptions) -> String {
+    format!(
+        "height_min_margin={} height_full_margin={} height_max_frame_evidence={} height_level_probability={} height_announce_probability={}",
+        o.height_min_margin,
+        o.height_full_margin,
+        o.height_max_frame_evidence,
+        o.height_level_probability,
+        o.height_announce_probability
+    )
+}
+
+/// What [`calibrate`] found.
+#[derive(Debug, Clone, Default)]
+pub struct WalkCalibration {
+    /// Each walk replayed with the barometer, with the setting chosen on the
+    /// walks that share no clip with it (held out).
+    pub nested: Rows,
+    /// How often each setting was chosen.
+    pub chosen: BTreeMap<String, usize>,
+}
+
+/// Nested leave-one-walk-out calibration of [`height_grid`] around `base`,
+/// walks with the barometer: for each walk, the setting under which the
+/// worst row (route parts, second-visit parts) of the walks sharing no
+/// clip with it names floors and places right in `target` of their
+/// announcements, with the most second-visit frames covered by the right
+/// floor; then that walk replayed with it.
+pub fn calibrate(
+    clips: &[ClipScores],
+    base: &DecisionOptions,
+    target: f64,
+    seed: u64,
+) -> WalkCalibration {
+    use rayon::prelude::*;
+    let mut out = WalkCalibration::default();
+    let walks = walks(clips);
+    let Some(first) = walks.first() else {
+        return out;
+    };
+    let heights = enrolled_heights(&clips[first[0]].hierarchy, seed);
+    let grid = height_grid(base);
+    let parts_of = |w: &[usize; 3]| [&clips[w[0]], &clips[w[1]], &clips[w[2]]];
+    let per: Vec<Vec<[SequenceCounts; 3]>> = grid
+        .par_iter()
+        .map(|o| {
+            walks
+                .iter()
+                .enumerate()
+                .map(|(w, parts)| {
+                    replay_walk(
+                        &parts_of(parts),
+                        o,
+                        &heights,
+                        Barometer::Present,
+                        seed.wrapping_add(w as u64),
+                    )
+                })
+                .collect()
+        })
+        .collect();
+    for (w, walk) in walks.iter().enumerate() {
+        let others: Vec<usize> = (0..walks.len())
+            .filter(|&v| walks[v].iter().all(|c| !walk.contains(c)))
+            .collect();
+        let rows: Vec<Rows> = per
+            .iter()
+            .map(|counts| {
+                let mut rows = Rows::default();
+                for &v in &others {
+                    for (part, c) in parts_of(&walks[v]).iter().zip(&counts[v]) {
+                        rows.add(part.kind, c);
+                    }
+                }
+                rows
+            })
+            .collect();
+        let named_worst = |r: &Rows| {
+            r.present()
+                .map(|(_, c)| c.floor_precision())
+                .fold(1.0, f64::min)
+        };
+        let floor_cover = |r: &Rows| r.get(WalkKind::SecondVisit).floor_coverage();
+        let qualifying = (0..grid.len())
+            .filter(|&g| named_worst(&rows[g]) >= target)
+            .max_by(|&a, &b| {
+                floor_cover(&rows[a])
+                    .total_cmp(&floor_cover(&rows[b]))
+                    .then(b.cmp(&a))
+            });
+        let g = qualifying.unwrap_or_else(|| {
+            (0..grid.len())
+                .max_by(|&a, &b| {
+                    named_worst(&rows[a])
+                        .total_cmp(&named_worst(&rows[b]))
+                        .then(b.cmp(&a))
+                })
+                .unwrap_or(0)
+        });
+        *out.chosen.entry(describe_height(&grid[g])).or_default() += 1;
+        for (part, c) in parts_of(walk).iter().zip(&per[g][w]) {
+            out.nested.add(part.kind, c);
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
