@@ -43,13 +43,33 @@ pub enum Command {
     Dsift(DsiftArgs),
     /// Check a configuration file: unknown keys and bad values are errors.
     CheckConfig(CheckConfigArgs),
+    /// Write the man pages and shell completions generated from these
+    /// definitions (the Debian package build runs it; hidden from --help).
+    #[command(hide = true)]
+    GenDocs(GenDocsArgs),
 }
+
+/// Where `roomsense run` reads its configuration without `--config`: the
+/// Debian package's conffile, the path the systemd unit names too.
+pub const DEFAULT_CONFIG: &str = "/etc/roomsense/roomsense.toml";
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
     /// Configuration file.
-    #[arg(long, default_value = "config/roomsense.toml")]
+    #[arg(long, default_value = DEFAULT_CONFIG)]
     pub config: PathBuf,
+    /// Write one JSON object per line: every recognition, utterance, speech
+    /// outcome and camera change (what `replay --events` writes).
+    #[arg(long, value_name = "FILE.jsonl")]
+    pub events: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct GenDocsArgs {
+    /// Folder to write into: man/ (section 1, one page per subcommand) and
+    /// completions/ (bash, zsh, fish).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

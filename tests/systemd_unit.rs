@@ -117,8 +117,8 @@ fn verify_finds_nothing_to_complain_about() {
     let dir = tempfile::tempdir().unwrap();
     let copy = dir.path().join("roomsense.service");
     let text = unit_text();
-    assert!(text.contains("ExecStart=/usr/local/bin/roomsense "));
-    let text = text.replace("/usr/local/bin/roomsense", env!("CARGO_BIN_EXE_roomsense"));
+    assert!(text.contains("ExecStart=/usr/bin/roomsense "));
+    let text = text.replace("/usr/bin/roomsense", env!("CARGO_BIN_EXE_roomsense"));
     std::fs::write(&copy, text).unwrap();
 
     let output = systemd_analyze(&["verify", "--man=no", copy.to_str().unwrap()]);
@@ -175,7 +175,7 @@ fn restarts_on_failure() {
 fn runs_the_installed_binary_and_reloads_on_sighup() {
     check(
         "ExecStart",
-        "/usr/local/bin/roomsense run --config /etc/roomsense/roomsense.toml",
+        "/usr/bin/roomsense run --config /etc/roomsense/roomsense.toml",
     );
     check("ExecReload", "/bin/kill -HUP $MAINPID");
 }

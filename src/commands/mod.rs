@@ -13,6 +13,7 @@ mod check_config;
 mod demo;
 mod dsift;
 mod eval;
+mod gen_docs;
 mod progress;
 mod run;
 mod site;
@@ -30,6 +31,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Landmarks(args) => site::landmarks(&args),
         Command::CheckConfig(args) => check_config::run(&args),
         Command::Demo(args) => demo::run(&args),
+        Command::GenDocs(args) => gen_docs::run(&args),
     }
 }
 

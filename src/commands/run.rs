@@ -24,7 +24,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         config,
         site,
         speed: Speed::Realtime,
-        events: None,
+        events: args.events.clone(),
         wav_dir: None,
         echo: false,
         speech_fallback: false,
