@@ -65,9 +65,12 @@ unplug() { rm -f $CAMERA; }
 # Shows frames $1..$2 on the output node (vm/feeder/vivid-feed), one more
 # for each `step`; its output (the frame shown) goes to fed.txt.
 feed() {
+    lines=$(cat $S/fed.txt 2>/dev/null | wc -l)
     vivid-feed /dev/video1 /walk "$1" "$2" >>$S/fed.txt 2>>$S/feeder.log &
     feeder=$!
-    wait_for "[ \"\$(tail -n 1 $S/fed.txt 2>/dev/null)\" = $1 ]" 100 || fail "vivid-feed did not start (feeder.log)"
+    # Its first line says it streams (and handles SIGUSR1, which would
+    # otherwise kill it): a line of an earlier feeder does not count.
+    wait_for "[ \$(wc -l <$S/fed.txt) -gt $lines ]" 100 || fail "vivid-feed did not start (feeder.log)"
 }
 
 stop_feed() {
