@@ -108,6 +108,8 @@ fn a_camera_lost_mid_walk_is_said_once_each_way_and_dark_frames_name_no_room() {
     });
 
     let mut config = Config::defaults().unwrap();
+    // No control socket: the shipped default is the service's path.
+    config.daemon.control_socket = None;
     config.capture.backoff = BackoffSpec {
         min: Duration::from_millis(1),
         max: Duration::from_millis(4),
@@ -115,15 +117,15 @@ fn a_camera_lost_mid_walk_is_said_once_each_way_and_dark_frames_name_no_room() {
     let events_path = dir.path().join("events.jsonl");
     let summary = daemon::run_blocking(RunSpec {
         config,
-        site,
-        source: FrameInput::Factory(factory, Speed::Max),
+        site: roomsense::daemon::SiteInput::Loaded(site),
+        source: FrameInput::Factory(factory),
         speed: Speed::Max,
         events: Some(events_path.clone()),
         wav_dir: None,
-        control_socket: None,
         echo: false,
         speech_fallback: true,
         pressure: daemon::PressureFeed::None,
+        notifier: roomsense::daemon::notify::Notifier::disabled(),
     })
     .unwrap();
     assert_eq!(*openings.lock().unwrap(), 3);

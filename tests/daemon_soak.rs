@@ -156,17 +156,18 @@ fn soak(frames: u64) {
     };
     let mut config = Config::defaults().unwrap();
     config.daemon.status_interval = Duration::from_secs(1);
+    config.daemon.control_socket = Some(socket);
     let summary = daemon::run_blocking(RunSpec {
         config,
-        site,
-        source: FrameInput::Factory(factory, Speed::Max),
+        site: roomsense::daemon::SiteInput::Loaded(site),
+        source: FrameInput::Factory(factory),
         speed: Speed::Max,
         events: None,
         wav_dir: None,
-        control_socket: Some(socket),
         echo: false,
         speech_fallback: true,
         pressure: daemon::PressureFeed::None,
+        notifier: roomsense::daemon::notify::Notifier::disabled(),
     })
     .unwrap();
     done.store(true, Ordering::Relaxed);

@@ -105,21 +105,23 @@ fn run(pressure: PressureFeed, given: Arc<AtomicUsize>) -> Vec<serde_json::Value
         }) as Box<dyn FrameSource>)
     });
     let mut config = Config::defaults().unwrap();
+    // No control socket: the shipped default is the service's path.
+    config.daemon.control_socket = None;
     config.capture.backoff = BackoffSpec {
         min: Duration::from_millis(1),
         max: Duration::from_millis(4),
     };
     let summary = daemon::run_blocking(RunSpec {
         config,
-        site: site(),
-        source: FrameInput::Factory(factory, Speed::Max),
+        site: roomsense::daemon::SiteInput::Loaded(site()),
+        source: FrameInput::Factory(factory),
         speed: Speed::Max,
         events: Some(events.clone()),
         wav_dir: None,
-        control_socket: None,
         echo: false,
         speech_fallback: true,
         pressure,
+        notifier: roomsense::daemon::notify::Notifier::disabled(),
     })
     .unwrap();
     assert_eq!(summary.frames, fx.frames.len() as u64);

@@ -166,6 +166,8 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
 
     let video = encode_mp4(&walk, tmp.path());
     let mut config = Config::defaults().unwrap();
+    // No control socket: the shipped default is the service's path.
+    config.daemon.control_socket = None;
     // Real espeak-ng synthesis into WAV files; no sound card needed.
     config.speech.audio_device = "null".into();
     let events = tmp.path().join("events.jsonl");
@@ -174,15 +176,15 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
     let speech = SPEECH.lock().unwrap_or_else(|e| e.into_inner());
     let summary = run_blocking(RunSpec {
         config,
-        site,
+        site: roomsense::daemon::SiteInput::Loaded(site),
         source: FrameInput::Kind(SourceKind::Video(video)),
         speed: Speed::Max,
         events: Some(events.clone()),
         wav_dir: Some(wav_dir.clone()),
-        control_socket: None,
         echo: false,
         speech_fallback: false,
         pressure: roomsense::daemon::PressureFeed::None,
+        notifier: roomsense::daemon::notify::Notifier::disabled(),
     })
     .unwrap();
     drop(speech);

@@ -69,10 +69,12 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     );
 
     outln!("3. walking through the building (3 frames with a hand over the lens); what it says:");
-    let config = Config::defaults().map_err(|e| anyhow!("default config: {e}"))?;
+    let mut config = Config::defaults().map_err(|e| anyhow!("default config: {e}"))?;
+    // The demo answers no button: the socket belongs to the service.
+    config.daemon.control_socket = None;
     let summary = daemon::run_blocking(RunSpec {
         config,
-        site,
+        site: roomsense::daemon::SiteInput::Loaded(site),
         source: FrameInput::Kind(SourceKind::Labels(files.walk_csv.clone())),
         speed: match args.speed {
             SpeedArg::Max => Speed::Max,
@@ -80,10 +82,10 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         },
         events: args.events.clone(),
         wav_dir: args.wav_dir.clone(),
-        control_socket: None,
         echo: true,
         speech_fallback: true,
         pressure: daemon::PressureFeed::None,
+        notifier: roomsense::daemon::notify::Notifier::from_env(),
     })?;
 
     // How right was it? The walk's truth is in walk.csv.

@@ -1,34 +1,31 @@
 //! `run` (the service) and `replay` (the same pipeline on a recording).
 
-use anyhow::{Context, anyhow, bail};
+use anyhow::{anyhow, bail};
 use roomsense::capture::{SourceKind, Speed};
 use roomsense::config::{self, Config};
-use roomsense::daemon::{self, FrameInput, PressureFeed, RunSpec, RunSummary};
+use roomsense::daemon::notify::Notifier;
+use roomsense::daemon::{self, FrameInput, PressureFeed, RunSpec, RunSummary, SiteInput};
 use roomsense::pressure;
 use roomsense::recognizer::landmarks::Site;
 
 use crate::cli::{ReplayArgs, RunArgs, SpeedArg};
 
+/// The service. A missing or broken site is not an error here: the daemon
+/// says so and waits for one (see [`daemon`]), so systemd does not
+/// restart it in a loop.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let config = config::load(&args.config)?;
-    let site = Site::load(&config.site).with_context(|| {
-        format!(
-            "the site in {} (set [site] path in {})",
-            config.site.display(),
-            args.config.display()
-        )
-    })?;
     let spec = RunSpec {
         source: FrameInput::Kind(SourceKind::Camera(config.capture.camera.device.clone())),
-        control_socket: config.daemon.control_socket.clone(),
+        site: SiteInput::Folder(config.site.clone()),
         config,
-        site,
         speed: Speed::Realtime,
         events: None,
         wav_dir: None,
         echo: false,
         speech_fallback: false,
         pressure: PressureFeed::Sensor,
+        notifier: Notifier::from_env(),
     };
     let summary = daemon::run_blocking(spec)?;
     tracing::info!(
@@ -40,10 +37,12 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
 }
 
 pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
-    let config = match &args.config {
+    let mut config = match &args.config {
         Some(p) => config::load(p)?,
         None => Config::defaults().map_err(|e| anyhow!("default config: {e}"))?,
     };
+    // A replay answers no button: the socket belongs to the service.
+    config.daemon.control_socket = None;
     let site = Site::load(&args.site)?;
     let source = match (&args.video, &args.frames) {
         (Some(v), _) => SourceKind::Video(v.clone()),
@@ -62,7 +61,7 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
     }
     let spec = RunSpec {
         config,
-        site,
+        site: SiteInput::Loaded(site),
         source: FrameInput::Kind(source),
         speed: match args.speed {
             SpeedArg::Max => Speed::Max,
@@ -70,10 +69,10 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         },
         events: args.events.clone(),
         wav_dir: args.wav_dir.clone(),
-        control_socket: None,
         echo: true,
         speech_fallback: true,
         pressure,
+        notifier: Notifier::from_env(),
     };
     let summary = daemon::run_blocking(spec)?;
     print_summary(&summary)?;

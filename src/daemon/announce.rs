@@ -27,6 +27,21 @@ impl Announcer {
         }
     }
 
+    /// Before any site is loaded: no place to name.
+    pub fn without_places(templates: Templates) -> Announcer {
+        Announcer {
+            templates,
+            labels: Vec::new(),
+            spoken: Vec::new(),
+            hierarchy: Hierarchy::from_labels::<&str>(&[]),
+        }
+    }
+
+    /// How many places the site has.
+    pub fn place_count(&self) -> usize {
+        self.labels.len()
+    }
+
     /// Label of place `i` (empty if out of range).
     pub fn label(&self, i: u32) -> &str {
         self.labels.get(i as usize).map_or("", String::as_str)

@@ -7,11 +7,19 @@
 //!                                        ^ signals, control socket, timers
 //! ```
 //!
-//! The daemon task is one `tokio::select!` loop over a closed set of events:
-//! recognitions and camera status from the recognizer thread, speech reports,
-//! "where am I?" requests (SIGUSR1 or the control socket), SIGHUP (reload the
-//! site), the watchdog and status timers, and the injected shutdown future
-//! (SIGTERM/SIGINT in `main`, a oneshot in tests).
+//! The daemon task is a small state machine: a [`Daemon`] holds the state,
+//! [`Daemon::next_event`] is one `tokio::select!` over a closed [`Event`]
+//! (a recognizer message, a speech report, a control request, a signal, a
+//! timer, shutdown), and each event has one short `handle_*` method.
+//! Shutdown is injected: [`run`] takes a future and a channel of
+//! [`Signal`]s; [`run_blocking`] wires them to SIGTERM/SIGINT and
+//! SIGUSR1/SIGHUP ([`signals`]), tests pass a oneshot and a sender.
+//!
+//! A service with no usable site (nothing enrolled yet, or a broken site)
+//! does not exit, which under systemd would be a restart loop: it says once
+//! that no places are enrolled, logs a warning, reports ready, and waits,
+//! looking for the site every [`SITE_RETRY`] and on SIGHUP. When a site
+//! loads the camera opens and recognition starts as at boot.
 //!
 //! Invariants: only this module knows about tokio; speech never blocks
 //! recognition (the speaker's slot is newest-wins); every decided
@@ -23,20 +31,24 @@ pub mod control;
 pub mod events;
 pub mod notify;
 pub mod recognizer;
+pub mod signals;
+mod stats;
 
 use std::future::Future;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::pin::Pin;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::mpsc;
+use tokio::time::{Interval, MissedTickBehavior};
 
 use crate::capture::{CaptureHandle, SourceFactory, SourceKind, Speed, ThreadSpec};
 use crate::config::Config;
 use crate::recognizer::filter::Target;
-use crate::recognizer::landmarks::Site;
-use crate::recognizer::recognize::Recognizer;
+use crate::recognizer::landmarks::{LandmarkError, Site};
+use crate::recognizer::recognize::{Recognition, Recognizer};
 use crate::speech::{self, Speaker, SpeechOutcome, SpeechReport, SpeechSpec, Utterance};
 use announce::Announcer;
 use control::{Command, ControlRequest};
@@ -44,11 +56,20 @@ use events::{EventLog, EventRecord};
 use notify::Notifier;
 pub use recognizer::PressureFeed;
 use recognizer::{PressureInput, RecognizerMsg, RecognizerThread};
+pub use signals::Signal;
+use stats::{Latencies, Window};
 
 /// Queue between the recognizer thread and the daemon task: deep enough to
 /// ride out a slow events-file write, small enough to bound memory.
 const RECOGNITION_QUEUE: usize = 64;
 const SPEECH_REPORT_QUEUE: usize = 64;
+const CONTROL_QUEUE: usize = 8;
+/// How often a daemon without a usable site looks for one again: soon
+/// enough that a helper who just enrolled hears the device start, rare
+/// enough that a broken site's model is not re-read all the time.
+pub const SITE_RETRY: Duration = Duration::from_secs(5);
+/// The watchdog timer's period when systemd asks for none.
+const NO_WATCHDOG: Duration = Duration::from_secs(3600);
 
 /// Where frames come from.
 pub enum FrameInput {
@@ -56,30 +77,39 @@ pub enum FrameInput {
     Kind(SourceKind),
     /// A source opened (and reopened after transient errors) by a factory:
     /// tests inject failing sources this way.
-    Factory(SourceFactory, Speed),
+    Factory(SourceFactory),
 }
 
 impl std::fmt::Debug for FrameInput {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             FrameInput::Kind(k) => write!(f, "{k:?}"),
-            FrameInput::Factory(_, speed) => write!(f, "factory ({speed:?})"),
+            FrameInput::Factory(_) => write!(f, "factory"),
         }
     }
+}
+
+/// Which site to recognise.
+#[derive(Debug)]
+pub enum SiteInput {
+    /// A site already loaded (replay, demo, tests).
+    Loaded(Site),
+    /// The site in this folder (the service): if it is missing or broken
+    /// the daemon says so once and waits for it.
+    Folder(PathBuf),
 }
 
 /// What to run.
 #[derive(Debug)]
 pub struct RunSpec {
+    /// The validated config; `[daemon] control_socket` is served if set.
     pub config: Config,
-    pub site: Site,
+    pub site: SiteInput,
     pub source: FrameInput,
     pub speed: Speed,
     pub events: Option<PathBuf>,
     /// Record every announcement as a WAV file here.
     pub wav_dir: Option<PathBuf>,
-    /// Serve "where am I?" on this unix socket.
-    pub control_socket: Option<PathBuf>,
     /// Print each announcement on stdout (replay, demo).
     pub echo: bool,
     /// If the configured speech backend cannot start (espeak-ng missing),
@@ -87,6 +117,8 @@ pub struct RunSpec {
     pub speech_fallback: bool,
     /// Barometer readings: the configured sensor, a recorded track, or none.
     pub pressure: PressureFeed,
+    /// systemd's notification socket ([`Notifier::from_env`]), or a test's.
+    pub notifier: Notifier,
 }
 
 /// One announcement as decided.
@@ -129,28 +161,59 @@ impl RunSummary {
     }
 }
 
-/// Build a runtime and run (for `main`, which passes SIGTERM/SIGINT).
+/// Build a runtime and run with the process's signals (for the commands).
 pub fn run_blocking(spec: RunSpec) -> anyhow::Result<RunSummary> {
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .context("cannot start the tokio runtime")?;
     runtime.block_on(async {
-        let shutdown = async {
-            let term = signal(SignalKind::terminate());
-            let int = signal(SignalKind::interrupt());
-            match (term, int) {
-                (Ok(mut t), Ok(mut i)) => {
-                    tokio::select! {
-                        _ = t.recv() => tracing::info!("SIGTERM: shutting down"),
-                        _ = i.recv() => tracing::info!("SIGINT: shutting down"),
-                    }
-                }
-                _ => std::future::pending::<()>().await,
-            }
-        };
-        run(spec, shutdown).await
+        let requests = signals::requests()?;
+        run(spec, signals::shutdown(), requests).await
     })
+}
+
+/// Run the pipeline until the recording ends, the source fails for good, or
+/// `shutdown` completes; `signals` asks for "where am I?" and reloads.
+pub async fn run(
+    spec: RunSpec,
+    shutdown: impl Future<Output = ()>,
+    mut signals: mpsc::Receiver<Signal>,
+) -> anyhow::Result<RunSummary> {
+    let (mut daemon, site) = Daemon::new(spec)?;
+    let site = match site {
+        SiteInput::Loaded(site) => Ok(site),
+        SiteInput::Folder(dir) => load_site(&dir).await,
+    };
+    match site {
+        Ok(site) => {
+            daemon.start(site)?;
+            daemon.notifier.ready();
+        }
+        Err(cause) => {
+            // Ready all the same: systemd would otherwise time the start
+            // out and restart the service, again and again.
+            daemon.notifier.ready();
+            daemon.wait_for_site(&cause)?;
+        }
+    }
+    tokio::pin!(shutdown);
+    loop {
+        let event = daemon.next_event(shutdown.as_mut(), &mut signals).await;
+        if daemon.handle(event).await? == Flow::Stop {
+            break;
+        }
+    }
+    daemon.finish()
+}
+
+/// Load the site at `dir` off the async task (it reads the whole model).
+async fn load_site(dir: &Path) -> anyhow::Result<Site> {
+    let dir = dir.to_owned();
+    let loaded: Result<Site, LandmarkError> = tokio::task::spawn_blocking(move || Site::load(&dir))
+        .await
+        .context("the site loading task failed")?;
+    Ok(loaded?)
 }
 
 /// Open the speech sink the spec asks for (with the optional fallback).
@@ -178,391 +241,566 @@ fn open_speaker(
     .context("cannot start the speech thread")
 }
 
-/// Rolling per-frame statistics for the periodic status line.
+/// Everything the daemon task reacts to.
+#[derive(Debug)]
+enum Event {
+    /// From the recognizer thread; None once it is gone.
+    Recognizer(Option<RecognizerMsg>),
+    /// The speech thread took an utterance up.
+    Speech(SpeechReport),
+    Control(ControlRequest),
+    Signal(Signal),
+    Timer(Timer),
+    Shutdown,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Timer {
+    /// Pet systemd's watchdog if the recognizer loop turns.
+    Watchdog,
+    /// The periodic status line.
+    Status,
+    /// Look for a site again (only while there is none).
+    SiteRetry,
+}
+
+/// Whether the loop goes on after an event.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Flow {
+    Continue,
+    Stop,
+}
+
+/// Frames and barometer readings, kept until a site lets them start.
+#[derive(Debug)]
+struct Inputs {
+    source: FrameInput,
+    speed: Speed,
+    pressure: PressureFeed,
+}
+
+/// The running capture and recognizer threads and their messages.
+#[derive(Debug)]
+struct Pipeline {
+    thread: RecognizerThread,
+    messages: mpsc::Receiver<RecognizerMsg>,
+}
+
+/// What was last decided, for "where am I?", status and the events file.
 #[derive(Debug, Default)]
-struct Window {
-    started: Option<Instant>,
-    frames: u64,
-    ms: Vec<f64>,
+struct Last {
+    target: Option<Target>,
+    frame: Option<u64>,
+    t: f64,
+    height_m: Option<f64>,
 }
 
-impl Window {
-    fn add(&mut self, ms: f64) {
-        self.started.get_or_insert_with(Instant::now);
-        self.frames += 1;
-        self.ms.push(ms);
-    }
+/// The daemon task's state.
+#[derive(Debug)]
+struct Daemon {
+    config: Config,
+    speech: SpeechSpec,
+    notifier: Notifier,
+    echo: bool,
+    started: Instant,
+    site_dir: PathBuf,
+    events: Option<EventLog>,
+    speaker: Speaker,
+    reports: mpsc::Receiver<SpeechReport>,
+    requests: mpsc::Receiver<ControlRequest>,
+    /// The control socket's task; held for the run.
+    _control: Option<tokio::task::JoinHandle<()>>,
+    /// Until the pipeline starts.
+    inputs: Option<Inputs>,
+    /// None while waiting for a site.
+    pipeline: Option<Pipeline>,
+    announcer: Announcer,
+    watchdog_period: Duration,
+    watchdog: Interval,
+    status: Interval,
+    site_retry: Interval,
+    last: Last,
+    summary: RunSummary,
+    window: Window,
+    latencies: Latencies,
+    failure: Option<String>,
+}
 
-    /// (fps, p95 ms), and restart.
-    fn take(&mut self) -> (f64, f64) {
-        let secs = self.started.map_or(0.0, |s| s.elapsed().as_secs_f64());
-        let fps = if secs > 0.0 {
-            self.frames as f64 / secs
-        } else {
-            0.0
+/// A timer whose first tick is one period from now (an interval's first
+/// tick is immediate).
+fn interval(period: Duration) -> Interval {
+    tokio::time::interval_at(tokio::time::Instant::now() + period, period)
+}
+
+/// Pending forever while there is no pipeline.
+async fn recognizer_message(pipeline: &mut Option<Pipeline>) -> Option<RecognizerMsg> {
+    match pipeline {
+        Some(p) => p.messages.recv().await,
+        None => std::future::pending().await,
+    }
+}
+
+/// The recognizer loop is alive: its thread runs and turned within two
+/// watchdog periods.
+fn recognizer_alive(running: bool, since_heartbeat: Duration, period: Duration) -> bool {
+    running && since_heartbeat < period * 2
+}
+
+impl Daemon {
+    /// Open the events file, speech and the control socket; the pipeline
+    /// starts with [`Daemon::start`].
+    fn new(spec: RunSpec) -> anyhow::Result<(Daemon, SiteInput)> {
+        let started = Instant::now();
+        let mut speech = spec.config.speech.clone();
+        if let Some(dir) = &spec.wav_dir {
+            speech.record_dir = Some(dir.clone());
+        }
+        let events = spec
+            .events
+            .as_deref()
+            .map(EventLog::create)
+            .transpose()
+            .context("cannot open the events file")?;
+        let (report_tx, reports) = mpsc::channel(SPEECH_REPORT_QUEUE);
+        let speaker = open_speaker(&speech, spec.speech_fallback, report_tx)?;
+        let (request_tx, requests) = mpsc::channel(CONTROL_QUEUE);
+        let control = match &spec.config.daemon.control_socket {
+            Some(path) => Some(
+                control::listen(
+                    path,
+                    spec.config.daemon.max_control_connections,
+                    request_tx,
+                )
+                .context("cannot start the control socket")?,
+            ),
+            None => None,
         };
-        let p95 = percentile(&mut self.ms, 0.95);
-        *self = Window::default();
-        (fps, p95)
+        let site_dir = match &spec.site {
+            SiteInput::Loaded(site) => site.dir.clone(),
+            SiteInput::Folder(dir) => dir.clone(),
+        };
+        let watchdog_period = spec.notifier.ping_period().unwrap_or(NO_WATCHDOG);
+        let daemon = Daemon {
+            announcer: Announcer::without_places(speech.templates.clone()),
+            status: interval(spec.config.daemon.status_interval),
+            config: spec.config,
+            speech,
+            notifier: spec.notifier,
+            echo: spec.echo,
+            started,
+            site_dir,
+            events,
+            speaker,
+            reports,
+            requests,
+            _control: control,
+            inputs: Some(Inputs {
+                source: spec.source,
+                speed: spec.speed,
+                pressure: spec.pressure,
+            }),
+            pipeline: None,
+            watchdog_period,
+            watchdog: interval(watchdog_period),
+            site_retry: {
+                // A slow site load must not be followed by a burst of retries.
+                let mut retry = interval(SITE_RETRY);
+                retry.set_missed_tick_behavior(MissedTickBehavior::Skip);
+                retry
+            },
+            last: Last::default(),
+            summary: RunSummary::default(),
+            window: Window::default(),
+            latencies: Latencies::default(),
+            failure: None,
+        };
+        Ok((daemon, spec.site))
     }
-}
 
-/// Per-frame latencies of a whole run in fixed memory: counts in buckets
-/// [`LATENCY_GROWTH`] apart (1 %), from [`LATENCY_FLOOR_MS`] to past an
-/// hour, so a run of any length costs the same few KB (keeping every
-/// frame's time grew ~9 bytes a frame, forever).
-#[derive(Debug, Clone)]
-struct Latencies {
-    count: u64,
-    sum: f64,
-    buckets: Vec<u64>,
-}
+    /// Open the frame source at the site's width and start recognising.
+    fn start(&mut self, site: Site) -> anyhow::Result<()> {
+        let Some(inputs) = self.inputs.take() else {
+            // Already running: a reload, not a start.
+            self.reload_running(site);
+            return Ok(());
+        };
+        let mut capture_spec = self.config.capture.clone();
+        // Descriptors are only comparable at the size the site was enrolled at.
+        capture_spec.processing_width = site.model.processing_width;
+        capture_spec.camera.processing_width = site.model.processing_width;
+        self.announcer = Announcer::new(&site, self.speech.templates.clone());
+        self.site_dir = site.dir.clone();
+        let recognizer = Recognizer::new(site, &self.config.decision, capture_spec.quality);
+        let source_name = format!("{:?}", inputs.source);
+        let capture = match inputs.source {
+            FrameInput::Kind(kind) => CaptureHandle::open(&kind, &capture_spec, inputs.speed),
+            FrameInput::Factory(factory) => CaptureHandle::spawn(
+                factory,
+                ThreadSpec {
+                    speed: inputs.speed,
+                    backoff: capture_spec.backoff,
+                },
+            ),
+        }
+        .with_context(|| format!("cannot open {source_name}"))?;
+        // The capture thread has just started: its clock is the pressure's.
+        let pressure = PressureInput::start(inputs.pressure, &self.config.pressure, Instant::now())
+            .context("cannot start the barometer")?;
+        let (tx, messages) = mpsc::channel(RECOGNITION_QUEUE);
+        let thread = RecognizerThread::spawn(
+            capture,
+            recognizer,
+            self.config.decision.clone(),
+            pressure,
+            tx,
+        )
+        .context("cannot start the recognizer thread")?;
+        self.pipeline = Some(Pipeline { thread, messages });
+        tracing::info!(source = %source_name, site = %self.site_dir.display(), "roomsense running");
+        Ok(())
+    }
 
-const LATENCY_FLOOR_MS: f64 = 0.01;
-const LATENCY_GROWTH: f64 = 1.01;
-/// 0.01 ms * 1.01^2200 is about 3.2e7 ms: nine hours, beyond any frame.
-const LATENCY_BUCKETS: usize = 2200;
+    /// No usable site at boot: say so once and wait for one.
+    fn wait_for_site(&mut self, cause: &anyhow::Error) -> anyhow::Result<()> {
+        tracing::warn!(
+            cause = %format!("{cause:#}"),
+            site = %self.site_dir.display(),
+            retry_seconds = SITE_RETRY.as_secs(),
+            "no places are enrolled; waiting for a site (enroll one, or fix it and send SIGHUP)"
+        );
+        self.notifier
+            .status(&format!("waiting for a site in {}", self.site_dir.display()));
+        self.site_retry.reset();
+        self.say(self.speech.templates.no_site(), 0.0)
+    }
 
-impl Default for Latencies {
-    fn default() -> Self {
-        Latencies {
-            count: 0,
-            sum: 0.0,
-            buckets: vec![0; LATENCY_BUCKETS],
+    /// The next thing to react to.
+    async fn next_event(
+        &mut self,
+        shutdown: Pin<&mut impl Future<Output = ()>>,
+        signals: &mut mpsc::Receiver<Signal>,
+    ) -> Event {
+        let waiting = self.pipeline.is_none();
+        tokio::select! {
+            msg = recognizer_message(&mut self.pipeline) => Event::Recognizer(msg),
+            Some(report) = self.reports.recv() => Event::Speech(report),
+            Some(request) = self.requests.recv() => Event::Control(request),
+            Some(signal) = signals.recv() => Event::Signal(signal),
+            _ = self.watchdog.tick() => Event::Timer(Timer::Watchdog),
+            _ = self.status.tick() => Event::Timer(Timer::Status),
+            _ = self.site_retry.tick(), if waiting => Event::Timer(Timer::SiteRetry),
+            () = shutdown => Event::Shutdown,
         }
     }
-}
 
-impl Latencies {
-    fn bucket(ms: f64) -> usize {
-        if ms.is_nan() || ms <= LATENCY_FLOOR_MS {
-            return 0;
+    async fn handle(&mut self, event: Event) -> anyhow::Result<Flow> {
+        match event {
+            Event::Recognizer(Some(msg)) => return self.handle_recognizer(msg),
+            Event::Recognizer(None) | Event::Shutdown => return Ok(Flow::Stop),
+            Event::Speech(report) => self.handle_speech(&report)?,
+            Event::Control(request) => self.handle_control(request)?,
+            Event::Signal(Signal::Where) => {
+                tracing::info!("SIGUSR1: where am I?");
+                self.say_where()?;
+            }
+            Event::Signal(Signal::Reload) => self.handle_reload().await?,
+            Event::Timer(Timer::Watchdog) => self.handle_watchdog(),
+            Event::Timer(Timer::Status) => self.handle_status(),
+            Event::Timer(Timer::SiteRetry) => self.handle_site_retry().await?,
         }
-        let i = ((ms / LATENCY_FLOOR_MS).ln() / LATENCY_GROWTH.ln()) as usize;
-        i.min(LATENCY_BUCKETS - 1)
+        Ok(Flow::Continue)
     }
 
-    fn add(&mut self, ms: f64) {
-        self.count += 1;
-        self.sum += ms;
-        self.buckets[Self::bucket(ms)] += 1;
-    }
-
-    fn mean(&self) -> f64 {
-        if self.count == 0 {
-            0.0
-        } else {
-            self.sum / self.count as f64
-        }
-    }
-
-    /// The `q` quantile, to within a bucket (1 %).
-    fn quantile(&self, q: f64) -> f64 {
-        if self.count == 0 {
-            return 0.0;
-        }
-        let rank = ((self.count - 1) as f64 * q).round() as u64;
-        let mut seen = 0;
-        for (i, &n) in self.buckets.iter().enumerate() {
-            seen += n;
-            if seen > rank {
-                // The bucket's geometric middle.
-                return LATENCY_FLOOR_MS * LATENCY_GROWTH.powf(i as f64 + 0.5);
+    fn handle_recognizer(&mut self, msg: RecognizerMsg) -> anyhow::Result<Flow> {
+        match msg {
+            RecognizerMsg::Recognition {
+                recognition,
+                row,
+                height_m,
+            } => {
+                let truth = row.and_then(|row| row.get("place").map(str::to_owned));
+                self.handle_recognition(&recognition, truth, height_m)?;
+            }
+            RecognizerMsg::CameraLost { cause, t } => {
+                tracing::warn!(cause = %cause, "camera lost");
+                self.log_capture(t, "lost", Some(cause))?;
+                self.last.target = None;
+                self.say(self.speech.templates.camera_lost(), t)?;
+            }
+            RecognizerMsg::CameraBack { t } => {
+                tracing::info!("camera back");
+                self.log_capture(t, "back", None)?;
+                self.say(self.speech.templates.camera_back(), t)?;
+            }
+            RecognizerMsg::PressureLost { cause, t } => {
+                tracing::warn!(cause = %cause, "barometer lost: floors by vision only");
+                self.log(&EventRecord::Pressure {
+                    t,
+                    status: "lost".into(),
+                    cause: Some(cause),
+                })?;
+            }
+            RecognizerMsg::PressureBack { t } => {
+                tracing::info!("barometer back");
+                self.log(&EventRecord::Pressure {
+                    t,
+                    status: "back".into(),
+                    cause: None,
+                })?;
+            }
+            RecognizerMsg::Failed { cause } => {
+                self.log_capture(self.last.t, "failed", Some(cause.clone()))?;
+                self.failure = Some(cause);
+                return Ok(Flow::Stop);
+            }
+            RecognizerMsg::Ended => return Ok(Flow::Stop),
+            RecognizerMsg::Reloaded { places, landmarks } => {
+                tracing::info!(places, landmarks, "site reloaded");
+                self.notifier.ready();
             }
         }
-        LATENCY_FLOOR_MS * LATENCY_GROWTH.powf(LATENCY_BUCKETS as f64)
+        Ok(Flow::Continue)
     }
-}
 
-fn percentile(values: &mut [f64], q: f64) -> f64 {
-    if values.is_empty() {
-        return 0.0;
-    }
-    values.sort_by(f64::total_cmp);
-    let i = ((values.len() as f64 - 1.0) * q).round() as usize;
-    values[i.min(values.len() - 1)]
-}
-
-/// Run the pipeline until the recording ends, the source fails for good, or
-/// `shutdown` completes.
-pub async fn run(spec: RunSpec, shutdown: impl Future<Output = ()>) -> anyhow::Result<RunSummary> {
-    let started = Instant::now();
-    let notifier = Notifier::from_env();
-    let config = spec.config;
-    let mut speech_spec = config.speech.clone();
-    if let Some(dir) = &spec.wav_dir {
-        speech_spec.record_dir = Some(dir.clone());
-    }
-    let mut events = spec
-        .events
-        .as_deref()
-        .map(EventLog::create)
-        .transpose()
-        .context("cannot open the events file")?;
-
-    let site_dir = spec.site.dir.clone();
-    let mut capture_spec = config.capture.clone();
-    // Descriptors are only comparable at the size the site was enrolled at.
-    capture_spec.processing_width = spec.site.model.processing_width;
-    capture_spec.camera.processing_width = spec.site.model.processing_width;
-    let mut announcer = Announcer::new(&spec.site, speech_spec.templates.clone());
-    let recognizer = Recognizer::new(spec.site, &config.decision, capture_spec.quality);
-    let source_name = format!("{:?}", spec.source);
-    let capture = match spec.source {
-        FrameInput::Kind(kind) => CaptureHandle::open(&kind, &capture_spec, spec.speed),
-        FrameInput::Factory(factory, speed) => CaptureHandle::spawn(
-            factory,
-            ThreadSpec {
-                speed,
-                backoff: capture_spec.backoff,
-            },
-        ),
-    }
-    .with_context(|| format!("cannot open {source_name}"))?;
-    // The capture thread has just started: its clock is the pressure's.
-    let pressure = PressureInput::start(spec.pressure, &config.pressure, Instant::now())
-        .context("cannot start the barometer")?;
-
-    let (rec_tx, mut rec_rx) = mpsc::channel(RECOGNITION_QUEUE);
-    let thread = RecognizerThread::spawn(
-        capture,
-        recognizer,
-        config.decision.clone(),
-        pressure,
-        rec_tx,
-    )
-    .context("cannot start the recognizer thread")?;
-    let (report_tx, mut report_rx) = mpsc::channel(SPEECH_REPORT_QUEUE);
-    let speaker = open_speaker(&speech_spec, spec.speech_fallback, report_tx)?;
-    let (ctl_tx, mut ctl_rx) = mpsc::channel::<ControlRequest>(8);
-    let _control = match &spec.control_socket {
-        Some(path) => Some(
-            control::listen(path, config.daemon.max_control_connections, ctl_tx.clone())
-                .context("cannot start the control socket")?,
-        ),
-        None => None,
-    };
-    let mut usr1 = signal(SignalKind::user_defined1()).context("cannot watch SIGUSR1")?;
-    let mut hup = signal(SignalKind::hangup()).context("cannot watch SIGHUP")?;
-    let watchdog_period = notifier.ping_period().unwrap_or(Duration::from_secs(3600));
-    // First ticks one period from now (an interval's first tick is immediate).
-    let mut watchdog = tokio::time::interval_at(
-        tokio::time::Instant::now() + watchdog_period,
-        watchdog_period,
-    );
-    let mut status = tokio::time::interval_at(
-        tokio::time::Instant::now() + config.daemon.status_interval,
-        config.daemon.status_interval,
-    );
-    tokio::pin!(shutdown);
-
-    notifier.ready();
-    tracing::info!(source = %source_name, site = %site_dir.display(), "roomsense running");
-
-    let mut summary = RunSummary::default();
-    let mut window = Window::default();
-    let mut all_ms = Latencies::default();
-    let mut last: Option<Target> = None;
-    let mut last_frame: Option<u64> = None;
-    let mut last_t = 0.0;
-    let mut last_height: Option<f64> = None;
-    let mut failure: Option<String> = None;
-
-    let say = |u: Utterance,
-               t: f64,
-               events: &mut Option<EventLog>,
-               summary: &mut RunSummary|
-     -> anyhow::Result<()> {
-        if let Some(log) = events.as_mut() {
-            log.write(&EventRecord::Utterance {
-                frame: u.frame,
-                t,
-                place: u.place.clone(),
-                kind: u.kind.as_str().to_owned(),
-                text: u.text.clone(),
+    /// One recognised frame: counted, written to the events file, and
+    /// announced if the decision says so.
+    fn handle_recognition(
+        &mut self,
+        r: &Recognition,
+        truth: Option<String>,
+        height_m: Option<f64>,
+    ) -> anyhow::Result<()> {
+        self.summary.frames += 1;
+        if !r.quality.is_ok() {
+            self.summary.unusable_frames += 1;
+        }
+        let ms = r.timings.total() * 1e3;
+        self.window.add(ms);
+        self.latencies.add(ms);
+        self.last.frame = Some(r.seq);
+        self.last.t = r.t;
+        self.last.height_m = height_m;
+        if let Some(log) = self.events.as_mut() {
+            let a = &self.announcer;
+            log.write(&EventRecord::Recognition {
+                frame: r.seq,
+                t: r.t,
+                place: r.best.map(|(p, _)| a.label(p).to_owned()),
+                score: r.best.map(|(_, s)| s),
+                runner_up: r.runner_up.map(|(p, _)| a.label(p).to_owned()),
+                runner_up_score: r.runner_up.map(|(_, s)| s),
+                quality: r.quality.to_string(),
+                belief: r.best.map(|_| a.label(r.decision.best).to_owned()),
+                probability: r.decision.probability,
+                certain: a.target_label(&r.decision.certain),
+                truth,
+                ms,
+                height_m,
             })?;
         }
-        if spec.echo {
+        if let Some(target) = &r.decision.announce {
+            self.last.target = Some(target.clone());
+            self.say(self.announcer.utterance(target, Some(r.seq)), r.t)?;
+        }
+        Ok(())
+    }
+
+    fn handle_speech(&mut self, report: &SpeechReport) -> anyhow::Result<()> {
+        self.log(&speech_event(report))
+    }
+
+    fn handle_control(&mut self, request: ControlRequest) -> anyhow::Result<()> {
+        let answer = match request.command {
+            Command::Where => self.say_where()?,
+            Command::Status => self.status_json(),
+        };
+        // The client may have gone; nothing to do about it.
+        let _ = request.reply.send(answer);
+        Ok(())
+    }
+
+    /// Say the current place again (or that there is no site); returns the text.
+    fn say_where(&mut self) -> anyhow::Result<String> {
+        let utterance = if self.pipeline.is_none() {
+            self.speech.templates.no_site()
+        } else {
+            self.announcer
+                .repeat(self.last.target.as_ref(), self.last.frame)
+        };
+        let text = utterance.text.clone();
+        self.say(utterance, self.last.t)?;
+        Ok(text)
+    }
+
+    fn status_json(&self) -> String {
+        serde_json::json!({
+            "place": self.last.target.as_ref().and_then(|t| self.announcer.target_label(t)),
+            "places": self.announcer.place_count(),
+            "waiting_for_site": self.pipeline.is_none(),
+            "frames": self.summary.frames,
+            "dropped": self.dropped(),
+            "uptime_seconds": self.started.elapsed().as_secs_f64(),
+            "height_m": self.last.height_m,
+        })
+        .to_string()
+    }
+
+    /// SIGHUP: load the site again; a site that does not load leaves the
+    /// current one in use (or the daemon waiting).
+    async fn handle_reload(&mut self) -> anyhow::Result<()> {
+        tracing::info!(site = %self.site_dir.display(), "SIGHUP: reloading the site");
+        self.notifier.reloading();
+        match load_site(&self.site_dir).await {
+            Ok(site) if self.pipeline.is_some() => self.reload_running(site),
+            Ok(site) => {
+                self.start(site)?;
+                self.notifier.ready();
+            }
+            Err(cause) if self.pipeline.is_some() => {
+                // Keep the site in use: a half-enrolled site must not silence the device.
+                tracing::error!(cause = %format!("{cause:#}"), "reload failed; keeping the current site");
+                self.notifier.ready();
+            }
+            Err(cause) => {
+                tracing::error!(cause = %format!("{cause:#}"), "reload failed; still waiting for a site");
+                self.notifier.ready();
+            }
+        }
+        Ok(())
+    }
+
+    /// Hand a reloaded site to the recognizer thread; it reports back
+    /// [`RecognizerMsg::Reloaded`] once the site is in use.
+    fn reload_running(&mut self, site: Site) {
+        self.announcer = Announcer::new(&site, self.speech.templates.clone());
+        self.last.target = None;
+        if let Some(p) = &self.pipeline {
+            p.thread.reload(site);
+        }
+    }
+
+    /// Waiting for a site: look again, quietly (the first failure was said).
+    async fn handle_site_retry(&mut self) -> anyhow::Result<()> {
+        match load_site(&self.site_dir).await {
+            Ok(site) => {
+                tracing::info!(site = %self.site_dir.display(), "a site is enrolled now");
+                self.start(site)?;
+            }
+            Err(cause) => tracing::debug!(cause = %format!("{cause:#}"), "still no usable site"),
+        }
+        Ok(())
+    }
+
+    fn handle_watchdog(&self) {
+        match &self.pipeline {
+            Some(p)
+                if !recognizer_alive(
+                    p.thread.is_running(),
+                    p.thread.since_heartbeat(),
+                    self.watchdog_period,
+                ) =>
+            {
+                tracing::error!(since = ?p.thread.since_heartbeat(), "recognizer loop is stuck; not petting the watchdog");
+            }
+            // Running, or waiting for a site: this task turns, which is all
+            // there is to watch.
+            _ => self.notifier.watchdog(),
+        }
+    }
+
+    fn handle_status(&mut self) {
+        let (fps, p95) = self.window.take();
+        let dropped = self.dropped();
+        let place = match (&self.pipeline, &self.last.target) {
+            (None, _) => format!("waiting for a site in {}", self.site_dir.display()),
+            (Some(_), Some(t)) => self.announcer.utterance(t, None).text,
+            (Some(_), None) => "no place yet".into(),
+        };
+        tracing::info!(fps = format!("{fps:.1}"), dropped, p95_ms = format!("{p95:.1}"), place = %place, "status");
+        self.notifier.status(&format!(
+            "{place}; {fps:.1} fps, {dropped} dropped, p95 {p95:.0} ms"
+        ));
+    }
+
+    /// Frames the capture thread dropped so far.
+    fn dropped(&self) -> u64 {
+        self.pipeline
+            .as_ref()
+            .map_or(0, |p| p.thread.counters().dropped.load(Ordering::Relaxed))
+    }
+
+    fn log(&mut self, record: &EventRecord) -> anyhow::Result<()> {
+        if let Some(log) = self.events.as_mut() {
+            log.write(record)?;
+        }
+        Ok(())
+    }
+
+    fn log_capture(&mut self, t: f64, status: &str, cause: Option<String>) -> anyhow::Result<()> {
+        self.log(&EventRecord::Capture {
+            t,
+            status: status.into(),
+            cause,
+        })
+    }
+
+    /// Record an announcement (events file, echo, summary), then hand it to speech.
+    fn say(&mut self, u: Utterance, t: f64) -> anyhow::Result<()> {
+        self.log(&EventRecord::Utterance {
+            frame: u.frame,
+            t,
+            place: u.place.clone(),
+            kind: u.kind.as_str().to_owned(),
+            text: u.text.clone(),
+        })?;
+        if self.echo {
             // A closed stdout (`replay | head`) stops the echo, not the replay.
             use std::io::Write;
             let _ = writeln!(std::io::stdout().lock(), "[{t:7.1} s] {}", u.text);
         }
-        summary.record(Said {
+        self.summary.record(Said {
             frame: u.frame,
             t,
             place: u.place.clone(),
             text: u.text.clone(),
         });
-        speaker.say(u);
+        self.speaker.say(u);
         Ok(())
-    };
+    }
 
-    loop {
-        tokio::select! {
-            msg = rec_rx.recv() => {
-                let Some(msg) = msg else { break };
-                match msg {
-                    RecognizerMsg::Recognition { recognition: r, row, height_m } => {
-                        summary.frames += 1;
-                        if !r.quality.is_ok() {
-                            summary.unusable_frames += 1;
-                        }
-                        let ms = r.timings.total() * 1e3;
-                        window.add(ms);
-                        all_ms.add(ms);
-                        last_frame = Some(r.seq);
-                        last_t = r.t;
-                        last_height = height_m;
-                        if let Some(log) = events.as_mut() {
-                            log.write(&EventRecord::Recognition {
-                                frame: r.seq,
-                                t: r.t,
-                                place: r.best.map(|(p, _)| announcer.label(p).to_owned()),
-                                score: r.best.map(|(_, s)| s),
-                                runner_up: r.runner_up.map(|(p, _)| announcer.label(p).to_owned()),
-                                runner_up_score: r.runner_up.map(|(_, s)| s),
-                                quality: r.quality.to_string(),
-                                belief: r.best.map(|_| announcer.label(r.decision.best).to_owned()),
-                                probability: r.decision.probability,
-                                certain: announcer.target_label(&r.decision.certain),
-                                truth: row.as_ref().and_then(|row| row.get("place").map(str::to_owned)),
-                                ms,
-                                height_m,
-                            })?;
-                        }
-                        if let Some(target) = &r.decision.announce {
-                            last = Some(target.clone());
-                            say(announcer.utterance(target, Some(r.seq)), r.t, &mut events, &mut summary)?;
-                        }
-                    }
-                    RecognizerMsg::CameraLost { cause, t } => {
-                        tracing::warn!(cause = %cause, "camera lost");
-                        if let Some(log) = events.as_mut() {
-                            log.write(&EventRecord::Capture { t, status: "lost".into(), cause: Some(cause) })?;
-                        }
-                        last = None;
-                        say(speech_spec.templates.camera_lost(), t, &mut events, &mut summary)?;
-                    }
-                    RecognizerMsg::CameraBack { t } => {
-                        tracing::info!("camera back");
-                        if let Some(log) = events.as_mut() {
-                            log.write(&EventRecord::Capture { t, status: "back".into(), cause: None })?;
-                        }
-                        say(speech_spec.templates.camera_back(), t, &mut events, &mut summary)?;
-                    }
-                    RecognizerMsg::PressureLost { cause, t } => {
-                        tracing::warn!(cause = %cause, "barometer lost: floors by vision only");
-                        if let Some(log) = events.as_mut() {
-                            log.write(&EventRecord::Pressure { t, status: "lost".into(), cause: Some(cause) })?;
-                        }
-                    }
-                    RecognizerMsg::PressureBack { t } => {
-                        tracing::info!("barometer back");
-                        if let Some(log) = events.as_mut() {
-                            log.write(&EventRecord::Pressure { t, status: "back".into(), cause: None })?;
-                        }
-                    }
-                    RecognizerMsg::Failed { cause } => {
-                        if let Some(log) = events.as_mut() {
-                            log.write(&EventRecord::Capture { t: last_t, status: "failed".into(), cause: Some(cause.clone()) })?;
-                        }
-                        failure = Some(cause);
-                        break;
-                    }
-                    RecognizerMsg::Ended => break,
-                    RecognizerMsg::Reloaded { places, landmarks } => {
-                        tracing::info!(places, landmarks, "site reloaded");
-                        notifier.ready();
-                    }
-                }
+    /// Stop the threads in order, write what speech still reports, and sum up.
+    fn finish(mut self) -> anyhow::Result<RunSummary> {
+        self.notifier.stopping();
+        self.summary.dropped_frames = self.dropped();
+        drop(self.pipeline.take());
+        let Daemon {
+            speaker,
+            mut reports,
+            mut events,
+            mut summary,
+            latencies,
+            started,
+            failure,
+            ..
+        } = self;
+        // The speaker says what is still pending and fresh, then joins.
+        drop(speaker);
+        while let Ok(r) = reports.try_recv() {
+            if let Some(log) = events.as_mut() {
+                log.write(&speech_event(&r))?;
             }
-            report = report_rx.recv() => {
-                if let (Some(r), Some(log)) = (report, events.as_mut()) {
-                    log.write(&speech_event(&r))?;
-                }
-            }
-            request = ctl_rx.recv() => {
-                let Some(req) = request else { continue };
-                let answer = match req.command {
-                    Command::Where => {
-                        let u = announcer.repeat(last.as_ref(), last_frame);
-                        let text = u.text.clone();
-                        say(u, last_t, &mut events, &mut summary)?;
-                        text
-                    }
-                    Command::Status => serde_json::json!({
-                        "place": last.as_ref().and_then(|t| announcer.target_label(t)),
-                        "frames": summary.frames,
-                        "dropped": thread.counters().dropped.load(std::sync::atomic::Ordering::Relaxed),
-                        "uptime_seconds": started.elapsed().as_secs_f64(),
-                        "height_m": last_height,
-                    })
-                    .to_string(),
-                };
-                let _ = req.reply.send(answer);
-            }
-            _ = usr1.recv() => {
-                tracing::info!("SIGUSR1: where am I?");
-                say(announcer.repeat(last.as_ref(), last_frame), last_t, &mut events, &mut summary)?;
-            }
-            _ = hup.recv() => {
-                tracing::info!(site = %site_dir.display(), "SIGHUP: reloading the site");
-                notifier.reloading();
-                let dir = site_dir.clone();
-                match tokio::task::spawn_blocking(move || Site::load(&dir)).await {
-                    Ok(Ok(site)) => {
-                        announcer = Announcer::new(&site, speech_spec.templates.clone());
-                        last = None;
-                        thread.reload(site);
-                    }
-                    Ok(Err(e)) => {
-                        // Keep the site in use: a half-enrolled site must not silence the device.
-                        tracing::error!(cause = %e, "reload failed; keeping the current site");
-                        notifier.ready();
-                    }
-                    Err(e) => tracing::error!(cause = %e, "reload task failed"),
-                }
-            }
-            _ = watchdog.tick() => {
-                if thread.is_running() && thread.since_heartbeat() < watchdog_period * 2 {
-                    notifier.watchdog();
-                } else {
-                    tracing::error!(since = ?thread.since_heartbeat(), "recognizer loop is stuck; not petting the watchdog");
-                }
-            }
-            _ = status.tick() => {
-                let (fps, p95) = window.take();
-                let dropped = thread.counters().dropped.load(std::sync::atomic::Ordering::Relaxed);
-                let place = last.as_ref().map(|t| announcer.utterance(t, None).text).unwrap_or_else(|| "no place yet".into());
-                tracing::info!(fps = format!("{fps:.1}"), dropped, p95_ms = format!("{p95:.1}"), place = %place, "status");
-                notifier.status(&format!("{place}; {fps:.1} fps, {dropped} dropped, p95 {p95:.0} ms"));
-            }
-            _ = &mut shutdown => break,
         }
-    }
-    notifier.stopping();
-    summary.dropped_frames = thread
-        .counters()
-        .dropped
-        .load(std::sync::atomic::Ordering::Relaxed);
-    drop(thread);
-    // The speaker says what is still pending and fresh, then joins.
-    drop(speaker);
-    while let Ok(r) = report_rx.try_recv() {
         if let Some(log) = events.as_mut() {
-            log.write(&speech_event(&r))?;
+            log.flush()?;
         }
+        summary.mean_ms = latencies.mean();
+        summary.p95_ms = latencies.quantile(0.95);
+        summary.wall_seconds = started.elapsed().as_secs_f64();
+        if let Some(cause) = failure {
+            anyhow::bail!("the frame source failed: {cause}");
+        }
+        Ok(summary)
     }
-    if let Some(log) = events.as_mut() {
-        log.flush()?;
-    }
-    summary.mean_ms = all_ms.mean();
-    summary.p95_ms = all_ms.quantile(0.95);
-    summary.wall_seconds = started.elapsed().as_secs_f64();
-    if let Some(cause) = failure {
-        anyhow::bail!("the frame source failed: {cause}");
-    }
-    Ok(summary)
 }
 
 fn speech_event(r: &SpeechReport) -> EventRecord {
@@ -608,22 +846,11 @@ mod tests {
     }
 
     #[test]
-    fn latencies_use_fixed_memory_and_quantiles_are_within_a_bucket() {
-        let mut l = Latencies::default();
-        let mut exact = Vec::new();
-        for i in 0..200_000u32 {
-            let ms = 20.0 + f64::from(i % 1000) * 0.1;
-            l.add(ms);
-            exact.push(ms);
-        }
-        assert_eq!(l.buckets.len(), LATENCY_BUCKETS);
-        let want = percentile(&mut exact, 0.95);
-        let got = l.quantile(0.95);
-        assert!((got / want - 1.0).abs() < 0.011, "{got} vs {want}");
-        assert!((l.mean() - 69.95).abs() < 1e-6, "{}", l.mean());
-        for odd in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e300] {
-            l.add(odd);
-        }
-        assert_eq!(Latencies::default().quantile(0.95), 0.0);
+    fn the_watchdog_is_petted_only_while_the_recognizer_loop_turns() {
+        let period = Duration::from_secs(10);
+        assert!(recognizer_alive(true, Duration::from_secs(1), period));
+        assert!(recognizer_alive(true, Duration::from_secs(19), period));
+        assert!(!recognizer_alive(true, Duration::from_secs(20), period));
+        assert!(!recognizer_alive(false, Duration::ZERO, period));
     }
 }

@@ -163,7 +163,6 @@ pub struct Counters {
     pub heartbeat_ms: AtomicU64,
     /// Frames the capture thread dropped because recognition was busy.
     pub dropped: AtomicU64,
-    pub frames: AtomicU64,
 }
 
 /// The site waiting to be used: one place, the newest reload wins.
@@ -311,7 +310,6 @@ impl Worker {
                         ms = recognition.timings.total() * 1e3,
                         "recognised"
                     );
-                    self.counters.frames.fetch_add(1, Ordering::Relaxed);
                     self.counters
                         .dropped
                         .store(self.capture.dropped(), Ordering::Relaxed);

@@ -103,6 +103,8 @@ pub enum UtteranceKind {
     CameraBack,
     /// The last place again, on the user's request.
     Repeat,
+    /// The daemon has no usable site: nothing can be recognised yet.
+    NoSite,
 }
 
 impl UtteranceKind {
@@ -116,6 +118,7 @@ impl UtteranceKind {
             UtteranceKind::CameraLost => "camera-lost",
             UtteranceKind::CameraBack => "camera-back",
             UtteranceKind::Repeat => "repeat",
+            UtteranceKind::NoSite => "no-site",
         }
     }
 }

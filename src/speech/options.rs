@@ -83,6 +83,10 @@ pub struct SpeechOptions {
     pub camera_lost_template: String,
     /// What to say when frames come back. Default `"Camera back"`.
     pub camera_back_template: String,
+    /// What to say, once at start and on "where am I?", while the site is
+    /// missing or broken and the daemon waits for one.
+    /// Default `"No places are enrolled"`.
+    pub no_site_template: String,
 }
 
 impl Default for SpeechOptions {
@@ -102,6 +106,7 @@ impl Default for SpeechOptions {
             unsure_template: "I am not sure where you are".into(),
             camera_lost_template: "Camera lost".into(),
             camera_back_template: "Camera back".into(),
+            no_site_template: "No places are enrolled".into(),
         }
     }
 }
@@ -212,6 +217,7 @@ impl SpeechOptions {
             unsure: Template::parse("unsure_template", &self.unsure_template, &[])?,
             camera_lost: Template::parse("camera_lost_template", &self.camera_lost_template, &[])?,
             camera_back: Template::parse("camera_back_template", &self.camera_back_template, &[])?,
+            no_site: Template::parse("no_site_template", &self.no_site_template, &[])?,
         };
         Ok(SpeechSpec {
             backend,
@@ -398,6 +404,7 @@ pub struct Templates {
     pub unsure: Template,
     pub camera_lost: Template,
     pub camera_back: Template,
+    pub no_site: Template,
 }
 
 impl Templates {
@@ -419,6 +426,7 @@ impl Templates {
             unsure: fixed("I am not sure where you are", None),
             camera_lost: fixed("Camera lost", None),
             camera_back: fixed("Camera back", None),
+            no_site: fixed("No places are enrolled", None),
         }
     }
 
@@ -464,6 +472,11 @@ impl Templates {
     /// The camera is back.
     pub fn camera_back(&self) -> Utterance {
         Utterance::new(UtteranceKind::CameraBack, self.camera_back.render(""))
+    }
+
+    /// There is no usable site yet.
+    pub fn no_site(&self) -> Utterance {
+        Utterance::new(UtteranceKind::NoSite, self.no_site.render(""))
     }
 }
 

@@ -1,0 +1,376 @@
+//! The daemon's state machine driven from outside as systemd, a button and
+//! a helper would: "where am I?" on SIGUSR1 and the control socket, status,
+//! reloads (good and broken sites), the watchdog, and a boot with no usable
+//! site that must wait instead of exiting into a restart loop. Shutdown is a
+//! oneshot; signals are sent on the daemon's own channel.
+
+use std::os::unix::net::UnixDatagram;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use image::GrayImage;
+use roomsense::capture::{CaptureError, FrameSource, Speed};
+use roomsense::config::Config;
+use roomsense::daemon::notify::Notifier;
+use roomsense::daemon::{self, FrameInput, PressureFeed, RunSpec, RunSummary, Signal, SiteInput};
+use roomsense::frame::Frame;
+use roomsense::recognizer::landmarks::{LANDMARKS_FILE, Site};
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::sync::{mpsc, oneshot};
+
+mod common;
+
+/// Longest real time a test waits for the daemon to reach a state.
+const PATIENCE: Duration = Duration::from_secs(60);
+
+/// A camera that never ends: a frame every few milliseconds, counted.
+struct Endless {
+    seq: u64,
+    started: Instant,
+    delivered: Arc<AtomicU64>,
+}
+
+impl FrameSource for Endless {
+    fn next_frame(&mut self) -> Result<Option<Frame>, CaptureError> {
+        std::thread::sleep(Duration::from_millis(5));
+        self.seq += 1;
+        self.delivered.fetch_add(1, Ordering::Relaxed);
+        let gray = GrayImage::from_fn(160, 120, |x, y| {
+            image::Luma([((x * 7 + y * 13 + self.seq as u32) % 251) as u8])
+        });
+        Ok(Some(Frame {
+            seq: self.seq,
+            captured_at: self.started.elapsed(),
+            gray,
+        }))
+    }
+
+    fn describe(&self) -> String {
+        "endless camera".into()
+    }
+}
+
+/// A site of `places` places, two landmarks each, at `dir` (replacing one).
+fn site(dir: &Path, places: usize) -> Site {
+    let mut site = Site::create(dir, common::tiny_model(), true).unwrap();
+    let len = site.model.encoder.len();
+    for p in 0..places {
+        for l in 0..2 {
+            let d = (0..len).map(|i| ((i * 7 + p * 3 + l) % 11) as f32).collect();
+            site.add(&format!("room{p}"), None, format!("{p}-{l}"), d)
+                .unwrap();
+        }
+    }
+    site.save_landmarks().unwrap();
+    site
+}
+
+/// What a test sets up: the spec and the counters it watches.
+struct Setup {
+    spec: RunSpec,
+    delivered: Arc<AtomicU64>,
+    socket: PathBuf,
+    events: PathBuf,
+}
+
+fn setup(dir: &Path, site: SiteInput, notifier: Notifier) -> Setup {
+    let delivered = Arc::new(AtomicU64::new(0));
+    let counter = Arc::clone(&delivered);
+    let factory = Box::new(move || {
+        Ok(Box::new(Endless {
+            seq: 0,
+            started: Instant::now(),
+            delivered: Arc::clone(&counter),
+        }) as Box<dyn FrameSource>)
+    });
+    let socket = dir.join("control.sock");
+    let events = dir.join("events.jsonl");
+    let mut config = Config::defaults().unwrap();
+    config.speech.backend = "log";
+    config.daemon.control_socket = Some(socket.clone());
+    Setup {
+        spec: RunSpec {
+            config,
+            site,
+            source: FrameInput::Factory(factory),
+            speed: Speed::Realtime,
+            events: Some(events.clone()),
+            wav_dir: None,
+            echo: false,
+            speech_fallback: true,
+            pressure: PressureFeed::None,
+            notifier,
+        },
+        delivered,
+        socket,
+        events,
+    }
+}
+
+/// Send one line to the control socket and read the answer.
+async fn ask(socket: &Path, line: &str) -> String {
+    let mut stream = tokio::net::UnixStream::connect(socket).await.unwrap();
+    stream
+        .write_all(format!("{line}\n").as_bytes())
+        .await
+        .unwrap();
+    let mut answer = String::new();
+    BufReader::new(stream)
+        .read_line(&mut answer)
+        .await
+        .unwrap();
+    answer.trim_end().to_owned()
+}
+
+async fn status(socket: &Path) -> serde_json::Value {
+    serde_json::from_str(&ask(socket, "status").await).unwrap()
+}
+
+/// Wait (real time, without blocking the runtime) until `ready` holds.
+/// With the clock paused, tokio's time stands still meanwhile.
+async fn until(what: &str, mut ready: impl AsyncFnMut() -> bool) {
+    let started = Instant::now();
+    while !ready().await {
+        assert!(started.elapsed() < PATIENCE, "timed out waiting for {what}");
+        // A real pause: with the clock paused a tokio sleep would not wait.
+        tokio::task::spawn_blocking(|| std::thread::sleep(Duration::from_millis(20)))
+            .await
+            .unwrap();
+    }
+}
+
+/// Run the daemon while `drive` plays its part; `drive` is handed the
+/// signal sender and ends the run by returning (the oneshot fires).
+async fn run_while<F: Future<Output = ()>>(
+    spec: RunSpec,
+    drive: impl FnOnce(mpsc::Sender<Signal>) -> F,
+) -> RunSummary {
+    let (stop_tx, stop_rx) = oneshot::channel::<()>();
+    let (signal_tx, signal_rx) = mpsc::channel(4);
+    let shutdown = async {
+        let _ = stop_rx.await;
+    };
+    let driver = async {
+        drive(signal_tx).await;
+        let _ = stop_tx.send(());
+    };
+    let (summary, ()) = tokio::join!(daemon::run(spec, shutdown, signal_rx), driver);
+    summary.unwrap()
+}
+
+fn utterance_kinds(events: &Path) -> Vec<String> {
+    std::fs::read_to_string(events)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|e| e["type"] == "utterance")
+        .map(|e| e["kind"].as_str().unwrap().to_owned())
+        .collect()
+}
+
+#[tokio::test]
+async fn where_is_answered_on_the_socket_and_on_sigusr1_and_status_tells_the_state() {
+    let dir = tempfile::tempdir().unwrap();
+    let site = site(&dir.path().join("site"), 2);
+    let s = setup(dir.path(), SiteInput::Loaded(site), Notifier::disabled());
+    let socket = s.socket.as_path();
+    let mut answer = String::new();
+    let answered = &mut answer;
+    let summary = run_while(s.spec, |signals| async move {
+        until("frames", async || {
+            socket.exists() && status(socket).await["frames"].as_u64() >= Some(3)
+        })
+        .await;
+        let st = status(socket).await;
+        assert_eq!(st["places"], 2, "{st}");
+        assert_eq!(st["waiting_for_site"], false, "{st}");
+        assert!(st["uptime_seconds"].as_f64().unwrap() > 0.0, "{st}");
+        *answered = ask(socket, "where").await;
+        signals.send(Signal::Where).await.unwrap();
+        until("SIGUSR1 handled", async || {
+            signals.capacity() == signals.max_capacity()
+        })
+        .await;
+    })
+    .await;
+    assert!(
+        answer == "I am not sure where you are" || answer.starts_with("You are in room"),
+        "{answer:?}"
+    );
+    let kinds = utterance_kinds(&s.events);
+    let asked = kinds
+        .iter()
+        .filter(|k| *k == "repeat" || *k == "unsure")
+        .count();
+    assert!(asked >= 2, "{kinds:?}");
+    assert!(summary.said.iter().any(|s| s.text == answer), "{summary:?}");
+}
+
+#[tokio::test]
+async fn a_reload_swaps_the_site_and_a_broken_one_keeps_the_site_in_use() {
+    let dir = tempfile::tempdir().unwrap();
+    let site_dir = dir.path().join("site");
+    let first = site(&site_dir, 2);
+    let s = setup(dir.path(), SiteInput::Loaded(first), Notifier::disabled());
+    let socket = s.socket.as_path();
+    let delivered = Arc::clone(&s.delivered);
+    let site_dir = site_dir.as_path();
+    let summary = run_while(s.spec, |signals| async move {
+        until("frames", async || {
+            socket.exists() && status(socket).await["frames"].as_u64() >= Some(2)
+        })
+        .await;
+        site(&site_dir, 3);
+        signals.send(Signal::Reload).await.unwrap();
+        until("the reloaded site", async || {
+            status(socket).await["places"] == 3
+        })
+        .await;
+        std::fs::write(site_dir.join(LANDMARKS_FILE), b"not a landmarks file").unwrap();
+        signals.send(Signal::Reload).await.unwrap();
+        until("the broken reload handled", async || {
+            signals.capacity() == signals.max_capacity()
+        })
+        .await;
+        let before = delivered.load(Ordering::Relaxed);
+        until("frames after the broken reload", async || {
+            delivered.load(Ordering::Relaxed) > before + 3
+                && status(socket).await["frames"].as_u64() > Some(before)
+        })
+        .await;
+        let st = status(socket).await;
+        assert_eq!(st["places"], 3, "{st}");
+        assert_eq!(st["waiting_for_site"], false, "{st}");
+    })
+    .await;
+    assert!(summary.frames > 0);
+}
+
+/// Datagrams a test's notification socket received, read on a thread
+/// until `STOPPING=1`.
+fn notifications(path: &Path) -> std::thread::JoinHandle<Vec<String>> {
+    let socket = UnixDatagram::bind(path).unwrap();
+    socket
+        .set_read_timeout(Some(PATIENCE))
+        .unwrap();
+    std::thread::spawn(move || {
+        let mut got = Vec::new();
+        let mut buf = [0u8; 4096];
+        while let Ok(n) = socket.recv(&mut buf) {
+            let text = String::from_utf8_lossy(&buf[..n]).into_owned();
+            let stopping = text == "STOPPING=1\n";
+            got.push(text);
+            if stopping {
+                break;
+            }
+        }
+        got
+    })
+}
+
+#[tokio::test]
+async fn the_watchdog_is_petted_while_frames_are_recognised() {
+    let dir = tempfile::tempdir().unwrap();
+    let site = site(&dir.path().join("site"), 2);
+    let notify_path = dir.path().join("notify.sock");
+    let received = notifications(&notify_path);
+    // A 200 ms timeout: pinged every 100 ms.
+    let notifier = Notifier::to_socket(&notify_path, Some(Duration::from_millis(200))).unwrap();
+    let s = setup(dir.path(), SiteInput::Loaded(site), notifier);
+    let delivered = Arc::clone(&s.delivered);
+    run_while(s.spec, |_signals| async move {
+        until("frames", async || delivered.load(Ordering::Relaxed) > 10).await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    })
+    .await;
+    let got = received.join().unwrap();
+    assert_eq!(got.first().map(String::as_str), Some("READY=1\n"), "{got:?}");
+    assert_eq!(got.last().map(String::as_str), Some("STOPPING=1\n"), "{got:?}");
+    let pets = got.iter().filter(|m| *m == "WATCHDOG=1\n").count();
+    assert!(pets >= 3, "{got:?}");
+}
+
+#[tokio::test(start_paused = true)]
+async fn with_no_site_it_says_so_once_stays_up_and_starts_when_one_is_enrolled() {
+    let dir = tempfile::tempdir().unwrap();
+    let site_dir = dir.path().join("site");
+    let notify_path = dir.path().join("notify.sock");
+    let received = notifications(&notify_path);
+    let notifier = Notifier::to_socket(&notify_path, Some(Duration::from_secs(20))).unwrap();
+    let s = setup(dir.path(), SiteInput::Folder(site_dir.clone()), notifier);
+    let delivered = Arc::clone(&s.delivered);
+    let site_dir = site_dir.as_path();
+    let summary = run_while(s.spec, |_signals| async move {
+        // Many retry periods pass (the clock is paused and jumps): the
+        // daemon waits, and the camera stays closed.
+        tokio::time::sleep(daemon::SITE_RETRY * 20).await;
+        assert_eq!(delivered.load(Ordering::Relaxed), 0);
+        site(&site_dir, 2);
+        // The next retries find it. (Time only jumps while no blocking task
+        // runs, so this sleep, not `until`, lets the retry timer fire.)
+        tokio::time::sleep(daemon::SITE_RETRY * 2).await;
+        until("frames from the new site", async || {
+            delivered.load(Ordering::Relaxed) > 5
+        })
+        .await;
+    })
+    .await;
+    let kinds = utterance_kinds(&s.events);
+    assert_eq!(
+        kinds.iter().filter(|k| *k == "no-site").count(),
+        1,
+        "{kinds:?}"
+    );
+    assert_eq!(kinds.first().map(String::as_str), Some("no-site"));
+    assert!(summary.frames > 0, "{summary:?}");
+    let got = received.join().unwrap();
+    assert_eq!(got.first().map(String::as_str), Some("READY=1\n"), "{got:?}");
+    assert!(
+        got.iter().any(|m| m.starts_with("STATUS=waiting for a site")),
+        "{got:?}"
+    );
+    assert!(got.iter().any(|m| m == "WATCHDOG=1\n"), "{got:?}");
+}
+
+#[tokio::test]
+async fn a_broken_site_at_boot_waits_and_sighup_loads_the_fixed_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let site_dir = dir.path().join("site");
+    site(&site_dir, 2);
+    std::fs::write(site_dir.join(LANDMARKS_FILE), b"half written").unwrap();
+    let s = setup(
+        dir.path(),
+        SiteInput::Folder(site_dir.clone()),
+        Notifier::disabled(),
+    );
+    let socket = s.socket.as_path();
+    let delivered = Arc::clone(&s.delivered);
+    let site_dir = site_dir.as_path();
+    run_while(s.spec, |signals| async move {
+        until("the control socket", async || socket.exists()).await;
+        let st = status(socket).await;
+        assert_eq!(st["waiting_for_site"], true, "{st}");
+        assert_eq!(st["places"], 0, "{st}");
+        assert_eq!(ask(socket, "where").await, "No places are enrolled");
+        site(&site_dir, 2);
+        signals.send(Signal::Reload).await.unwrap();
+        until("frames after SIGHUP", async || {
+            status(socket).await["frames"].as_u64() >= Some(2)
+        })
+        .await;
+        let st = status(socket).await;
+        assert_eq!(st["waiting_for_site"], false, "{st}");
+        assert_eq!(st["places"], 2, "{st}");
+        assert!(delivered.load(Ordering::Relaxed) >= 2);
+    })
+    .await;
+    let kinds = utterance_kinds(&s.events);
+    // Once at boot, once more because "where" was asked.
+    assert_eq!(
+        kinds.iter().filter(|k| *k == "no-site").count(),
+        2,
+        "{kinds:?}"
+    );
+}
