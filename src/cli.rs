@@ -285,8 +285,9 @@ pub struct EvalArgs {
     /// SVM cost C.
     #[arg(long, default_value_t = roomsense::recognizer::svm::DEFAULT_C)]
     pub svm_c: f64,
-    /// Sequence protocol: take the [decision] settings from this config
-    /// (default: the built-in defaults).
+    /// Take the [decision] settings (sequence protocols) and the
+    /// [capture.quality] gate from this config (default: the built-in
+    /// defaults, which the shipped config repeats).
     #[arg(long, value_name = "FILE")]
     pub decision_config: Option<PathBuf>,
     /// Sequence protocol: precision the calibration must reach.

@@ -2,9 +2,11 @@
 //! learned parts) on labelled frames, and enroll landmarks from a labels CSV
 //! or from a helper's walk (a folder of images, a video, the camera).
 //!
-//! The same [`Describer`] turns frames into descriptors here, in the daemon
-//! and in the evaluation, so a landmark is exactly what the daemon will
-//! compare a live frame with.
+//! The same [`Describer`] (and quality gate) turns frames into descriptors
+//! here, in the daemon and in the evaluation, so a landmark is exactly what
+//! the daemon will compare a live frame with, and a frame the daemon would
+//! call dark, covered or blurred is never enrolled, whether it comes from a
+//! walk or a labels CSV.
 //!
 //! An enrolment with pressure (a sidecar track, or the board's barometer)
 //! also records the floors' heights (`floors.json`, see
@@ -16,19 +18,20 @@ use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
-use crate::capture::quality::{QualitySpec, assess};
+use crate::capture::quality::QualitySpec;
 use crate::capture::{CaptureError, FrameSource};
 use crate::dataset::{Dataset, DatasetError};
-use crate::eval::extract::{ExtractError, FrameFeatures, extract_all};
 use crate::features::DescriptorSpec;
 use crate::features::codebook::KmeansOptions;
-use crate::features::descriptor::{EncodeWorkspace, LocalFeatures};
+use crate::features::descriptor::LocalFeatures;
 use crate::features::dsift::DsiftSpec;
 use crate::features::training::{TrainingError, build_encoder, train_codebook};
 use crate::pressure::{FloorSpan, altitude_m};
 use crate::recognizer::floors::{FloorHeights, Merged, Reading};
 use crate::recognizer::landmarks::{LandmarkError, Site, SiteModel};
-use crate::recognizer::recognize::Describer;
+use crate::recognizer::describe::{
+    Describer, ExtractError, FrameFeatures, extract_all, load_frame,
+};
 
 #[derive(Debug, thiserror::Error)]
 pub enum EnrollError {
@@ -62,27 +65,20 @@ pub struct TrainSpec {
     pub sample: usize,
 }
 
-/// Dense features of labelled frames at the bin sizes `spec` needs.
-fn features_of(
-    dataset: &Dataset,
-    processing_width: u32,
-    dsift: &DsiftSpec,
-    spec: &DescriptorSpec,
-) -> Result<Vec<FrameFeatures>, EnrollError> {
-    let paths: Vec<PathBuf> = dataset.frames.iter().map(|f| f.path.clone()).collect();
-    let bins = spec.bins(dsift.bin_size());
-    let (mut sets, _) = extract_all(&paths, processing_width, dsift.step(), &[bins], &|| {})?;
-    Ok(sets.pop().unwrap_or_default())
-}
-
-/// Train a model on the frames of `dataset`.
+/// Train a model on the frames of `dataset` (every frame: the codebook
+/// learns what the camera sees, usable or not, as it always has).
 pub fn train_model(dataset: &Dataset, spec: &TrainSpec) -> Result<SiteModel, EnrollError> {
-    let features = features_of(
-        dataset,
+    let paths: Vec<PathBuf> = dataset.frames.iter().map(|f| f.path.clone()).collect();
+    let bins = spec.descriptor.bins(spec.dsift.bin_size());
+    let (mut sets, _) = extract_all(
+        &paths,
         spec.processing_width,
-        &spec.dsift,
-        &spec.descriptor,
+        spec.dsift.step(),
+        &[bins],
+        &QualitySpec::default(),
+        &|| {},
     )?;
+    let features = sets.pop().unwrap_or_default();
     let views: Vec<LocalFeatures<'_>> = features.iter().map(FrameFeatures::view).collect();
     let (codebook, report) = train_codebook(&views, &spec.descriptor, &spec.kmeans, spec.sample)?;
     tracing::info!(
@@ -99,34 +95,57 @@ pub fn train_model(dataset: &Dataset, spec: &TrainSpec) -> Result<SiteModel, Enr
     })
 }
 
-/// Enroll every row of `dataset` as a landmark of its `label` column
-/// (in memory; call [`Site::save_landmarks`] to commit). Returns the count.
+/// What a labels enrolment did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LabelsReport {
+    pub enrolled: usize,
+    /// Rows the quality gate refused (dark, covered or blurred).
+    pub unusable: usize,
+}
+
+/// Enroll every usable row of `dataset` as a landmark of its `label`
+/// column (in memory; call [`Site::save_landmarks`] to commit). Rows the
+/// quality gate refuses are skipped, as in [`enroll_walk`].
 pub fn enroll_labels(
     site: &mut Site,
     dataset: &Dataset,
     label: &str,
-) -> Result<usize, EnrollError> {
+    quality: &QualitySpec,
+) -> Result<LabelsReport, EnrollError> {
     dataset.require_column(label)?;
     let model = &site.model;
-    let features = features_of(
-        dataset,
-        model.processing_width,
-        &model.dsift,
-        model.encoder.spec(),
-    )?;
-    let descriptors: Vec<Vec<f32>> = features
+    let scales = model.scales();
+    let descriptors: Vec<Result<Option<Vec<f32>>, ExtractError>> = dataset
+        .frames
         .par_iter()
-        .map_init(EncodeWorkspace::default, |ws, f| {
-            let mut out = Vec::new();
-            model.encoder.encode(f.view(), ws, &mut out);
-            out
-        })
+        .map_init(
+            || Describer::new(*quality),
+            |describer, row| {
+                let gray = load_frame(&row.path, model.processing_width, &scales)?;
+                let mut d = Vec::new();
+                let verdict = describer.describe_usable(model, &scales, &gray, &mut d);
+                Ok(verdict.is_ok().then_some(d))
+            },
+        )
         .collect();
+    let mut report = LabelsReport::default();
     for (row, d) in dataset.frames.iter().zip(descriptors) {
+        let Some(d) = d? else {
+            report.unusable += 1;
+            continue;
+        };
         let source = format!("{}:{}", row.source.display(), row.line);
         site.add(row.get(label).unwrap_or(""), None, source, d)?;
+        report.enrolled += 1;
     }
-    Ok(dataset.frames.len())
+    if report.enrolled == 0 && report.unusable > 0 {
+        return Err(EnrollError::NothingUsable {
+            what: "the labels".into(),
+            unusable: report.unusable,
+            undecodable: 0,
+        });
+    }
+    Ok(report)
 }
 
 /// What a walk enrolment did.
@@ -154,7 +173,7 @@ pub fn enroll_walk(
     quality: &QualitySpec,
 ) -> Result<WalkReport, EnrollError> {
     let scales = site.model.scales();
-    let mut describer = Describer::default();
+    let mut describer = Describer::new(*quality);
     let mut report = WalkReport::default();
     let started = Instant::now();
     let what = source.describe();
@@ -163,7 +182,7 @@ pub fn enroll_walk(
         if limit.is_some_and(|l| started.elapsed() >= l) {
             break;
         }
-        if !assess(&frame.gray, quality).is_ok() {
+        if !describer.assess(&frame.gray).is_ok() {
             report.unusable += 1;
             continue;
         }
@@ -260,6 +279,43 @@ mod tests {
     use super::*;
     use crate::capture::images::ImageFolderSource;
     use crate::recognizer::landmarks::tests::tiny_model;
+
+    #[test]
+    fn a_labels_enrolment_skips_the_frames_the_quality_gate_refuses() {
+        let dir = tempfile::tempdir().unwrap();
+        let textured = image::GrayImage::from_fn(160, 120, |x, y| {
+            image::Luma([((x * 7 + y * 13 + (x * y) % 17) % 251) as u8])
+        });
+        let dark = image::GrayImage::new(160, 120);
+        textured.save(dir.path().join("lit.png")).unwrap();
+        dark.save(dir.path().join("dark.png")).unwrap();
+        let csv = dir.path().join("labels.csv");
+        std::fs::write(
+            &csv,
+            "path,place\nlit.png,floor1__kitchen\ndark.png,floor1__kitchen\n",
+        )
+        .unwrap();
+        let dataset = Dataset::load(&csv).unwrap();
+        let mut site = Site::create(&dir.path().join("site"), tiny_model(), false).unwrap();
+        let report = enroll_labels(&mut site, &dataset, "place", &QualitySpec::default()).unwrap();
+        assert_eq!(
+            report,
+            LabelsReport {
+                enrolled: 1,
+                unusable: 1
+            }
+        );
+        assert_eq!(site.landmarks.len(), 1);
+
+        let only_dark = dir.path().join("dark.csv");
+        std::fs::write(&only_dark, "path,place\ndark.png,floor1__kitchen\n").unwrap();
+        let dataset = Dataset::load(&only_dark).unwrap();
+        let err = enroll_labels(&mut site, &dataset, "place", &QualitySpec::default()).unwrap_err();
+        assert!(
+            matches!(err, EnrollError::NothingUsable { unusable: 1, .. }),
+            "{err}"
+        );
+    }
 
     #[test]
     fn frames_the_decoder_refused_are_not_called_dark_or_blurred() {

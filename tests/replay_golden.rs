@@ -24,6 +24,7 @@ use roomsense::capture::{SourceKind, Speed};
 use roomsense::config::Config;
 use roomsense::daemon::{FrameInput, RunSpec, run_blocking};
 use roomsense::dataset::{Dataset, LabelledFrame};
+use roomsense::capture::quality::QualitySpec;
 use roomsense::enroll::{TrainSpec, enroll_labels, train_model};
 use roomsense::features::codebook::KmeansOptions;
 use roomsense::features::daemon_default;
@@ -160,7 +161,7 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
     };
     let model = train_model(&site_data, &spec).unwrap();
     let mut site = Site::create(&tmp.path().join("site"), model, false).unwrap();
-    enroll_labels(&mut site, &site_data, "place").unwrap();
+    enroll_labels(&mut site, &site_data, "place", &QualitySpec::default()).unwrap();
     site.save_landmarks().unwrap();
     let site = Site::load(&tmp.path().join("site")).unwrap();
 

@@ -58,7 +58,10 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     let model = train_model(&enrolment, &spec)?;
     let site_dir = dir.join("site");
     let mut site = Site::create(&site_dir, model, true)?;
-    enroll_labels(&mut site, &enrolment, "place")?;
+    let mut config = Config::defaults().map_err(|e| anyhow!("default config: {e}"))?;
+    // The demo answers no button: the socket belongs to the service.
+    config.daemon.control_socket = None;
+    enroll_labels(&mut site, &enrolment, "place", &config.capture.quality)?;
     site.save_landmarks()?;
     outln!(
         "2. trained a {DESCRIPTOR} model and enrolled {} landmarks of {} places in {:.1} s: {}",
@@ -69,9 +72,6 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     );
 
     outln!("3. walking through the building (3 frames with a hand over the lens); what it says:");
-    let mut config = Config::defaults().map_err(|e| anyhow!("default config: {e}"))?;
-    // The demo answers no button: the socket belongs to the service.
-    config.daemon.control_socket = None;
     let summary = daemon::run_blocking(RunSpec {
         config,
         site: roomsense::daemon::SiteInput::Loaded(site),

@@ -11,6 +11,7 @@ use roomsense::features::codebook::KmeansOptions;
 use roomsense::features::{DescriptorSpec, daemon_default};
 
 use roomsense::features::dsift::DsiftOptions;
+use roomsense::capture::quality::QualitySpec;
 use roomsense::recognizer::filter::DecisionOptions;
 use roomsense::recognizer::svm::SvmSpec;
 
@@ -133,6 +134,13 @@ fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
     codebook
         .validate()
         .map_err(|e| anyhow!("--codebook-k {}", e.problem))?;
+    // The shipped config's [capture.quality] is the default, so eval's
+    // numbers are the same with or without it.
+    let config = args
+        .decision_config
+        .as_deref()
+        .map(roomsense::config::load)
+        .transpose()?;
     Ok(EvalSpec {
         data,
         label: args.label.clone(),
@@ -149,10 +157,12 @@ fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
             c: args.svm_c,
             ..SvmSpec::default()
         },
-        decision: match &args.decision_config {
-            Some(p) => roomsense::config::load(p)?.raw.decision,
-            None => DecisionOptions::default(),
-        },
+        decision: config
+            .as_ref()
+            .map_or_else(DecisionOptions::default, |c| c.raw.decision.clone()),
+        quality: config
+            .as_ref()
+            .map_or_else(QualitySpec::default, |c| c.capture.quality),
         target_precision: args.target_precision,
         dump_scores: args.dump_scores.clone(),
         pressure_sim: args.pressure_sim,

@@ -93,7 +93,8 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
     };
     if !args.labels.is_empty() {
         let dataset = Dataset::load_all(&args.labels)?;
-        let n = enroll_labels(&mut site, &dataset, &args.label)?;
+        let config = load_config(args)?;
+        let report = enroll_labels(&mut site, &dataset, &args.label, &config.capture.quality)?;
         if let Some(name) = &args.name {
             bail!(
                 "--name {name:?} applies to one --place; with --labels every place keeps its derived name (rename with `roomsense landmarks rename`)"
@@ -101,16 +102,17 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
         }
         site = commit(&site, None)?;
         if let Some(samples) = &track {
-            let config = load_config(args)?;
             let spans = labels_floor_spans(&dataset, &args.label, config.capture.image_interval);
             let session = session_floor_heights(samples, &spans);
             let merged = record_floor_heights(&mut site, &session)?;
             report_floors(&site, &session, &merged);
         }
         outln!(
-            "enrolled {n} frames from {} file(s) into {}",
+            "enrolled {} frames from {} file(s) into {} ({} dark, covered or blurred skipped)",
+            report.enrolled,
             args.labels.len(),
-            site.dir.display()
+            site.dir.display(),
+            report.unusable
         );
     } else {
         let place = args

@@ -4,12 +4,13 @@
 //! frames.
 //!
 //! The run: load the labels, plan the folds ([`protocol`]), compute every
-//! frame's dense SIFT once on all cores ([`extract`]), then for each run (a
+//! frame's dense SIFT once on all cores
+//! ([`crate::recognizer::describe::extract_all`], with the quality gate the
+//! daemon uses), then for each run (a
 //! codebook seed) train the codebook on frames no fold queries, encode every
 //! frame with each descriptor, and classify each fold's queries by k-NN on
 //! Pearson correlation and by a linear SVM.
 
-pub mod extract;
 pub mod metrics;
 pub mod npy;
 pub mod plots;
@@ -35,7 +36,8 @@ use crate::features::verify::{
 use crate::recognizer::filter::DecisionOptions;
 use crate::recognizer::matcher::{Gallery, Match, knn_vote, rank_scores};
 use crate::recognizer::svm::{LinearSvm, SvmSpec};
-use extract::{ExtractError, FrameFeatures, StageTimes, extract_all};
+use crate::capture::quality::QualitySpec;
+use crate::recognizer::describe::{ExtractError, FrameFeatures, StageTimes, extract_all};
 use metrics::{Confusion, mean_std, precision_at};
 use protocol::{Plan, Protocol, ProtocolError, WalkKind};
 
@@ -103,6 +105,9 @@ pub struct EvalSpec {
     pub seed: u64,
     pub processing_width: u32,
     pub dsift: DsiftSpec,
+    /// The quality gate frames pass (`[capture.quality]`): unusable frames
+    /// bring no evidence in the sequence protocols.
+    pub quality: QualitySpec,
     pub codebook: KmeansOptions,
     pub codebook_sample: usize,
     pub svm: SvmSpec,
@@ -348,6 +353,7 @@ impl Extracted {
             spec.processing_width,
             spec.dsift.step(),
             &scale_sets,
+            &spec.quality,
             &|| progress.tick(),
         )?;
         progress.finish_stage();

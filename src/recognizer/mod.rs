@@ -1,7 +1,9 @@
-//! From descriptors to a place: the landmark store, correlation matching and
-//! the temporal decision.
+//! From frames to a place: the one path from a frame to its descriptor
+//! (`describe`), the landmark store, correlation matching and the temporal
+//! decision.
 
 pub mod binfile;
+pub mod describe;
 pub mod filter;
 pub mod floors;
 pub mod landmarks;

@@ -1,48 +1,22 @@
-//! One frame through the whole recognition: quality gate, dense SIFT,
-//! descriptor, correlation with every landmark, best score per place, and
-//! the temporal decision. The daemon's recognizer thread, `replay`, `enroll`
-//! and the sequence evaluation all go through this code, so what is measured
-//! is what runs.
+//! One frame through the whole recognition: quality gate, dense SIFT and
+//! descriptor (the [`Describer`] that enrolment and the evaluation use too),
+//! correlation with every landmark, best score per place, and the temporal
+//! decision. The daemon's recognizer thread (`run`, `replay`, `demo`) goes
+//! through this code; the sequence evaluation replays the same decision
+//! filter on per-frame scores of the same descriptors.
 //!
 //! Invariant: no I/O and no threads; [`Recognizer::process`] cannot fail.
 
 use std::time::Instant;
 
-use image::GrayImage;
-
+use super::describe::Describer;
 use super::filter::{Decision, DecisionFilter, DecisionSpec, Evidence, Hierarchy};
-use super::landmarks::{Site, SiteModel};
+use super::landmarks::Site;
 use super::matcher::{Gallery, class_scores};
-use crate::capture::quality::{FrameQuality, QualitySpec, assess};
-use crate::features::descriptor::EncodeWorkspace;
+use crate::capture::quality::{FrameQuality, QualitySpec};
 use crate::features::dsift::DsiftSpec;
-use crate::features::local::{FrameFeatures, LocalWorkspace, describe};
 use crate::frame::Frame;
 use crate::pressure::{PressureSample, height_between};
-
-/// Scratch for turning frames into descriptors with one model.
-#[derive(Debug, Default)]
-pub struct Describer {
-    local: LocalWorkspace,
-    features: FrameFeatures,
-    encode: EncodeWorkspace,
-}
-
-impl Describer {
-    /// The descriptor of `gray` (already at the model's processing width).
-    pub fn describe(
-        &mut self,
-        model: &SiteModel,
-        scales: &[DsiftSpec],
-        gray: &GrayImage,
-        out: &mut Vec<f32>,
-    ) {
-        describe(gray, scales, &mut self.local, &mut self.features);
-        model
-            .encoder
-            .encode(self.features.view(), &mut self.encode, out);
-    }
-}
 
 /// Seconds one frame spent in each stage.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -84,7 +58,6 @@ pub struct Recognizer {
     scales: Vec<DsiftSpec>,
     gallery: Gallery,
     filter: DecisionFilter,
-    quality: QualitySpec,
     describer: Describer,
     descriptor: Vec<f32>,
     scratch: Vec<f32>,
@@ -109,8 +82,7 @@ impl Recognizer {
             scales,
             gallery,
             filter,
-            quality,
-            describer: Describer::default(),
+            describer: Describer::new(quality),
             descriptor: Vec::new(),
             scratch: Vec::new(),
             scores: Vec::new(),
@@ -120,19 +92,11 @@ impl Recognizer {
         }
     }
 
-    pub fn site(&self) -> &Site {
-        &self.site
-    }
-
-    pub fn filter(&self) -> &DecisionFilter {
-        &self.filter
-    }
-
     /// Swap in a reloaded site; the temporal belief starts afresh because
     /// place indices may have changed.
     pub fn replace_site(&mut self, site: Site, decision: &DecisionSpec) {
         let (zero, height) = (self.pressure_zero, self.height_m);
-        *self = Recognizer::new(site, decision, self.quality);
+        *self = Recognizer::new(site, decision, self.describer.quality());
         // The sensor runs on: heights keep their zero.
         self.pressure_zero = zero;
         self.height_m = height;
@@ -177,7 +141,7 @@ impl Recognizer {
     pub fn process(&mut self, frame: &Frame) -> Recognition {
         let t = frame.captured_at.as_secs_f64();
         let t0 = Instant::now();
-        let quality = assess(&frame.gray, &self.quality);
+        let quality = self.describer.assess(&frame.gray);
         let t1 = Instant::now();
         let mut timings = FrameTimings {
             quality: (t1 - t0).as_secs_f64(),
@@ -291,9 +255,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let mut r = two_floor_recognizer(dir.path());
         assert_eq!(r.height_m(), None);
-        assert!(!r.filter().follows_height());
+        assert!(!r.filter.follows_height());
         feed(&mut r, 0.0, 5.0, 0.0);
-        assert!(r.filter().follows_height());
+        assert!(r.filter.follows_height());
         assert!(r.height_m().unwrap().abs() < 1e-9);
         feed(&mut r, 5.0, 5.0, 3.6);
         assert!((r.height_m().unwrap() - 3.6).abs() < 1e-6);
@@ -304,13 +268,13 @@ mod tests {
         });
         assert!((r.height_m().unwrap() - 3.6).abs() < 1e-6);
         // A reloaded site keeps the sensor's zero.
-        let site = r.site().clone();
+        let site = r.site.clone();
         r.replace_site(site, &DecisionOptions::default().validate().unwrap());
         feed(&mut r, 10.0, 1.0, 3.6);
         assert!((r.height_m().unwrap() - 3.6).abs() < 1e-6);
         // Lost: vision only, and the sensor's next reading is the new zero.
         r.lose_pressure();
-        assert!(!r.filter().follows_height());
+        assert!(!r.filter.follows_height());
         assert_eq!(r.height_m(), None);
         feed(&mut r, 20.0, 1.0, 3.6);
         assert!(r.height_m().unwrap().abs() < 1e-9);
@@ -320,11 +284,11 @@ mod tests {
     fn without_floor_heights_the_filter_does_not_follow_the_barometer() {
         let dir = tempfile::tempdir().unwrap();
         let mut r = two_floor_recognizer(dir.path());
-        let mut site = r.site().clone();
+        let mut site = r.site.clone();
         site.floor_heights.clear();
         r.replace_site(site, &DecisionOptions::default().validate().unwrap());
         feed(&mut r, 0.0, 5.0, 0.0);
-        assert!(!r.filter().follows_height());
+        assert!(!r.filter.follows_height());
         // The height is still known (for the events file).
         assert!(r.height_m().is_some());
     }

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use roomsense::dataset::Dataset;
 use roomsense::demo::{Building, BuildingSpec, DESCRIPTOR, generate, write};
+use roomsense::capture::quality::QualitySpec;
 use roomsense::enroll::{TrainSpec, enroll_labels, train_model};
 use roomsense::features::codebook::Codebook;
 use roomsense::features::codebook::{DEFAULT_SAMPLE, KmeansOptions};
@@ -68,7 +69,7 @@ pub fn demo_site(dir: &Path) -> (Building, Site) {
     };
     let model = train_model(&enrolment, &spec).unwrap();
     let mut site = Site::create(&dir.join("site"), model, true).unwrap();
-    enroll_labels(&mut site, &enrolment, "place").unwrap();
+    enroll_labels(&mut site, &enrolment, "place", &QualitySpec::default()).unwrap();
     site.save_landmarks().unwrap();
     (building, site)
 }
