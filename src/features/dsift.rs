@@ -900,8 +900,6 @@ fn clamp(d: &mut [f32]) {
 }
 
 #[cfg(test)]
-// Tests may unwrap: a failure is the report (no clippy.toml relaxes this yet).
-#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
     use proptest::prelude::*;

@@ -3,7 +3,7 @@
 //! Layout (all little-endian):
 //!
 //! ```text
-//! magic        8 bytes   which file this is ("RSCODEBK", "RSLANDMK", ...)
+//! magic        8 bytes   which file this is ("RSMODEL1", "RSLANDMK")
 //! version      u32       format version of that file
 //! kind         u16       descriptor kind code
 //! reserved     u16       0

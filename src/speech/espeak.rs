@@ -575,7 +575,6 @@ fn suggest(voice: &str, voices: &[Voice]) -> String {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 

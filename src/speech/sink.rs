@@ -298,7 +298,6 @@ impl std::fmt::Debug for dyn SpeechSink {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
     use crate::speech::{SpeechOptions, UtteranceKind};

@@ -258,7 +258,6 @@ fn say_one(
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
     use crate::speech::sink::Rendered;
