@@ -27,11 +27,11 @@ use crate::features::descriptor::LocalFeatures;
 use crate::features::dsift::DsiftSpec;
 use crate::features::training::{TrainingError, build_encoder, train_codebook};
 use crate::pressure::{FloorSpan, altitude_m};
-use crate::recognizer::floors::{FloorHeights, Merged, Reading};
-use crate::recognizer::landmarks::{LandmarkError, Site, SiteModel};
 use crate::recognizer::describe::{
     Describer, ExtractError, FrameFeatures, extract_all, load_frame,
 };
+use crate::recognizer::floors::{FloorHeights, Merged, Reading};
+use crate::recognizer::landmarks::{LandmarkError, Site, SiteModel};
 
 #[derive(Debug, thiserror::Error)]
 pub enum EnrollError {

@@ -17,6 +17,7 @@ pub mod features;
 pub mod frame;
 #[cfg(test)]
 pub(crate) mod fuzz;
+pub mod options;
 pub mod pressure;
 pub mod recognizer;
 pub mod speech;

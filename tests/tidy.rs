@@ -55,6 +55,7 @@ const FEATURES_FORBIDDEN: &[&str] = &[
     "std::process",
     "tokio",
     "crate::capture",
+    "crate::config",
     "crate::speech",
     "crate::daemon",
     "crate::dataset",
@@ -127,13 +128,21 @@ fn under(file: &str, prefixes: &[&str]) -> bool {
 fn features_import_no_io_threads_or_other_stages() {
     let pure = |f: &str| f.starts_with("src/features/") || f == "src/recognizer/matcher.rs";
     let found = offences(pure, FEATURES_FORBIDDEN);
-    assert!(found.is_empty(), "features must stay pure math:\n{}", found.join("\n"));
+    assert!(
+        found.is_empty(),
+        "features must stay pure math:\n{}",
+        found.join("\n")
+    );
 }
 
 #[test]
 fn only_the_daemon_names_tokio() {
     let found = offences(|f| !under(f, KNOW_TOKIO), &["tokio"]);
-    assert!(found.is_empty(), "only src/daemon/ knows tokio:\n{}", found.join("\n"));
+    assert!(
+        found.is_empty(),
+        "only src/daemon/ knows tokio:\n{}",
+        found.join("\n")
+    );
 }
 
 #[test]
@@ -148,8 +157,8 @@ fn only_the_listed_modules_open_files_sockets_or_devices() {
 
 #[test]
 fn the_readme_lists_the_same_modules() {
-    let readme = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md"))
-        .unwrap();
+    let readme =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
     let invariants = readme
         .split("Invariants (enforced by `tests/tidy.rs`)")
         .nth(1)

@@ -52,7 +52,7 @@ use image::GrayImage;
 use serde::{Deserialize, Serialize};
 
 use crate::capture::options::check_f64;
-use crate::config::InvalidValue;
+use crate::options::InvalidValue;
 
 /// Mean luma below which a frame is Dark: under every darkened x0.1 frame
 /// (max 17.9) with margin for noise, and under every real frame but one

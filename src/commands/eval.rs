@@ -10,8 +10,8 @@ use roomsense::features::cmd::{CmdGain, CmdReading, CmdSpec};
 use roomsense::features::codebook::KmeansOptions;
 use roomsense::features::{DescriptorSpec, daemon_default};
 
-use roomsense::features::dsift::DsiftOptions;
 use roomsense::capture::quality::QualitySpec;
+use roomsense::features::dsift::DsiftOptions;
 use roomsense::recognizer::filter::DecisionOptions;
 use roomsense::recognizer::svm::SvmSpec;
 

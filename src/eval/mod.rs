@@ -25,6 +25,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
+use crate::capture::quality::QualitySpec;
 use crate::dataset::{Dataset, DatasetError, LabelledFrame};
 use crate::features::codebook::{Codebook, KmeansOptions};
 use crate::features::descriptor::{DescriptorSpec, EncodeWorkspace, Encoder, LocalFeatures};
@@ -33,11 +34,10 @@ use crate::features::training::{TrainingError, build_encoder, train_codebook};
 use crate::features::verify::{
     DEFAULT_MAX_KEYPOINTS, KeypointSet, VerifySpec, VerifyWorkspace, inliers, select,
 };
+use crate::recognizer::describe::{ExtractError, FrameFeatures, StageTimes, extract_all};
 use crate::recognizer::filter::DecisionOptions;
 use crate::recognizer::matcher::{Gallery, Match, knn_vote, rank_scores};
 use crate::recognizer::svm::{LinearSvm, SvmSpec};
-use crate::capture::quality::QualitySpec;
-use crate::recognizer::describe::{ExtractError, FrameFeatures, StageTimes, extract_all};
 use metrics::{Confusion, mean_std, precision_at};
 use protocol::{Plan, Protocol, ProtocolError, WalkKind};
 

@@ -50,7 +50,7 @@
 
 use nalgebra::{DMatrix, SymmetricEigen};
 
-use crate::config::InvalidValue;
+use crate::options::InvalidValue;
 
 /// The paper's regulariser in Eq. 6.
 pub const PAPER_EPSILON: f32 = 0.1;

@@ -20,7 +20,7 @@
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::InvalidValue;
+use crate::options::InvalidValue;
 
 /// The paper's codebook size ("cluster number 260").
 pub const DEFAULT_K: usize = 260;

@@ -74,7 +74,7 @@
 //! approximation) or is all zero. Inputs may have any scale, but VLFeat's
 //! absolute thresholds (1e-8 above, the contrast threshold) assume `[0, 1]`.
 
-use crate::config::InvalidValue;
+use crate::options::InvalidValue;
 
 /// Spatial bins along each axis (VLFeat's `numBinX = numBinY = 4`, Lowe's grid).
 pub const NUM_SPATIAL_BINS: usize = 4;

@@ -21,7 +21,7 @@ pub enum TrainingError {
     #[error("codebook: {0}")]
     Codebook(#[from] CodebookError),
     #[error("codebook option {0}")]
-    CodebookOption(crate::config::InvalidValue),
+    CodebookOption(crate::options::InvalidValue),
     #[error("cmd: {0}")]
     Cmd(#[from] CmdError),
     #[error("whitening: {0}")]

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::iio::{DEFAULT_SYSFS_ROOT, DeviceSelector};
 use crate::capture::BackoffSpec;
-use crate::config::InvalidValue;
+use crate::options::InvalidValue;
 
 /// Whether to use a barometer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

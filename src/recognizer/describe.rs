@@ -25,7 +25,9 @@ use super::landmarks::SiteModel;
 use crate::capture::quality::{FrameQuality, QualitySpec, assess};
 use crate::capture::still::{StillError, decode_gray_file};
 use crate::features::descriptor::EncodeWorkspace;
-use crate::features::dsift::{DenseDescriptors, DsiftOptions, DsiftSpec, DsiftWorkspace, compute_gray};
+use crate::features::dsift::{
+    DenseDescriptors, DsiftOptions, DsiftSpec, DsiftWorkspace, compute_gray,
+};
 pub use crate::features::local::FrameFeatures;
 use crate::features::local::{LocalWorkspace, describe};
 use crate::frame::resize_to_width;
@@ -116,7 +118,7 @@ pub enum ExtractError {
         frame: u32,
     },
     #[error("dense SIFT {0}")]
-    Options(crate::config::InvalidValue),
+    Options(crate::options::InvalidValue),
 }
 
 /// Decode the image at `path` to gray at `processing_width` (0 keeps the

@@ -32,7 +32,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::InvalidValue;
+use crate::options::InvalidValue;
 
 // The defaults below are the calibration of `roomsense eval --protocol
 // sequence-all --descriptor default` on ie-tower: the setting with the best

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use super::espeak::VoiceSettings;
 use super::sink::{BACKENDS, find_backend};
 use super::{Utterance, UtteranceKind};
-use crate::config::InvalidValue;
+use crate::options::InvalidValue;
 
 /// espeak-ng's speaking-rate limits in words per minute (`espeakRATE_MINIMUM`
 /// and `espeakRATE_MAXIMUM` in `speak_lib.h`).
