@@ -117,7 +117,7 @@ fn a_camera_lost_mid_walk_is_said_once_each_way_and_dark_frames_name_no_room() {
     let events_path = dir.path().join("events.jsonl");
     let summary = daemon::run_blocking(RunSpec {
         config,
-        site: roomsense::daemon::SiteInput::Loaded(site),
+        site: roomsense::daemon::SiteInput::Loaded(Box::new(site)),
         source: FrameInput::Factory(factory),
         speed: Speed::Max,
         events: Some(events_path.clone()),

@@ -159,7 +159,7 @@ fn soak(frames: u64) {
     config.daemon.control_socket = Some(socket);
     let summary = daemon::run_blocking(RunSpec {
         config,
-        site: roomsense::daemon::SiteInput::Loaded(site),
+        site: roomsense::daemon::SiteInput::Loaded(Box::new(site)),
         source: FrameInput::Factory(factory),
         speed: Speed::Max,
         events: None,

@@ -4,6 +4,8 @@
 //! site that must wait instead of exiting into a restart loop. Shutdown is a
 //! oneshot; signals are sent on the daemon's own channel.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -58,7 +60,9 @@ fn site(dir: &Path, places: usize) -> Site {
     let len = site.model.encoder.len();
     for p in 0..places {
         for l in 0..2 {
-            let d = (0..len).map(|i| ((i * 7 + p * 3 + l) % 11) as f32).collect();
+            let d = (0..len)
+                .map(|i| ((i * 7 + p * 3 + l) % 11) as f32)
+                .collect();
             site.add(&format!("room{p}"), None, format!("{p}-{l}"), d)
                 .unwrap();
         }
@@ -117,10 +121,7 @@ async fn ask(socket: &Path, line: &str) -> String {
         .await
         .unwrap();
     let mut answer = String::new();
-    BufReader::new(stream)
-        .read_line(&mut answer)
-        .await
-        .unwrap();
+    BufReader::new(stream).read_line(&mut answer).await.unwrap();
     answer.trim_end().to_owned()
 }
 
@@ -174,7 +175,11 @@ fn utterance_kinds(events: &Path) -> Vec<String> {
 async fn where_is_answered_on_the_socket_and_on_sigusr1_and_status_tells_the_state() {
     let dir = tempfile::tempdir().unwrap();
     let site = site(&dir.path().join("site"), 2);
-    let s = setup(dir.path(), SiteInput::Loaded(site), Notifier::disabled());
+    let s = setup(
+        dir.path(),
+        SiteInput::Loaded(Box::new(site)),
+        Notifier::disabled(),
+    );
     let socket = s.socket.as_path();
     let mut answer = String::new();
     let answered = &mut answer;
@@ -213,7 +218,11 @@ async fn a_reload_swaps_the_site_and_a_broken_one_keeps_the_site_in_use() {
     let dir = tempfile::tempdir().unwrap();
     let site_dir = dir.path().join("site");
     let first = site(&site_dir, 2);
-    let s = setup(dir.path(), SiteInput::Loaded(first), Notifier::disabled());
+    let s = setup(
+        dir.path(),
+        SiteInput::Loaded(Box::new(first)),
+        Notifier::disabled(),
+    );
     let socket = s.socket.as_path();
     let delivered = Arc::clone(&s.delivered);
     let site_dir = site_dir.as_path();
@@ -222,7 +231,7 @@ async fn a_reload_swaps_the_site_and_a_broken_one_keeps_the_site_in_use() {
             socket.exists() && status(socket).await["frames"].as_u64() >= Some(2)
         })
         .await;
-        site(&site_dir, 3);
+        site(site_dir, 3);
         signals.send(Signal::Reload).await.unwrap();
         until("the reloaded site", async || {
             status(socket).await["places"] == 3
@@ -252,9 +261,7 @@ async fn a_reload_swaps_the_site_and_a_broken_one_keeps_the_site_in_use() {
 /// until `STOPPING=1`.
 fn notifications(path: &Path) -> std::thread::JoinHandle<Vec<String>> {
     let socket = UnixDatagram::bind(path).unwrap();
-    socket
-        .set_read_timeout(Some(PATIENCE))
-        .unwrap();
+    socket.set_read_timeout(Some(PATIENCE)).unwrap();
     std::thread::spawn(move || {
         let mut got = Vec::new();
         let mut buf = [0u8; 4096];
@@ -278,7 +285,7 @@ async fn the_watchdog_is_petted_while_frames_are_recognised() {
     let received = notifications(&notify_path);
     // A 200 ms timeout: pinged every 100 ms.
     let notifier = Notifier::to_socket(&notify_path, Some(Duration::from_millis(200))).unwrap();
-    let s = setup(dir.path(), SiteInput::Loaded(site), notifier);
+    let s = setup(dir.path(), SiteInput::Loaded(Box::new(site)), notifier);
     let delivered = Arc::clone(&s.delivered);
     run_while(s.spec, |_signals| async move {
         until("frames", async || delivered.load(Ordering::Relaxed) > 10).await;
@@ -286,8 +293,16 @@ async fn the_watchdog_is_petted_while_frames_are_recognised() {
     })
     .await;
     let got = received.join().unwrap();
-    assert_eq!(got.first().map(String::as_str), Some("READY=1\n"), "{got:?}");
-    assert_eq!(got.last().map(String::as_str), Some("STOPPING=1\n"), "{got:?}");
+    assert_eq!(
+        got.first().map(String::as_str),
+        Some("READY=1\n"),
+        "{got:?}"
+    );
+    assert_eq!(
+        got.last().map(String::as_str),
+        Some("STOPPING=1\n"),
+        "{got:?}"
+    );
     let pets = got.iter().filter(|m| *m == "WATCHDOG=1\n").count();
     assert!(pets >= 3, "{got:?}");
 }
@@ -307,7 +322,7 @@ async fn with_no_site_it_says_so_once_stays_up_and_starts_when_one_is_enrolled()
         // daemon waits, and the camera stays closed.
         tokio::time::sleep(daemon::SITE_RETRY * 20).await;
         assert_eq!(delivered.load(Ordering::Relaxed), 0);
-        site(&site_dir, 2);
+        site(site_dir, 2);
         // The next retries find it. (Time only jumps while no blocking task
         // runs, so this sleep, not `until`, lets the retry timer fire.)
         tokio::time::sleep(daemon::SITE_RETRY * 2).await;
@@ -326,9 +341,14 @@ async fn with_no_site_it_says_so_once_stays_up_and_starts_when_one_is_enrolled()
     assert_eq!(kinds.first().map(String::as_str), Some("no-site"));
     assert!(summary.frames > 0, "{summary:?}");
     let got = received.join().unwrap();
-    assert_eq!(got.first().map(String::as_str), Some("READY=1\n"), "{got:?}");
+    assert_eq!(
+        got.first().map(String::as_str),
+        Some("READY=1\n"),
+        "{got:?}"
+    );
     assert!(
-        got.iter().any(|m| m.starts_with("STATUS=waiting for a site")),
+        got.iter()
+            .any(|m| m.starts_with("STATUS=waiting for a site")),
         "{got:?}"
     );
     assert!(got.iter().any(|m| m == "WATCHDOG=1\n"), "{got:?}");
@@ -354,7 +374,7 @@ async fn a_broken_site_at_boot_waits_and_sighup_loads_the_fixed_one() {
         assert_eq!(st["waiting_for_site"], true, "{st}");
         assert_eq!(st["places"], 0, "{st}");
         assert_eq!(ask(socket, "where").await, "No places are enrolled");
-        site(&site_dir, 2);
+        site(site_dir, 2);
         signals.send(Signal::Reload).await.unwrap();
         until("frames after SIGHUP", async || {
             status(socket).await["frames"].as_u64() >= Some(2)

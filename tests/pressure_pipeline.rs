@@ -113,7 +113,7 @@ fn run(pressure: PressureFeed, given: Arc<AtomicUsize>) -> Vec<serde_json::Value
     };
     let summary = daemon::run_blocking(RunSpec {
         config,
-        site: roomsense::daemon::SiteInput::Loaded(site()),
+        site: roomsense::daemon::SiteInput::Loaded(Box::new(site())),
         source: FrameInput::Factory(factory),
         speed: Speed::Max,
         events: Some(events.clone()),

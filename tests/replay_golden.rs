@@ -20,11 +20,11 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use roomsense::capture::quality::QualitySpec;
 use roomsense::capture::{SourceKind, Speed};
 use roomsense::config::Config;
 use roomsense::daemon::{FrameInput, RunSpec, run_blocking};
 use roomsense::dataset::{Dataset, LabelledFrame};
-use roomsense::capture::quality::QualitySpec;
 use roomsense::enroll::{TrainSpec, enroll_labels, train_model};
 use roomsense::features::codebook::KmeansOptions;
 use roomsense::features::daemon_default;
@@ -177,7 +177,7 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
     let speech = SPEECH.lock().unwrap_or_else(|e| e.into_inner());
     let summary = run_blocking(RunSpec {
         config,
-        site: roomsense::daemon::SiteInput::Loaded(site),
+        site: roomsense::daemon::SiteInput::Loaded(Box::new(site)),
         source: FrameInput::Kind(SourceKind::Video(video)),
         speed: Speed::Max,
         events: Some(events.clone()),

@@ -147,7 +147,7 @@ pub fn open_source(
                 device: device.clone(),
                 ..spec.camera.clone()
             };
-            Box::new(V4l2Source::open(&camera)?)
+            Box::new(V4l2Source::open(&camera, spec.processing_width)?)
         }
         SourceKind::Video(path) => Box::new(VideoSource::open(path, spec.processing_width)?),
         SourceKind::Folder(path) => Box::new(ImageFolderSource::open(

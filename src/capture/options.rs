@@ -12,7 +12,7 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 
 use crate::capture::quality::{QualityOptions, QualitySpec};
-use crate::config::InvalidValue;
+use crate::options::InvalidValue;
 
 /// Default camera node: the first V4L2 capture device on the board.
 pub const DEFAULT_DEVICE: &str = "/dev/video0";
@@ -42,8 +42,6 @@ pub const DEFAULT_REOPEN_MAX_SECS: f64 = 64.0;
 pub const SIZE_RANGE: (u32, u32) = (16, 8192);
 /// Accepted camera frame rates.
 pub const FPS_RANGE: (u32, u32) = (1, 240);
-/// Accepted processing widths (0 also accepted: keep the source width).
-pub const PROCESSING_WIDTH_RANGE: (u32, u32) = (16, 8192);
 /// Accepted image-folder rates.
 pub const IMAGE_FPS_RANGE: (f64, f64) = (0.001, 1000.0);
 /// Accepted reopen pauses, in seconds.
@@ -78,9 +76,11 @@ pub struct CaptureOptions {
     pub height: u32,
     /// Requested camera frame rate. Default [`DEFAULT_FPS`].
     pub fps: u32,
-    /// Width frames are downscaled to before recognition (aspect kept);
-    /// 0 keeps the source width. Default [`DEFAULT_PROCESSING_WIDTH`].
-    pub processing_width: u32,
+    /// Removed: frames are always processed at the width the site was
+    /// enrolled at (the key was overwritten by it). Still parsed, so that a
+    /// config that sets it gets an error saying so rather than "unknown key".
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub processing_width: Option<u32>,
     /// Frames per second assumed for image folders and labels CSVs, which
     /// carry no timestamps. Default [`DEFAULT_IMAGE_FPS`].
     pub image_fps: f64,
@@ -101,7 +101,7 @@ impl Default for CaptureOptions {
             width: DEFAULT_WIDTH,
             height: DEFAULT_HEIGHT,
             fps: DEFAULT_FPS,
-            processing_width: DEFAULT_PROCESSING_WIDTH,
+            processing_width: None,
             image_fps: DEFAULT_IMAGE_FPS,
             reopen_backoff_min_secs: DEFAULT_REOPEN_MIN_SECS,
             reopen_backoff_max_secs: DEFAULT_REOPEN_MAX_SECS,
@@ -134,19 +134,31 @@ pub struct CameraSpec {
     pub width: u32,
     pub height: u32,
     pub fps: u32,
-    pub processing_width: u32,
 }
 
 /// Validated capture settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CaptureSpec {
     pub camera: CameraSpec,
-    /// Width every source resizes to (0 = keep).
+    /// Width every source resizes to (0 = keep): a site's width, set with
+    /// [`CaptureSpec::at_width`] by whoever opens a source for a site;
+    /// [`DEFAULT_PROCESSING_WIDTH`] from the config (it has no such key).
     pub processing_width: u32,
     /// Time between two images of a folder or labels CSV.
     pub image_interval: Duration,
     pub backoff: BackoffSpec,
     pub quality: QualitySpec,
+}
+
+impl CaptureSpec {
+    /// The same settings, resizing frames to `processing_width` (a site's:
+    /// descriptors are only comparable at the width it was enrolled at).
+    pub fn at_width(&self, processing_width: u32) -> CaptureSpec {
+        CaptureSpec {
+            processing_width,
+            ..self.clone()
+        }
+    }
 }
 
 impl Default for CaptureSpec {
@@ -159,7 +171,6 @@ impl Default for CaptureSpec {
                 width: DEFAULT_WIDTH,
                 height: DEFAULT_HEIGHT,
                 fps: DEFAULT_FPS,
-                processing_width: DEFAULT_PROCESSING_WIDTH,
             },
             processing_width: DEFAULT_PROCESSING_WIDTH,
             image_interval: Duration::from_secs_f64(1.0 / DEFAULT_IMAGE_FPS),
@@ -203,16 +214,13 @@ impl CaptureOptions {
         let width = check_u32("width", self.width, SIZE_RANGE)?;
         let height = check_u32("height", self.height, SIZE_RANGE)?;
         let fps = check_u32("fps", self.fps, FPS_RANGE)?;
-        let processing_width = if self.processing_width == 0 {
-            0
-        } else {
-            check_u32(
+        if self.processing_width.is_some() {
+            return Err(InvalidValue::new(
                 "processing_width",
-                self.processing_width,
-                PROCESSING_WIDTH_RANGE,
-            )
-            .map_err(|e| InvalidValue::new(e.key, format!("{} (or 0 to keep)", e.problem)))?
-        };
+                "is no longer a setting: frames are processed at the width the site was \
+                 enrolled at (`roomsense train-codebook --width`); remove the key",
+            ));
+        }
         let image_fps = check_f64("image_fps", self.image_fps, IMAGE_FPS_RANGE)?;
         let min = check_f64(
             "reopen_backoff_min_secs",
@@ -241,9 +249,8 @@ impl CaptureOptions {
                 width,
                 height,
                 fps,
-                processing_width,
             },
-            processing_width,
+            processing_width: DEFAULT_PROCESSING_WIDTH,
             image_interval: Duration::from_secs_f64(1.0 / image_fps),
             backoff: BackoffSpec {
                 min: Duration::from_secs_f64(min),
@@ -288,12 +295,13 @@ mod tests {
     fn keys_parse() {
         let opts: CaptureOptions = toml::from_str(
             "device = \"/dev/video2\"\nformat = \"yuyv\"\nwidth = 1280\nheight = 720\nfps = 30\n\
-             processing_width = 0\nimage_fps = 2.0\n[quality]\ndark_mean = 20.0\n",
+             image_fps = 2.0\n[quality]\ndark_mean = 20.0\n",
         )
         .unwrap();
         let spec = opts.validate().unwrap();
         assert_eq!(spec.camera.format, FormatChoice::Yuyv);
-        assert_eq!(spec.processing_width, 0);
+        assert_eq!(spec.processing_width, DEFAULT_PROCESSING_WIDTH);
+        assert_eq!(spec.at_width(0).processing_width, 0);
         assert_eq!(spec.image_interval, Duration::from_millis(500));
         assert_eq!(spec.quality.dark_mean, 20.0);
     }
@@ -309,7 +317,11 @@ mod tests {
     fn out_of_range_values_name_key_value_and_range() {
         check_rejects("fps = 0", "fps", &["0", "1 to 240"]);
         check_rejects("width = 5", "width", &["5", "16 to 8192"]);
-        check_rejects("processing_width = 8", "processing_width", &["8", "or 0"]);
+        check_rejects(
+            "processing_width = 320",
+            "processing_width",
+            &["no longer a setting", "the width the site was enrolled at"],
+        );
         check_rejects("image_fps = -1.0", "image_fps", &["-1"]);
         check_rejects(
             "reopen_backoff_min_secs = 10.0\nreopen_backoff_max_secs = 2.0",

@@ -368,7 +368,7 @@ fn advertised_formats(
 
 impl V4l2Source {
     /// Open the device, negotiate a format and start mmap streaming.
-    pub fn open(spec: &CameraSpec) -> Result<Self, CaptureError> {
+    pub fn open(spec: &CameraSpec, processing_width: u32) -> Result<Self, CaptureError> {
         let path = spec.device.as_path();
         let device = Device::with_path(path).map_err(|e| open_error(path, e))?;
         let caps = device.query_caps().map_err(|e| open_error(path, e))?;
@@ -432,7 +432,7 @@ impl V4l2Source {
             negotiated,
             stride: actual.stride,
             yuyv_lut,
-            processing_width: spec.processing_width,
+            processing_width,
             opened: Instant::now(),
             seq: 0,
             skipped: 0,
@@ -527,7 +527,6 @@ mod tests {
             width,
             height,
             fps,
-            processing_width: 320,
         }
     }
 
@@ -663,10 +662,13 @@ mod tests {
 
     #[test]
     fn opening_a_missing_device_is_transient_and_names_it() {
-        let err = V4l2Source::open(&CameraSpec {
-            device: "/dev/video-roomsense-missing".into(),
-            ..spec(FormatChoice::Auto, 640, 360, 15)
-        })
+        let err = V4l2Source::open(
+            &CameraSpec {
+                device: "/dev/video-roomsense-missing".into(),
+                ..spec(FormatChoice::Auto, 640, 360, 15)
+            },
+            320,
+        )
         .unwrap_err();
         assert!(err.is_transient(), "{err}");
         assert!(
@@ -678,10 +680,13 @@ mod tests {
     #[test]
     fn opening_a_non_camera_is_fatal() {
         // /dev/null opens but answers no V4L2 ioctl.
-        let err = V4l2Source::open(&CameraSpec {
-            device: "/dev/null".into(),
-            ..spec(FormatChoice::Auto, 640, 360, 15)
-        })
+        let err = V4l2Source::open(
+            &CameraSpec {
+                device: "/dev/null".into(),
+                ..spec(FormatChoice::Auto, 640, 360, 15)
+            },
+            320,
+        )
         .unwrap_err();
         assert!(!err.is_transient(), "{err}");
         assert!(err.to_string().contains("/dev/null"), "{err}");

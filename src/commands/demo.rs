@@ -74,7 +74,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     outln!("3. walking through the building (3 frames with a hand over the lens); what it says:");
     let summary = daemon::run_blocking(RunSpec {
         config,
-        site: roomsense::daemon::SiteInput::Loaded(site),
+        site: roomsense::daemon::SiteInput::Loaded(Box::new(site)),
         source: FrameInput::Kind(SourceKind::Labels(files.walk_csv.clone())),
         speed: match args.speed {
             SpeedArg::Max => Speed::Max,

@@ -61,7 +61,7 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
     }
     let spec = RunSpec {
         config,
-        site: SiteInput::Loaded(site),
+        site: SiteInput::Loaded(Box::new(site)),
         source: FrameInput::Kind(source),
         speed: match args.speed {
             SpeedArg::Max => Speed::Max,

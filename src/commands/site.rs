@@ -120,9 +120,7 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
             .as_deref()
             .ok_or_else(|| anyhow!("--place is required without --labels"))?;
         let config = load_config(args)?;
-        let mut cspec = config.capture.clone();
-        cspec.processing_width = site.model.processing_width;
-        cspec.camera.processing_width = site.model.processing_width;
+        let cspec = config.capture.at_width(site.model.processing_width);
         let (kind, limit) = match (&args.images, &args.video, &args.camera) {
             (Some(dir), _, _) => (SourceKind::Folder(dir.clone()), None),
             (_, Some(video), _) => (SourceKind::Video(video.clone()), None),

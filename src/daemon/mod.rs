@@ -93,7 +93,7 @@ impl std::fmt::Debug for FrameInput {
 #[derive(Debug)]
 pub enum SiteInput {
     /// A site already loaded (replay, demo, tests).
-    Loaded(Site),
+    Loaded(Box<Site>),
     /// The site in this folder (the service): if it is missing or broken
     /// the daemon says so once and waits for it.
     Folder(PathBuf),
@@ -182,7 +182,7 @@ pub async fn run(
 ) -> anyhow::Result<RunSummary> {
     let (mut daemon, site) = Daemon::new(spec)?;
     let site = match site {
-        SiteInput::Loaded(site) => Ok(site),
+        SiteInput::Loaded(site) => Ok(*site),
         SiteInput::Folder(dir) => load_site(&dir).await,
     };
     match site {
@@ -366,12 +366,8 @@ impl Daemon {
         let (request_tx, requests) = mpsc::channel(CONTROL_QUEUE);
         let control = match &spec.config.daemon.control_socket {
             Some(path) => Some(
-                control::listen(
-                    path,
-                    spec.config.daemon.max_control_connections,
-                    request_tx,
-                )
-                .context("cannot start the control socket")?,
+                control::listen(path, spec.config.daemon.max_control_connections, request_tx)
+                    .context("cannot start the control socket")?,
             ),
             None => None,
         };
@@ -424,10 +420,7 @@ impl Daemon {
             self.reload_running(site);
             return Ok(());
         };
-        let mut capture_spec = self.config.capture.clone();
-        // Descriptors are only comparable at the size the site was enrolled at.
-        capture_spec.processing_width = site.model.processing_width;
-        capture_spec.camera.processing_width = site.model.processing_width;
+        let capture_spec = self.config.capture.at_width(site.model.processing_width);
         self.announcer = Announcer::new(&site, self.speech.templates.clone());
         self.site_dir = site.dir.clone();
         let recognizer = Recognizer::new(site, &self.config.decision, capture_spec.quality);
@@ -468,8 +461,10 @@ impl Daemon {
             retry_seconds = SITE_RETRY.as_secs(),
             "no places are enrolled; waiting for a site (enroll one, or fix it and send SIGHUP)"
         );
-        self.notifier
-            .status(&format!("waiting for a site in {}", self.site_dir.display()));
+        self.notifier.status(&format!(
+            "waiting for a site in {}",
+            self.site_dir.display()
+        ));
         self.site_retry.reset();
         self.say(self.speech.templates.no_site(), 0.0)
     }
