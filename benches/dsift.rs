@@ -12,13 +12,12 @@ use std::hint::black_box;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use roomsense::features::dsift::{self, DenseDescriptors, DsiftOptions, DsiftWorkspace};
 
-// The libloading binding lives with the comparison test; only its `vlfeat`
-// module is used here (the #[test] functions are not compiled into a bench).
-#[allow(dead_code, unused_imports)]
-#[path = "../tests/vlfeat_dsift.rs"]
-mod vlfeat_dsift;
+// The libloading binding to VLFeat, shared with tests/vlfeat_dsift.rs.
+#[allow(dead_code)]
+#[path = "../tests/common/vlfeat.rs"]
+mod vlfeat;
 
-use vlfeat_dsift::vlfeat::Vlfeat;
+use vlfeat::Vlfeat;
 
 /// The processing size, half of it, and the camera's 640x360.
 const SIZES: [(u32, u32); 3] = [(160, 90), (320, 180), (640, 360)];

@@ -14,7 +14,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::hint::black_box;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
@@ -36,13 +36,13 @@ use roomsense::recognizer::recognize::Recognizer;
 const LANDMARKS: usize = 2043;
 const PLACES: usize = 102;
 
+// The shared-data lookup the tests use.
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 fn frame_image(width: u32) -> (GrayImage, &'static str) {
-    let root = std::env::var_os("ROOMSENSE_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let path = root.join("ie-tower/gallery/floor10__hallway");
-    let first = std::fs::read_dir(&path)
-        .ok()
+    let first = common::find_data_dir()
+        .and_then(|root| std::fs::read_dir(root.join("ie-tower/gallery/floor10__hallway")).ok())
         .and_then(|mut d| d.find_map(|e| e.ok().map(|e| e.path())));
     if let Some(p) = first
         && let Ok(g) = roomsense::capture::still::decode_gray_file(&p)

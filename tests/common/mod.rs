@@ -4,9 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
+use roomsense::capture::quality::QualitySpec;
 use roomsense::dataset::Dataset;
 use roomsense::demo::{Building, BuildingSpec, DESCRIPTOR, generate, write};
-use roomsense::capture::quality::QualitySpec;
 use roomsense::enroll::{TrainSpec, enroll_labels, train_model};
 use roomsense::features::codebook::Codebook;
 use roomsense::features::codebook::{DEFAULT_SAMPLE, KmeansOptions};
@@ -14,6 +14,8 @@ use roomsense::features::descriptor::{DescriptorKind, Encoder};
 use roomsense::features::dsift::DsiftOptions;
 use roomsense::features::{DEFAULT_PROCESSING_WIDTH, DescriptorSpec};
 use roomsense::recognizer::landmarks::{Site, SiteModel};
+
+pub mod vlfeat;
 
 /// A small untrained MDT model: for tests of the store and the commands,
 /// not of recognition.
@@ -39,19 +41,29 @@ pub fn tiny_site(dir: &Path) -> Site {
     site
 }
 
-/// The shared benchmark data (`ROOMSENSE_DATA`, or
-/// `<CARGO_MANIFEST_DIR>/../shared/data`); fails saying where it looked.
-pub fn data_dir() -> PathBuf {
-    let dir = std::env::var_os("ROOMSENSE_DATA")
+/// Where the shared benchmark data is looked for: `ROOMSENSE_DATA`, or
+/// `<CARGO_MANIFEST_DIR>/../shared/data`.
+fn data_candidate() -> PathBuf {
+    std::env::var_os("ROOMSENSE_DATA")
         .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let labels = dir.join("ie-tower/labels.csv");
-    assert!(
-        labels.is_file(),
-        "the shared data is missing: looked for {} (set ROOMSENSE_DATA to the folder holding ie-tower/)",
-        labels.display()
-    );
-    dir
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"))
+}
+
+/// The shared benchmark data, if it is there (benches fall back to
+/// generated frames without it).
+pub fn find_data_dir() -> Option<PathBuf> {
+    let dir = data_candidate();
+    dir.join("ie-tower/labels.csv").is_file().then_some(dir)
+}
+
+/// The shared benchmark data; fails saying where it looked.
+pub fn data_dir() -> PathBuf {
+    find_data_dir().unwrap_or_else(|| {
+        panic!(
+            "the shared data is missing: looked for {} (set ROOMSENSE_DATA to the folder holding ie-tower/)",
+            data_candidate().join("ie-tower/labels.csv").display()
+        )
+    })
 }
 
 /// The demo building in `dir/building` and its site in `dir/site`, trained
