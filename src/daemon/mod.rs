@@ -7,8 +7,8 @@
 //!                                        ^ signals, control socket, timers
 //! ```
 //!
-//! The daemon task is a small state machine: a [`Daemon`] holds the state,
-//! [`Daemon::next_event`] is one `tokio::select!` over a closed [`Event`]
+//! The daemon task is a small state machine: a `Daemon` holds the state,
+//! `Daemon::next_event` is one `tokio::select!` over a closed `Event`
 //! (a recognizer message, a speech report, a control request, a signal, a
 //! timer, shutdown), and each event has one short `handle_*` method.
 //! Shutdown is injected: [`run`] takes a future and a channel of
