@@ -20,6 +20,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use roomsense::capture::quality::QualitySpec;
 use roomsense::capture::{SourceKind, Speed};
 use roomsense::config::Config;
 use roomsense::daemon::{FrameInput, RunSpec, run_blocking};
@@ -160,12 +161,14 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
     };
     let model = train_model(&site_data, &spec).unwrap();
     let mut site = Site::create(&tmp.path().join("site"), model, false).unwrap();
-    enroll_labels(&mut site, &site_data, "place").unwrap();
+    enroll_labels(&mut site, &site_data, "place", &QualitySpec::default()).unwrap();
     site.save_landmarks().unwrap();
     let site = Site::load(&tmp.path().join("site")).unwrap();
 
     let video = encode_mp4(&walk, tmp.path());
     let mut config = Config::defaults().unwrap();
+    // No control socket: the shipped default is the service's path.
+    config.daemon.control_socket = None;
     // Real espeak-ng synthesis into WAV files; no sound card needed.
     config.speech.audio_device = "null".into();
     let events = tmp.path().join("events.jsonl");
@@ -174,15 +177,15 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
     let speech = SPEECH.lock().unwrap_or_else(|e| e.into_inner());
     let summary = run_blocking(RunSpec {
         config,
-        site,
+        site: roomsense::daemon::SiteInput::Loaded(Box::new(site)),
         source: FrameInput::Kind(SourceKind::Video(video)),
         speed: Speed::Max,
         events: Some(events.clone()),
         wav_dir: Some(wav_dir.clone()),
-        control_socket: None,
         echo: false,
         speech_fallback: false,
         pressure: roomsense::daemon::PressureFeed::None,
+        notifier: roomsense::daemon::notify::Notifier::disabled(),
     })
     .unwrap();
     drop(speech);

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use super::espeak::VoiceSettings;
 use super::sink::{BACKENDS, find_backend};
 use super::{Utterance, UtteranceKind};
-use crate::config::InvalidValue;
+use crate::options::InvalidValue;
 
 /// espeak-ng's speaking-rate limits in words per minute (`espeakRATE_MINIMUM`
 /// and `espeakRATE_MAXIMUM` in `speak_lib.h`).
@@ -83,6 +83,10 @@ pub struct SpeechOptions {
     pub camera_lost_template: String,
     /// What to say when frames come back. Default `"Camera back"`.
     pub camera_back_template: String,
+    /// What to say, once at start and on "where am I?", while the site is
+    /// missing or broken and the daemon waits for one.
+    /// Default `"No places are enrolled"`.
+    pub no_site_template: String,
 }
 
 impl Default for SpeechOptions {
@@ -102,6 +106,7 @@ impl Default for SpeechOptions {
             unsure_template: "I am not sure where you are".into(),
             camera_lost_template: "Camera lost".into(),
             camera_back_template: "Camera back".into(),
+            no_site_template: "No places are enrolled".into(),
         }
     }
 }
@@ -212,6 +217,7 @@ impl SpeechOptions {
             unsure: Template::parse("unsure_template", &self.unsure_template, &[])?,
             camera_lost: Template::parse("camera_lost_template", &self.camera_lost_template, &[])?,
             camera_back: Template::parse("camera_back_template", &self.camera_back_template, &[])?,
+            no_site: Template::parse("no_site_template", &self.no_site_template, &[])?,
         };
         Ok(SpeechSpec {
             backend,
@@ -398,6 +404,7 @@ pub struct Templates {
     pub unsure: Template,
     pub camera_lost: Template,
     pub camera_back: Template,
+    pub no_site: Template,
 }
 
 impl Templates {
@@ -419,6 +426,7 @@ impl Templates {
             unsure: fixed("I am not sure where you are", None),
             camera_lost: fixed("Camera lost", None),
             camera_back: fixed("Camera back", None),
+            no_site: fixed("No places are enrolled", None),
         }
     }
 
@@ -465,10 +473,14 @@ impl Templates {
     pub fn camera_back(&self) -> Utterance {
         Utterance::new(UtteranceKind::CameraBack, self.camera_back.render(""))
     }
+
+    /// There is no usable site yet.
+    pub fn no_site(&self) -> Utterance {
+        Utterance::new(UtteranceKind::NoSite, self.no_site.render(""))
+    }
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 
