@@ -510,33 +510,11 @@ impl Belief {
         }
     }
 
-    /// This frame's log-likelihood of each class, weight · sharpness ·
-    /// score relative to the best score (so nothing overflows), no class
-    /// lower than `-cap`; None when the frame brings nothing.
-    fn log_likelihoods(
-        &self,
-        weight: f64,
-        sharpness: f64,
-        cap: f64,
-    ) -> Option<impl Iterator<Item = f64> + '_> {
-        let max = self
-            .scores
-            .iter()
-            .copied()
-            .fold(f32::NEG_INFINITY, f32::max);
-        (max.is_finite() && weight > 0.0).then(move || {
-            self.scores
-                .iter()
-                .map(move |&s| (weight * sharpness * f64::from(s - max)).max(-cap))
-        })
-    }
-
     /// Bayes with the likelihood exp(weight · sharpness · score).
     fn correct(&mut self, weight: f64, sharpness: f64, cap: f64) {
-        let Some(ll) = self.log_likelihoods(weight, sharpness, cap) else {
+        let Some(ll) = log_likelihoods(&self.scores, weight, sharpness, cap) else {
             return;
         };
-        let ll: Vec<f64> = ll.collect();
         let mut total = 0.0;
         for (p, l) in self.posterior.iter_mut().zip(ll) {
             *p *= l.exp();
@@ -573,6 +551,23 @@ impl Belief {
         }
         (best.0 as u32, best.1, second.max(0.0))
     }
+}
+
+/// A frame's log-likelihood of each class, weight · sharpness · score
+/// relative to the best score (so nothing overflows), no class lower than
+/// `-cap`; None when the frame brings nothing.
+fn log_likelihoods(
+    scores: &[f32],
+    weight: f64,
+    sharpness: f64,
+    cap: f64,
+) -> Option<impl Iterator<Item = f64> + '_> {
+    let max = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    (max.is_finite() && weight > 0.0).then(move || {
+        scores
+            .iter()
+            .map(move |&s| (weight * sharpness * f64::from(s - max)).max(-cap))
+    })
 }
 
 /// The index of the best score (0 if none).
@@ -993,10 +988,12 @@ impl DecisionFilter {
                     o.height_full_margin,
                     lone_cap,
                 );
-                if let Some(ll) =
-                    self.floors
-                        .log_likelihoods(w, o.sharpness, o.height_max_frame_evidence)
-                {
+                if let Some(ll) = log_likelihoods(
+                    &self.floors.scores,
+                    w,
+                    o.sharpness,
+                    o.height_max_frame_evidence,
+                ) {
                     level.add(ll);
                 }
             } else {
@@ -1433,24 +1430,30 @@ mod tests {
         assert!(on_f3 > 0.99, "{:?}", f.posterior());
     }
 
-    /// Confirm floor 1 from vision at height 0, then ride one storey up to
-    /// floor 2, where every frame looks like floor 3 (an alike floor): what
-    /// is announced, and floor 3's posterior at the end.
-    fn alike_floor_after_a_ride(level_probability: f64) -> (Vec<Target>, f64) {
+    /// Three floors of one hallway each, 3.5 m apart, with the shipped
+    /// gates: vision alone's place gate (0.25) keeps the margins of the
+    /// tests below from the places; the floor takes them through the
+    /// barometer's looser gate.
+    fn three_hallways(level_probability: f64) -> DecisionFilter {
         let labels = ["f1__hallway", "f2__hallway", "f3__hallway"];
         let floor_heights: BTreeMap<String, f64> = [("f1", 0.0), ("f2", 3.5), ("f3", 7.0)]
             .into_iter()
             .map(|(f, h)| (f.to_owned(), h))
             .collect();
         let h = Hierarchy::from_labels(&labels).with_floor_heights(&floor_heights);
-        // Vision alone's place gate (0.25) keeps these margins from the
-        // places; the floor takes them through the barometer's looser gate.
         let opts = DecisionOptions {
             sharpness: 40.0,
             height_level_probability: level_probability,
             ..DecisionOptions::default()
         };
-        let mut f = DecisionFilter::new(&opts.validate().unwrap(), h);
+        DecisionFilter::new(&opts.validate().unwrap(), h)
+    }
+
+    /// Confirm floor 1 from vision at height 0, then ride one storey up to
+    /// floor 2, where every frame looks like floor 3 (an alike floor): what
+    /// is announced, and floor 3's posterior at the end.
+    fn alike_floor_after_a_ride(level_probability: f64) -> (Vec<Target>, f64) {
+        let mut f = three_hallways(level_probability);
         let mut said = Vec::new();
         let mut frame = |f: &mut DecisionFilter, t: f64, s: &[f32; 3]| {
             f.observe_height(t, if t < 20.0 { 0.0 } else { 3.5 });
@@ -1506,19 +1509,7 @@ mod tests {
 
     #[test]
     fn a_floor_said_with_the_barometer_is_withdrawn_when_the_sensor_dies() {
-        let (said, _) = alike_floor_after_a_ride(DEFAULT_HEIGHT_LEVEL_PROBABILITY);
-        assert!(said.contains(&Target::Floor(0)), "{said:?}");
-        let labels = ["f1__hallway", "f2__hallway", "f3__hallway"];
-        let floor_heights: BTreeMap<String, f64> = [("f1", 0.0), ("f2", 3.5), ("f3", 7.0)]
-            .into_iter()
-            .map(|(f, h)| (f.to_owned(), h))
-            .collect();
-        let h = Hierarchy::from_labels(&labels).with_floor_heights(&floor_heights);
-        let opts = DecisionOptions {
-            sharpness: 40.0,
-            ..DecisionOptions::default()
-        };
-        let mut f = DecisionFilter::new(&opts.validate().unwrap(), h);
+        let mut f = three_hallways(DEFAULT_HEIGHT_LEVEL_PROBABILITY);
         let mut said = Vec::new();
         for i in 0..15 {
             let t = f64::from(i);
