@@ -240,21 +240,26 @@ pub fn replay_all(clips: &[ClipScores], options: &DecisionOptions, seed: u64) ->
 /// [`calibrate`] tries: gate, per-frame cap, level budget and bar.
 pub fn height_grid(base: &DecisionOptions) -> Vec<DecisionOptions> {
     let mut out = Vec::new();
-    for (height_min_margin, height_full_margin) in
-        [(0.05, 0.2), (0.1, 0.2), (0.15, 0.3), (0.25, 0.4)]
-    {
+    for (height_min_margin, height_full_margin) in [(0.05, 0.2), (0.1, 0.2), (0.15, 0.3)] {
         for height_max_frame_evidence in [2.0, 4.0, 8.0] {
             // 0.999999: as good as no budget.
-            for height_level_probability in [0.9, 0.94, 0.97, 0.999_999] {
-                for height_announce_probability in [0.9, 0.95, 0.99] {
-                    out.push(DecisionOptions {
-                        height_min_margin,
-                        height_full_margin,
-                        height_max_frame_evidence,
-                        height_level_probability,
-                        height_announce_probability,
-                        ..base.clone()
-                    });
+            for height_level_probability in [0.94, 0.97, 0.999_999] {
+                for height_announce_probability in [0.9, 0.95] {
+                    // (0, 0): every level counts, however its frames vote.
+                    for (height_agreement_min, height_agreement_full) in
+                        [(0.0, 0.0), (0.3, 0.6), (0.4, 0.7), (0.5, 0.8), (0.7, 0.7)]
+                    {
+                        out.push(DecisionOptions {
+                            height_min_margin,
+                            height_full_margin,
+                            height_max_frame_evidence,
+                            height_level_probability,
+                            height_announce_probability,
+                            height_agreement_min,
+                            height_agreement_full,
+                            ..base.clone()
+                        });
+                    }
                 }
             }
         }
@@ -265,12 +270,14 @@ pub fn height_grid(base: &DecisionOptions) -> Vec<DecisionOptions> {
 /// The calibrated floor-level parameters, as config keys.
 pub fn describe_height(o: &DecisionOptions) -> String {
     format!(
-        "height_min_margin={} height_full_margin={} height_max_frame_evidence={} height_level_probability={} height_announce_probability={}",
+        "height_min_margin={} height_full_margin={} height_max_frame_evidence={} height_level_probability={} height_announce_probability={} height_agreement_min={} height_agreement_full={}",
         o.height_min_margin,
         o.height_full_margin,
         o.height_max_frame_evidence,
         o.height_level_probability,
-        o.height_announce_probability
+        o.height_announce_probability,
+        o.height_agreement_min,
+        o.height_agreement_full
     )
 }
 

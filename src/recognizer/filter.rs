@@ -88,18 +88,17 @@ pub const DEFAULT_HEIGHT_FULL_MARGIN: f64 = 0.2;
 pub const DEFAULT_HEIGHT_MAX_FRAME_EVIDENCE: f64 = 8.0;
 /// While a barometer is followed, the frames seen on one level (between two
 /// rides) may move the floor belief by at most as much as takes a uniform
-/// belief to this posterior: `ln(p / (1 - p)) + ln(floors - 1)` nats (5.9
+/// belief to this posterior: `ln(p / (1 - p)) + ln(floors - 1)` nats (6.7
 /// for 25 floors). Frames of one stay see one place over and over, so their
 /// errors are not independent: a second visit that looks like another floor
 /// in every frame is one mistaken observation, not forty. With a budget per
 /// level, one level can at most undo what another confirmed (the floor then
-/// goes unsaid), and levels that agree add up. Measured on the 22 walks of
-/// `eval --pressure-sim` (chosen on them, three sensor-noise seeds; not
-/// held out): without a budget, gates loose enough for routes to confirm
-/// their floor let second visits name wrong floors (e.g. 16 of 18 right);
-/// with it, 21/21, 22/22 and 20/21 floors right on second visits, during
-/// 46-51 % of their frames (was 13 %).
-pub const DEFAULT_HEIGHT_LEVEL_PROBABILITY: f64 = 0.94;
+/// goes unsaid), and levels that agree add up. Without a budget, gates loose
+/// enough for routes to confirm their floor let second visits name wrong
+/// floors (16 of 18 right). 0.97 is what the held-out calibration of
+/// `eval --pressure-sim` chose for all 22 walks (0.94 before the agreement
+/// rule below).
+pub const DEFAULT_HEIGHT_LEVEL_PROBABILITY: f64 = 0.97;
 /// Posterior a floor needs while a barometer is followed. A floor carried
 /// over a ride keeps 0.97-0.99 of its belief (the level prior leaks, and the
 /// enrolled heights have their error), so 0.999 never said a floor after a
@@ -108,6 +107,20 @@ pub const DEFAULT_HEIGHT_LEVEL_PROBABILITY: f64 = 0.94;
 /// 21/21 floors right on second visits, 0.95 only 9 (one level cannot get
 /// there, and later levels add little).
 pub const DEFAULT_HEIGHT_ANNOUNCE_PROBABILITY: f64 = 0.9;
+/// While a barometer is followed, a level's vision counts only when at least
+/// this share of its frames (weighted by their gates) vote for its best
+/// floor (see [`DecisionOptions::height_agreement_min`]). A route replayed
+/// past enrolled views votes for one floor (median 0.7 of its frames over
+/// the 25 long routes of `../shared`); a second visit among alike floors
+/// scatters its votes (median 0.3 over the 22 second visits, 6 of them
+/// with the right floor on top), and its summed evidence comes from a few
+/// strong frames for whichever floor. Counted anyway, such levels left 7 of
+/// the 22 second visits after a ride with no floor said. Chosen by the
+/// held-out calibration for 18 of the 22 walks (grid: off, ramps 0.3-0.6,
+/// 0.4-0.7, 0.5-0.8, step 0.7): second-visit floor coverage 45.8 % -> 71.8
+/// % with the shipped defaults, 42.1 % -> 67.6 % held out.
+pub const DEFAULT_HEIGHT_AGREEMENT_MIN: f64 = 0.7;
+pub const DEFAULT_HEIGHT_AGREEMENT_FULL: f64 = 0.7;
 /// Posterior a place or a floor must reach before it is said.
 pub const DEFAULT_ANNOUNCE_PROBABILITY: f64 = 0.999;
 /// Posterior a kind of area must reach.
@@ -206,6 +219,12 @@ pub struct DecisionOptions {
     /// The posterior the frames of one level visit alone may take a floor
     /// to (from uniform) while a barometer is followed: their budget.
     pub height_level_probability: f64,
+    /// While a barometer is followed, a level's evidence counts in full only
+    /// when its frames agree: the share of them whose best floor is the
+    /// level's best. Below `height_agreement_min` it counts for nothing, from
+    /// `height_agreement_full` fully, linearly between (a step when equal).
+    pub height_agreement_min: f64,
+    pub height_agreement_full: f64,
     /// Posterior a floor needs before it is said while a barometer is
     /// followed (the floor then carries over rides instead of being
     /// re-learnt from frames on every floor).
@@ -245,6 +264,8 @@ impl Default for DecisionOptions {
             height_full_margin: DEFAULT_HEIGHT_FULL_MARGIN,
             height_max_frame_evidence: DEFAULT_HEIGHT_MAX_FRAME_EVIDENCE,
             height_level_probability: DEFAULT_HEIGHT_LEVEL_PROBABILITY,
+            height_agreement_min: DEFAULT_HEIGHT_AGREEMENT_MIN,
+            height_agreement_full: DEFAULT_HEIGHT_AGREEMENT_FULL,
             height_announce_probability: DEFAULT_HEIGHT_ANNOUNCE_PROBABILITY,
             announce_probability: DEFAULT_ANNOUNCE_PROBABILITY,
             area_announce_probability: DEFAULT_AREA_ANNOUNCE_PROBABILITY,
@@ -340,6 +361,17 @@ impl DecisionOptions {
             }
         }
         non_negative("lone_kind_margin", self.lone_kind_margin, 2.0)?;
+        non_negative("height_agreement_min", self.height_agreement_min, 1.0)?;
+        non_negative("height_agreement_full", self.height_agreement_full, 1.0)?;
+        if self.height_agreement_full < self.height_agreement_min {
+            return Err(InvalidValue::new(
+                "height_agreement_full",
+                format!(
+                    "is {}, must be at least height_agreement_min ({})",
+                    self.height_agreement_full, self.height_agreement_min
+                ),
+            ));
+        }
         non_negative("stable_seconds", self.stable_seconds, 600.0)?;
         non_negative("min_interval_seconds", self.min_interval_seconds, 600.0)?;
         non_negative("unsure_after_seconds", self.unsure_after_seconds, 3600.0)?;
@@ -660,6 +692,10 @@ struct LevelEvidence {
     /// Vision's summed log-likelihood per floor since arrival, relative to
     /// the best floor (which is at 0).
     evidence: Vec<f64>,
+    /// The frames that brought it, each counted by its gate's weight...
+    frames: f64,
+    /// ... and per floor, those whose best floor it was.
+    votes: Vec<f64>,
 }
 
 impl LevelEvidence {
@@ -667,10 +703,16 @@ impl LevelEvidence {
         LevelEvidence {
             prior: prior.to_vec(),
             evidence: vec![0.0; prior.len()],
+            frames: 0.0,
+            votes: vec![0.0; prior.len()],
         }
     }
 
-    fn add(&mut self, ll: impl Iterator<Item = f64>) {
+    fn add(&mut self, weight: f64, best: usize, ll: impl Iterator<Item = f64>) {
+        self.frames += weight;
+        if let Some(v) = self.votes.get_mut(best) {
+            *v += weight;
+        }
         for (e, l) in self.evidence.iter_mut().zip(ll) {
             *e += l;
         }
@@ -685,15 +727,27 @@ impl LevelEvidence {
     }
 
     /// The floor belief: the prior times the level's evidence, no floor
-    /// lowered by more than `budget` nats against the best.
-    fn posterior(&self, budget: f64, out: &mut Belief) {
+    /// lowered by more than `budget` nats against the best, all of it scaled
+    /// by how well the frames agree (`min`, `full`: see
+    /// [`DecisionOptions::height_agreement_min`]).
+    fn posterior(&self, budget: f64, min: f64, full: f64, out: &mut Belief) {
+        let best = self.evidence.iter().position(|&e| e == 0.0);
+        let agree = match best {
+            Some(b) if self.frames > 0.0 => self.votes[b] / self.frames,
+            _ => 1.0,
+        };
+        let temper = if full > min {
+            ((agree - min) / (full - min)).clamp(0.0, 1.0)
+        } else {
+            f64::from(u8::from(agree >= min))
+        };
         for ((p, &prior), &e) in out
             .posterior
             .iter_mut()
             .zip(&self.prior)
             .zip(&self.evidence)
         {
-            *p = prior * e.max(-budget).exp();
+            *p = prior * (temper * e.max(-budget)).exp();
         }
         out.normalise();
     }
@@ -994,7 +1048,7 @@ impl DecisionFilter {
                     o.sharpness,
                     o.height_max_frame_evidence,
                 ) {
-                    level.add(ll);
+                    level.add(w, best_index(&self.floors.scores), ll);
                 }
             } else {
                 let w = gate(&self.floors, o.min_margin, o.full_margin, lone_cap);
@@ -1005,7 +1059,13 @@ impl DecisionFilter {
             let p = self.spec.height_level_probability;
             let others = (self.floors.posterior.len().max(2) - 1) as f64;
             let budget = (p / (1.0 - p)).ln() + others.ln();
-            level.posterior(budget, &mut self.floors);
+            let o = &self.spec;
+            level.posterior(
+                budget,
+                o.height_agreement_min,
+                o.height_agreement_full,
+                &mut self.floors,
+            );
         }
         let (best, probability, runner_up_probability) = self.places.top_two();
         let certain = self.certain_target(best, probability);
@@ -1435,6 +1495,13 @@ mod tests {
     /// tests below from the places; the floor takes them through the
     /// barometer's looser gate.
     fn three_hallways(level_probability: f64) -> DecisionFilter {
+        three_hallways_with(DecisionOptions {
+            height_level_probability: level_probability,
+            ..DecisionOptions::default()
+        })
+    }
+
+    fn three_hallways_with(opts: DecisionOptions) -> DecisionFilter {
         let labels = ["f1__hallway", "f2__hallway", "f3__hallway"];
         let floor_heights: BTreeMap<String, f64> = [("f1", 0.0), ("f2", 3.5), ("f3", 7.0)]
             .into_iter()
@@ -1443,8 +1510,7 @@ mod tests {
         let h = Hierarchy::from_labels(&labels).with_floor_heights(&floor_heights);
         let opts = DecisionOptions {
             sharpness: 40.0,
-            height_level_probability: level_probability,
-            ..DecisionOptions::default()
+            ..opts
         };
         DecisionFilter::new(&opts.validate().unwrap(), h)
     }
@@ -1483,6 +1549,57 @@ mod tests {
         // Without the budget, forty alike frames outvote the barometer.
         let (said, _) = alike_floor_after_a_ride(0.999_999);
         assert!(said.contains(&f3), "{said:?}");
+    }
+
+    /// Confirm floor 1, ride to floor 2, where the frames look like floor 3
+    /// and floor 1 by turns (never floor 2): what is said, and floor 2's
+    /// posterior at the end.
+    fn scattered_level_after_a_ride(opts: DecisionOptions) -> (Vec<Target>, f64) {
+        let mut f = three_hallways_with(opts);
+        let mut said = Vec::new();
+        for i in 0..15 {
+            let t = f64::from(i);
+            f.observe_height(t, 0.0);
+            said.extend(f.update(t, Evidence::Scores(&[0.7, 0.55, 0.55])).announce);
+        }
+        heights(&mut f, 15.0, 10.0, |t| if t < 20.0 { 0.0 } else { 3.5 });
+        for i in 0..40 {
+            let t = 25.0 + f64::from(i);
+            f.observe_height(t, 3.5);
+            let s = if i % 2 == 0 {
+                [0.55, 0.5, 0.7]
+            } else {
+                [0.7, 0.5, 0.55]
+            };
+            said.extend(f.update(t, Evidence::Scores(&s)).announce);
+        }
+        let f2 = floor_of(&f, "f2");
+        (said, f.floor_posterior()[f2])
+    }
+
+    #[test]
+    fn a_level_whose_frames_scatter_over_alike_floors_keeps_the_floor_of_the_ride() {
+        let (said, p2) = scattered_level_after_a_ride(DecisionOptions::default());
+        assert_eq!(said, vec![Target::Floor(0), Target::Floor(1)]);
+        assert!(p2 >= DEFAULT_HEIGHT_ANNOUNCE_PROBABILITY, "{p2}");
+        // Counted however its frames vote, the level unsays floor 2.
+        let (_, p2) = scattered_level_after_a_ride(DecisionOptions {
+            height_agreement_min: 0.0,
+            height_agreement_full: 0.0,
+            ..DecisionOptions::default()
+        });
+        assert!(p2 < DEFAULT_HEIGHT_ANNOUNCE_PROBABILITY, "{p2}");
+    }
+
+    #[test]
+    fn agreement_bounds_are_checked() {
+        let o = DecisionOptions {
+            height_agreement_min: 0.8,
+            height_agreement_full: 0.5,
+            ..DecisionOptions::default()
+        };
+        let e = o.validate().unwrap_err().to_string();
+        assert!(e.contains("height_agreement_full"), "{e}");
     }
 
     #[test]
