@@ -1,8 +1,8 @@
 //! The architecture invariants the README lists, checked on the source (as
 //! rust-analyzer's `tidy.rs` does): what `features` may import, who names
-//! tokio, and who opens files, sockets or devices. A failure names the file
-//! and the line; if the new dependency is right, change the README's
-//! invariants and the lists here together.
+//! tokio, who opens files, sockets or devices, and who writes `unsafe`. A
+//! failure names the file and the line; if the new dependency is right,
+//! change the README's invariants and the lists here together.
 //!
 //! Only non-test code counts: everything from a file's `#[cfg(test)]` on
 //! (unit tests sit at the bottom) and comment lines are skipped.
@@ -46,6 +46,9 @@ const FILE_ACCESS: &[&str] = &[
     "v4l::",
 ];
 
+/// The files outside `src/features/` that are pure math too.
+const PURE_FILES: &[&str] = &["src/recognizer/matcher.rs"];
+
 /// Imports that would give `features` (pure math) I/O, threads or a stage's
 /// knowledge.
 const FEATURES_FORBIDDEN: &[&str] = &[
@@ -67,6 +70,14 @@ const FEATURES_FORBIDDEN: &[&str] = &[
 
 /// The modules that may name tokio.
 const KNOW_TOKIO: &[&str] = &["src/daemon/"];
+
+/// The files that may write `unsafe`: the one SGEMM wrapper and the two
+/// `dlopen`ed C libraries.
+const UNSAFE: &[&str] = &[
+    "src/features/gemm.rs",
+    "src/speech/alsa.rs",
+    "src/speech/espeak.rs",
+];
 
 /// Every `.rs` file under `src/`, as a path relative to the package.
 fn sources() -> Vec<(String, String)> {
@@ -126,7 +137,7 @@ fn under(file: &str, prefixes: &[&str]) -> bool {
 
 #[test]
 fn features_import_no_io_threads_or_other_stages() {
-    let pure = |f: &str| f.starts_with("src/features/") || f == "src/recognizer/matcher.rs";
+    let pure = |f: &str| f.starts_with("src/features/") || PURE_FILES.contains(&f);
     let found = offences(pure, FEATURES_FORBIDDEN);
     assert!(
         found.is_empty(),
@@ -156,6 +167,16 @@ fn only_the_listed_modules_open_files_sockets_or_devices() {
 }
 
 #[test]
+fn only_the_listed_files_write_unsafe() {
+    let found = offences(|f| !UNSAFE.contains(&f), &["unsafe"]);
+    assert!(
+        found.is_empty(),
+        "`unsafe` outside {UNSAFE:?}:\n{}",
+        found.join("\n")
+    );
+}
+
+#[test]
 fn the_readme_lists_the_same_modules() {
     let readme =
         std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
@@ -164,7 +185,12 @@ fn the_readme_lists_the_same_modules() {
         .nth(1)
         .expect("the README's architecture section states the invariants");
     let invariants = invariants.split("\n\n").next().unwrap_or_default();
-    for module in TOUCH_FILES.iter().chain(KNOW_TOKIO) {
+    for module in TOUCH_FILES
+        .iter()
+        .chain(KNOW_TOKIO)
+        .chain(UNSAFE)
+        .chain(PURE_FILES)
+    {
         let name = module
             .trim_start_matches("src/")
             .trim_end_matches('/')

@@ -20,6 +20,7 @@
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use super::gemm::{Matrix, sgemm};
 use crate::options::InvalidValue;
 
 /// The paper's codebook size ("cluster number 260").
@@ -268,26 +269,13 @@ fn assign_all(
     for start in (0..n).step_by(ASSIGN_BLOCK) {
         let rows = ASSIGN_BLOCK.min(n - start);
         let block = &samples[start * dim..(start + rows) * dim];
-        // SAFETY: block is rows x dim (row stride dim); centroids are read
-        // transposed as dim x k; scores holds at least rows x k values.
-        unsafe {
-            matrixmultiply::sgemm(
-                rows,
-                dim,
-                k,
-                -2.0,
-                block.as_ptr(),
-                dim as isize,
-                1,
-                centroids.as_ptr(),
-                1,
-                dim as isize,
-                0.0,
-                scores.as_mut_ptr(),
-                k as isize,
-                1,
-            );
-        }
+        // Centroids are k x dim, read transposed as dim x k.
+        sgemm(
+            -2.0,
+            Matrix::row_major(block, rows, dim),
+            Matrix::row_major(centroids, k, dim).t(),
+            &mut scores[..rows * k],
+        );
         for r in 0..rows {
             let srow = &mut scores[r * k..(r + 1) * k];
             for (s, cn) in srow.iter_mut().zip(&c_norms) {

@@ -47,6 +47,7 @@ use std::str::FromStr;
 
 use super::cmd::{CmdModel, CmdSpec};
 use super::codebook::Codebook;
+use super::gemm::{Matrix, sgemm};
 use super::whiten::Whitening;
 
 /// The descriptor families.
@@ -569,27 +570,13 @@ fn distance_table(
             .chunks_exact(dim)
             .map(|f| f.iter().map(|v| v * v).sum::<f32>()),
     );
-    // SAFETY: a is m x dim (row stride dim), b is the centroid matrix read
-    // transposed as dim x k (row stride 1, column stride dim), c is m x k
-    // (row stride k); all three slices hold exactly those many values.
-    unsafe {
-        matrixmultiply::sgemm(
-            m,
-            dim,
-            k,
-            -2.0,
-            features.as_ptr(),
-            dim as isize,
-            1,
-            codebook.centroids().as_ptr(),
-            1,
-            dim as isize,
-            0.0,
-            distances.as_mut_ptr(),
-            k as isize,
-            1,
-        );
-    }
+    // The centroids are k x dim, read transposed as dim x k.
+    sgemm(
+        -2.0,
+        Matrix::row_major(features, m, dim),
+        Matrix::row_major(codebook.centroids(), k, dim).t(),
+        distances,
+    );
     for (row, &fnorm) in distances.chunks_exact_mut(k).zip(feature_norms.iter()) {
         for (d, &cnorm) in row.iter_mut().zip(centroid_norms) {
             // Rounding can take a true zero slightly negative.

@@ -9,6 +9,7 @@ pub mod cmd;
 pub mod codebook;
 pub mod descriptor;
 pub mod dsift;
+pub mod gemm;
 pub mod kernels;
 pub mod local;
 pub mod training;

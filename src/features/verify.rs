@@ -16,6 +16,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::descriptor::LocalFeatures;
+use super::gemm::{Matrix, sgemm};
 
 /// Features kept per frame: enough to cover the frame, few enough that
 /// matching ten candidates stays within a few milliseconds.
@@ -120,26 +121,13 @@ fn match_sets(a: &KeypointSet, b: &KeypointSet, ratio: f32, ws: &mut VerifyWorks
     }
     ws.similarity.clear();
     ws.similarity.resize(m * n, 0.0);
-    // SAFETY: a is m x dim, b is read transposed as dim x n, the output is
-    // m x n; the slices hold exactly those many values.
-    unsafe {
-        matrixmultiply::sgemm(
-            m,
-            dim,
-            n,
-            1.0,
-            a.descriptors.as_ptr(),
-            dim as isize,
-            1,
-            b.descriptors.as_ptr(),
-            1,
-            dim as isize,
-            0.0,
-            ws.similarity.as_mut_ptr(),
-            n as isize,
-            1,
-        );
-    }
+    // b is n x dim, read transposed as dim x n.
+    sgemm(
+        1.0,
+        Matrix::row_major(&a.descriptors, m, dim),
+        Matrix::row_major(&b.descriptors, n, dim).t(),
+        &mut ws.similarity,
+    );
     // Best row for every column, for the mutual check.
     let mut best_in_col = vec![(f32::NEG_INFINITY, usize::MAX); n];
     for (i, row) in ws.similarity.chunks_exact(n).enumerate() {

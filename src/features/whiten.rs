@@ -22,6 +22,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+use super::gemm::{Matrix, product};
 use super::kernels::dot;
 
 /// Extra random directions beyond `dims` (Halko et al. suggest 5-10; more
@@ -95,20 +96,22 @@ impl Whitening {
         let omega: Vec<f32> = (0..input * l)
             .map(|_| StandardNormal.sample(&mut rng))
             .collect();
-        let mut y = gemm(&x, n, input, false, &omega, l, false); // n x l
+        let xm = Matrix::row_major(&x, n, input);
+        let mut y = product(xm, Matrix::row_major(&omega, input, l)); // n x l
         orthonormalise(&mut y, n, l);
         let mut z = Vec::new();
         for _ in 0..POWER_ITERATIONS {
-            z = gemm(&x, n, input, true, &y, l, false); // input x l
+            z = product(xm.t(), Matrix::row_major(&y, n, l)); // input x l
             orthonormalise(&mut z, input, l);
-            y = gemm(&x, n, input, false, &z, l, false); // n x l
+            y = product(xm, Matrix::row_major(&z, input, l)); // n x l
             orthonormalise(&mut y, n, l);
         }
         let _ = z;
         // B = Y^T X (l x input); the eigenvectors of B B^T give the top
         // directions V = B^T U / sigma.
-        let b = gemm(&y, n, l, true, &x, input, false); // l x input
-        let bbt = gemm(&b, l, input, false, &b, l, true); // l x l
+        let b = product(Matrix::row_major(&y, n, l).t(), xm); // l x input
+        let bm = Matrix::row_major(&b, l, input);
+        let bbt = product(bm, bm.t()); // l x l
         let m = DMatrix::from_fn(l, l, |i, j| {
             f64::from(bbt[i * l + j] + bbt[j * l + i]) * 0.5
         });
@@ -228,50 +231,6 @@ impl Whitening {
     }
 }
 
-/// `op(A) · op(B)` where A is stored `ar x ac` and B `br x bc` row-major
-/// (`op` transposes when asked). Returns the row-major product.
-fn gemm(
-    a: &[f32],
-    ar: usize,
-    ac: usize,
-    ta: bool,
-    b: &[f32],
-    bc_or_br: usize,
-    tb: bool,
-) -> Vec<f32> {
-    let (m, k) = if ta { (ac, ar) } else { (ar, ac) };
-    // B's stored shape: k x n (no transpose) or n x k (transpose).
-    let n = bc_or_br;
-    let mut c = vec![0f32; m * n];
-    let (rsa, csa) = if ta {
-        (1, ac as isize)
-    } else {
-        (ac as isize, 1)
-    };
-    let (rsb, csb) = if tb { (1, k as isize) } else { (n as isize, 1) };
-    // SAFETY: the strides describe exactly the stored shapes of `a` (ar x ac)
-    // and `b` (k x n, or n x k when transposed), and `c` holds m x n values.
-    unsafe {
-        matrixmultiply::sgemm(
-            m,
-            k,
-            n,
-            1.0,
-            a.as_ptr(),
-            rsa,
-            csa,
-            b.as_ptr(),
-            rsb,
-            csb,
-            0.0,
-            c.as_mut_ptr(),
-            n as isize,
-            1,
-        );
-    }
-    c
-}
-
 /// Orthonormalise the `cols` columns of the row-major `rows x cols` matrix
 /// in place, through the eigen-decomposition of its Gram matrix
 /// (`Q <- Q V diag(λ^-½)`), twice for accuracy. Directions whose Gram
@@ -279,7 +238,8 @@ fn gemm(
 /// instead of amplified, which is what keeps the power iteration bounded.
 fn orthonormalise(q: &mut [f32], rows: usize, cols: usize) {
     for _ in 0..2 {
-        let g = gemm(q, rows, cols, true, q, cols, false); // cols x cols
+        let qm = Matrix::row_major(q, rows, cols);
+        let g = product(qm.t(), qm); // cols x cols
         let gm = DMatrix::from_fn(cols, cols, |i, j| {
             f64::from(g[i * cols + j] + g[j * cols + i]) * 0.5
         });
@@ -296,7 +256,10 @@ fn orthonormalise(q: &mut [f32], rows: usize, cols: usize) {
                 }
             }
         }
-        let out = gemm(q, rows, cols, false, &m, cols, false);
+        let out = product(
+            Matrix::row_major(q, rows, cols),
+            Matrix::row_major(&m, cols, cols),
+        );
         q.copy_from_slice(&out);
     }
 }
