@@ -21,7 +21,6 @@ use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use image::GrayImage;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use roomsense::capture::quality::QualitySpec;
 use roomsense::features::cmd::{CmdBlock, CmdModel};
 use roomsense::features::codebook::Codebook;
 use roomsense::features::descriptor::{DescriptorSpec, Encoder};
@@ -31,6 +30,7 @@ use roomsense::features::{DEFAULT_PROCESSING_WIDTH, daemon_default};
 use roomsense::frame::{Frame, resize_to_width};
 use roomsense::recognizer::filter::DecisionOptions;
 use roomsense::recognizer::landmarks::{Site, SiteModel};
+use roomsense::recognizer::quality::QualitySpec;
 use roomsense::recognizer::recognize::Recognizer;
 
 const LANDMARKS: usize = 2043;

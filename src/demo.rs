@@ -37,7 +37,7 @@
 //!   that is less) from every enrolment offset of its room, and its
 //!   perturbations come from another random stream.
 //! - Covered frames are near-black (mean luma well under
-//!   [`crate::capture::quality::DEFAULT_DARK_MEAN`]); the walker stands still
+//!   [`crate::recognizer::quality::DEFAULT_DARK_MEAN`]); the walker stands still
 //!   while they last, so their ground-truth place is the room they are in.
 
 use std::collections::BTreeSet;
@@ -89,7 +89,7 @@ const CONTRAST: (f32, f32) = (0.85, 1.15);
 /// Sensor noise, Gaussian sigma in luma levels.
 const NOISE_SIGMA: (f32, f32) = (1.5, 3.5);
 /// Share of views with a slight (binomial 3x3, sigma about 0.7) blur. Mild
-/// enough that `capture::quality` does not call them blurred.
+/// enough that `recognizer::quality` does not call them blurred.
 const BLUR_PROBABILITY: f32 = 0.25;
 /// A covered frame: a hand over the lens, lit through the fingers at this
 /// luma, with a vignette and sensor noise.

@@ -18,7 +18,6 @@ use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
-use crate::capture::quality::QualitySpec;
 use crate::capture::{CaptureError, FrameSource};
 use crate::dataset::{Dataset, DatasetError};
 use crate::features::DescriptorSpec;
@@ -32,6 +31,7 @@ use crate::recognizer::describe::{
 };
 use crate::recognizer::floors::{FloorHeights, Merged, Reading};
 use crate::recognizer::landmarks::{LandmarkError, Site, SiteModel};
+use crate::recognizer::quality::QualitySpec;
 
 #[derive(Debug, thiserror::Error)]
 pub enum EnrollError {

@@ -12,7 +12,6 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-use roomsense::capture::quality::{DEFAULT_DARK_MEAN, FrameQuality, QualitySpec, assess};
 use roomsense::dataset::Dataset;
 use roomsense::demo::{
     Building, BuildingSpec, PANORAMA_HEIGHT, PANORAMA_WIDTH, VIEW_HEIGHT, VIEW_WIDTH, generate,
@@ -20,6 +19,7 @@ use roomsense::demo::{
 };
 use roomsense::features::DEFAULT_PROCESSING_WIDTH;
 use roomsense::frame::resize_to_width;
+use roomsense::recognizer::quality::{DEFAULT_DARK_MEAN, FrameQuality, QualitySpec, assess};
 
 /// The default building, generated once for all tests of this file.
 fn default_building() -> &'static Building {

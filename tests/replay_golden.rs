@@ -20,7 +20,6 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use roomsense::capture::quality::QualitySpec;
 use roomsense::capture::{SourceKind, Speed};
 use roomsense::config::Config;
 use roomsense::daemon::{FrameInput, RunSpec, run_blocking};
@@ -30,6 +29,7 @@ use roomsense::features::codebook::KmeansOptions;
 use roomsense::features::daemon_default;
 use roomsense::features::dsift::DsiftOptions;
 use roomsense::recognizer::landmarks::Site;
+use roomsense::recognizer::quality::QualitySpec;
 
 /// One golden walk: the floors the site covers (enough frames for the
 /// default descriptor's 512-dimensional whitening; the walk's own clips are

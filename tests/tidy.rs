@@ -47,7 +47,7 @@ const FILE_ACCESS: &[&str] = &[
 ];
 
 /// The files outside `src/features/` that are pure math too.
-const PURE_FILES: &[&str] = &["src/recognizer/matcher.rs"];
+const PURE_FILES: &[&str] = &["src/recognizer/matcher.rs", "src/recognizer/quality.rs"];
 
 /// Imports that would give `features` (pure math) I/O, threads or a stage's
 /// knowledge.

@@ -1,8 +1,9 @@
 //! Everything that yields [`Frame`]s: the live V4L2 camera ([`v4l2`]),
 //! recorded video ([`video`]: H.264 MP4 and MJPEG AVI), image folders and
 //! labels CSVs ([`images`]), and still-image decoding ([`still`]); the
-//! capture thread that hands them to the recogniser ([`thread`]); and the
-//! frame quality check ([`quality`]).
+//! capture thread that hands them to the recogniser ([`thread`]). Judging a
+//! frame's quality is the recogniser's (`recognizer::quality`): capture
+//! only reads and converts.
 //!
 //! # Layout
 //! ```text
@@ -34,7 +35,6 @@ pub mod error;
 pub mod h264;
 pub mod images;
 pub mod options;
-pub mod quality;
 pub mod still;
 pub mod thread;
 pub mod v4l2;
@@ -50,7 +50,6 @@ use crate::frame::{self, Frame};
 pub use error::CaptureError;
 pub use images::{ImageFolderSource, LabelsSource};
 pub use options::{BackoffSpec, CameraSpec, CaptureOptions, CaptureSpec, FormatChoice};
-pub use quality::{FrameQuality, QualityOptions, QualitySpec, assess};
 pub use thread::{CaptureEvent, CaptureHandle, CapturedFrame, SourceFactory, ThreadSpec};
 pub use v4l2::V4l2Source;
 pub use video::VideoSource;

@@ -5,14 +5,18 @@
 //! on its key, so sources never re-check them; `validate` names a bad key
 //! relative to the section (`fps`, `quality.dark_mean`) with the value and
 //! the accepted range.
+//!
+//! `[capture.quality]` is read here because that is where the config file
+//! has always kept it, but the thresholds are the recogniser's quality gate
+//! ([`crate::recognizer::quality`]): no source looks at them.
 
 use std::path::PathBuf;
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use crate::capture::quality::{QualityOptions, QualitySpec};
-use crate::options::InvalidValue;
+use crate::options::{InvalidValue, check_f64};
+use crate::recognizer::quality::{QualityOptions, QualitySpec};
 
 /// Default camera node: the first V4L2 capture device on the board.
 pub const DEFAULT_DEVICE: &str = "/dev/video0";
@@ -182,17 +186,6 @@ impl Default for CaptureSpec {
 
 pub(crate) fn check_u32(key: &str, value: u32, (lo, hi): (u32, u32)) -> Result<u32, InvalidValue> {
     if (lo..=hi).contains(&value) {
-        Ok(value)
-    } else {
-        Err(InvalidValue::new(
-            key,
-            format!("is {value}, expected {lo} to {hi}"),
-        ))
-    }
-}
-
-pub(crate) fn check_f64(key: &str, value: f64, (lo, hi): (f64, f64)) -> Result<f64, InvalidValue> {
-    if value.is_finite() && (lo..=hi).contains(&value) {
         Ok(value)
     } else {
         Err(InvalidValue::new(

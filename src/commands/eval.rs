@@ -10,9 +10,9 @@ use roomsense::features::cmd::{CmdGain, CmdReading, CmdSpec};
 use roomsense::features::codebook::KmeansOptions;
 use roomsense::features::{DescriptorSpec, daemon_default};
 
-use roomsense::capture::quality::QualitySpec;
 use roomsense::features::dsift::DsiftOptions;
 use roomsense::recognizer::filter::DecisionOptions;
+use roomsense::recognizer::quality::QualitySpec;
 use roomsense::recognizer::svm::SvmSpec;
 
 use super::progress::Bars;

@@ -25,7 +25,6 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use crate::capture::quality::QualitySpec;
 use crate::dataset::{Dataset, DatasetError, LabelledFrame};
 use crate::features::codebook::{Codebook, KmeansOptions};
 use crate::features::descriptor::{DescriptorSpec, EncodeWorkspace, Encoder, LocalFeatures};
@@ -37,6 +36,7 @@ use crate::features::verify::{
 use crate::recognizer::describe::{ExtractError, FrameFeatures, StageTimes, extract_all};
 use crate::recognizer::filter::DecisionOptions;
 use crate::recognizer::matcher::{Gallery, Match, knn_vote, rank_scores};
+use crate::recognizer::quality::QualitySpec;
 use crate::recognizer::svm::{LinearSvm, SvmSpec};
 use metrics::{Confusion, mean_std, precision_at};
 use protocol::{Plan, Protocol, ProtocolError, WalkKind};

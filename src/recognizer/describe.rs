@@ -22,7 +22,6 @@ use image::GrayImage;
 use rayon::prelude::*;
 
 use super::landmarks::SiteModel;
-use crate::capture::quality::{FrameQuality, QualitySpec, assess};
 use crate::capture::still::{StillError, decode_gray_file};
 use crate::features::descriptor::EncodeWorkspace;
 use crate::features::dsift::{
@@ -31,6 +30,7 @@ use crate::features::dsift::{
 pub use crate::features::local::FrameFeatures;
 use crate::features::local::{LocalWorkspace, describe};
 use crate::frame::resize_to_width;
+use crate::recognizer::quality::{FrameQuality, QualitySpec, assess};
 
 /// Scratch for turning frames into descriptors with one model, and the
 /// quality gate they pass first.

@@ -1,5 +1,5 @@
-//! From frames to a place: the one path from a frame to its descriptor
-//! (`describe`), the landmark store, correlation matching and the temporal
+//! From frames to a place: the frame quality gate (`quality`), the one path
+//! from a frame to its descriptor (`describe`), the landmark store, correlation matching and the temporal
 //! decision.
 
 pub mod binfile;
@@ -8,5 +8,6 @@ pub mod filter;
 pub mod floors;
 pub mod landmarks;
 pub mod matcher;
+pub mod quality;
 pub mod recognize;
 pub mod svm;

@@ -13,10 +13,10 @@ use super::describe::Describer;
 use super::filter::{Decision, DecisionFilter, DecisionSpec, Evidence, Hierarchy};
 use super::landmarks::Site;
 use super::matcher::{Gallery, class_scores};
-use crate::capture::quality::{FrameQuality, QualitySpec};
 use crate::features::dsift::DsiftSpec;
 use crate::frame::Frame;
 use crate::pressure::{PressureSample, height_between};
+use crate::recognizer::quality::{FrameQuality, QualitySpec};
 
 /// Seconds one frame spent in each stage.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]

@@ -4,7 +4,6 @@
 
 use std::path::{Path, PathBuf};
 
-use roomsense::capture::quality::QualitySpec;
 use roomsense::dataset::Dataset;
 use roomsense::demo::{Building, BuildingSpec, DESCRIPTOR, generate, write};
 use roomsense::enroll::{TrainSpec, enroll_labels, train_model};
@@ -14,6 +13,7 @@ use roomsense::features::descriptor::{DescriptorKind, Encoder};
 use roomsense::features::dsift::DsiftOptions;
 use roomsense::features::{DEFAULT_PROCESSING_WIDTH, DescriptorSpec};
 use roomsense::recognizer::landmarks::{Site, SiteModel};
+use roomsense::recognizer::quality::QualitySpec;
 
 pub mod vlfeat;
 

@@ -22,7 +22,7 @@
 //!
 //! # Calibration
 //! On all 2473 ie-tower frames (640x360 JPEG, measured at 320x180), and on
-//! synthetic bad versions of every one of them (`tests/capture_quality.rs`,
+//! synthetic bad versions of every one of them (`tests/frame_quality.rs`,
 //! `ROOMSENSE_QUALITY_FULL=1`): darkened x0.1; Gaussian-blurred sigma 4 at
 //! 640 wide; and a hand over the lens, a near-uniform image of level 8-70
 //! with a 40 % radial vignette, a 20 % light leak and sensor noise of sigma 2.
@@ -51,8 +51,7 @@
 use image::GrayImage;
 use serde::{Deserialize, Serialize};
 
-use crate::capture::options::check_f64;
-use crate::options::InvalidValue;
+use crate::options::{InvalidValue, check_f64};
 
 /// Mean luma below which a frame is Dark: under every darkened x0.1 frame
 /// (max 17.9) with margin for noise, and under every real frame but one

@@ -8,7 +8,7 @@
 //!
 //! By default every 25th frame is used (99 frames, a few seconds); set
 //! `ROOMSENSE_QUALITY_FULL=1` to run all 2473 frames, as the calibration
-//! quoted in `src/capture/quality.rs` did. Run with `--nocapture` to see
+//! quoted in `src/recognizer/quality.rs` did. Run with `--nocapture` to see
 //! the distributions. Needs the shared data (`$ROOMSENSE_DATA`, default
 //! `<CARGO_MANIFEST_DIR>/../shared/data`) and fails saying where it looked.
 
@@ -16,10 +16,12 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use image::{GrayImage, Luma};
-use roomsense::capture::quality::{FrameQuality, QualityMeasures, QualitySpec, classify, measure};
 use roomsense::capture::still::decode_gray_file;
 use roomsense::dataset::Dataset;
 use roomsense::frame::resize_to_width;
+use roomsense::recognizer::quality::{
+    FrameQuality, QualityMeasures, QualitySpec, classify, measure,
+};
 
 /// Every how many frames the default (quick) run measures: 99 frames.
 const SAMPLE_STEP: usize = 25;
