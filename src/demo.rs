@@ -52,7 +52,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use crate::recognizer::landmarks::spoken_name;
+use crate::speech::wording::spoken_name;
 
 /// The daemon's default descriptor without its PCA whitening: whitening to
 /// 512 dimensions needs more than 512 enrolment frames, and the demo

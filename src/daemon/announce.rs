@@ -1,9 +1,11 @@
-//! From the decision's [`Target`] to the words said: the site's spoken place
-//! names, the floor and area names derived from the labels, and the speech
-//! templates.
+//! From the decision's [`Target`] to the words said: which place, floor or
+//! area of the site a target is, worded by [`crate::speech::wording`] (the
+//! site's spoken place names, the floor and area names derived from the
+//! labels, and the speech templates).
 
 use crate::recognizer::filter::{Hierarchy, Target};
-use crate::recognizer::landmarks::{Site, spoken_name};
+use crate::recognizer::landmarks::Site;
+use crate::speech::wording::{area_words, floor_words};
 use crate::speech::{Templates, Utterance};
 
 /// The names a site's announcements use.
@@ -76,7 +78,7 @@ impl Announcer {
                 frame,
             ),
             Target::Floor(f) => t.floor(
-                &spoken_name(
+                &floor_words(
                     self.hierarchy
                         .floors
                         .get(*f as usize)
@@ -85,12 +87,12 @@ impl Announcer {
                 frame,
             ),
             Target::Area(a) => t.area(
-                &with_article(&spoken_name(
+                &area_words(
                     self.hierarchy
                         .areas
                         .get(*a as usize)
                         .map_or("", String::as_str),
-                )),
+                ),
                 frame,
             ),
             Target::Unsure => t.unsure(frame),
@@ -116,53 +118,6 @@ impl Announcer {
             None => self.templates.unsure(frame),
         }
     }
-}
-
-/// Words that name a kind of place on their own ("a hallway"); any other
-/// last word is a qualifier and gets "area" ("central" -> "a central area").
-const PLACE_NOUNS: &[&str] = &[
-    "area",
-    "room",
-    "hall",
-    "hallway",
-    "corridor",
-    "lobby",
-    "office",
-    "kitchen",
-    "stairs",
-    "staircase",
-    "lounge",
-    "classroom",
-    "cafeteria",
-    "auditorium",
-    "entrance",
-    "elevator",
-    "lift",
-    "toilet",
-    "bathroom",
-    "library",
-    "shop",
-    "store",
-    "garage",
-    "garden",
-    "terrace",
-    "space",
-];
-
-/// The spoken kind of area: "hallway" -> "a hallway", "elevator" -> "an
-/// elevator", "central" -> "a central area".
-pub fn with_article(name: &str) -> String {
-    let last = name.rsplit(' ').next().unwrap_or("").to_lowercase();
-    let noun = if PLACE_NOUNS.contains(&last.as_str()) {
-        name.to_owned()
-    } else {
-        format!("{name} area")
-    };
-    let vowel = noun
-        .chars()
-        .next()
-        .is_some_and(|c| "aeiouAEIOU".contains(c));
-    format!("{} {noun}", if vowel { "an" } else { "a" })
 }
 
 #[cfg(test)]
@@ -221,15 +176,5 @@ mod tests {
             "You are in floor 2, hallway"
         );
         assert_eq!(a.repeat(None, None).text, "I am not sure where you are");
-    }
-
-    #[test]
-    fn articles() {
-        assert_eq!(with_article("hallway"), "a hallway");
-        assert_eq!(with_article("open area"), "an open area");
-        assert_eq!(with_article("elevator"), "an elevator");
-        assert_eq!(with_article("central"), "a central area");
-        assert_eq!(with_article("back"), "a back area");
-        assert_eq!(with_article("printer room"), "a printer room");
     }
 }

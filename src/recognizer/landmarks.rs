@@ -45,6 +45,7 @@ use crate::features::codebook::{Codebook, Fnv64};
 use crate::features::descriptor::{DescriptorKind, DescriptorSpec, Encoder, LocalSpec};
 use crate::features::dsift::{DsiftOptions, DsiftSpec};
 use crate::features::whiten::Whitening;
+use crate::speech::wording::spoken_name;
 
 pub const LANDMARKS_FILE: &str = "landmarks.bin";
 /// The advisory lock every writer holds (its contents are unused).
@@ -409,33 +410,6 @@ pub struct Site {
     /// `floors.json`, see [`super::floors`]); empty when no enrolment
     /// recorded pressure.
     pub floor_heights: BTreeMap<String, f64>,
-}
-
-/// "floor10__hallway" -> "floor 10, hallway"; "basement3__food_corner" ->
-/// "basement 3, food corner": the double underscore separates levels of the
-/// name, single underscores are spaces, and a number glued to a word is split off.
-pub fn spoken_name(label: &str) -> String {
-    label
-        .split("__")
-        .filter(|p| !p.is_empty())
-        .map(|part| {
-            let words = part.replace(['_', '-'], " ");
-            let mut out = String::new();
-            let mut prev: Option<char> = None;
-            for c in words.chars() {
-                if let Some(p) = prev
-                    && p.is_alphabetic()
-                    && c.is_ascii_digit()
-                {
-                    out.push(' ');
-                }
-                out.push(c);
-                prev = Some(c);
-            }
-            out.split_whitespace().collect::<Vec<_>>().join(" ")
-        })
-        .collect::<Vec<_>>()
-        .join(", ")
 }
 
 /// The longest spoken name or place label: a sentence, not a document.
@@ -822,17 +796,6 @@ pub(crate) mod tests {
             dsift: DsiftOptions::default().validate().unwrap(),
             encoder: Encoder::untrained(DescriptorKind::Mdt, cb),
         }
-    }
-
-    #[test]
-    fn spoken_names_from_labels() {
-        assert_eq!(spoken_name("floor10__hallway"), "floor 10, hallway");
-        assert_eq!(
-            spoken_name("basement3__food_corner"),
-            "basement 3, food corner"
-        );
-        assert_eq!(spoken_name("kitchen"), "kitchen");
-        assert_eq!(spoken_name("floor2__lift_buttons"), "floor 2, lift buttons");
     }
 
     #[test]

@@ -4,6 +4,8 @@
 //! # Layout
 //! - [`options`]: `SpeechOptions` (the `[speech]` config section) validated
 //!   into a [`SpeechSpec`], including the message [`Templates`].
+//! - [`wording`]: how a place is worded: spoken names from labels, the
+//!   article of an area, and the sentences ([`Templates`]).
 //! - [`espeak`]: a safe wrapper around libespeak-ng, loaded at run time.
 //! - [`alsa`]: playback through ALSA's libasound, loaded at run time.
 //! - [`recording`]: each announcement as a RIFF WAV file, written atomically.
@@ -43,6 +45,7 @@ pub mod options;
 pub mod recording;
 pub mod sink;
 pub mod speaker;
+pub mod wording;
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -50,13 +53,14 @@ use std::time::{Duration, Instant};
 
 pub use alsa::{AlsaOutput, AudioOutput};
 pub use espeak::{Espeak, Voice, VoiceSettings};
-pub use options::{SpeechOptions, SpeechSpec, Template, Templates};
+pub use options::{SpeechOptions, SpeechSpec};
 pub use recording::{WavRecorder, read_wav, wav_bytes, write_wav_atomic};
 pub use sink::{
     BACKENDS, Backend, Delivery, EspeakSink, LogSink, PrintSink, Recording, Rendered, SpeechSink,
     find_backend, open_sink,
 };
 pub use speaker::{Speaker, SpeakerStats, SpeechOutcome, SpeechReport};
+pub use wording::{Template, Templates};
 
 /// Mono 16-bit PCM audio, as espeak-ng produces it.
 #[derive(Debug, Clone, PartialEq, Eq)]
