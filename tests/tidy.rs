@@ -20,7 +20,7 @@ const TOUCH_FILES: &[&str] = &[
     "src/daemon/events.rs",
     "src/daemon/notify.rs",
     "src/dataset.rs",
-    "src/demo",
+    "src/demo/files.rs",
     "src/eval/npy.rs",
     "src/eval/plots.rs",
     "src/eval/sequence.rs",
