@@ -113,6 +113,12 @@ fn setup(dir: &Path, site: SiteInput, notifier: Notifier) -> Setup {
     }
 }
 
+/// [`setup`] with a loaded site of `places` places at `dir/site`.
+fn loaded(dir: &Path, places: usize, notifier: Notifier) -> Setup {
+    let site = site(&dir.join("site"), places);
+    setup(dir, SiteInput::Loaded(Box::new(site)), notifier)
+}
+
 /// Send one line to the control socket and read the answer.
 async fn ask(socket: &Path, line: &str) -> String {
     let mut stream = tokio::net::UnixStream::connect(socket).await.unwrap();
@@ -140,6 +146,20 @@ async fn until(what: &str, mut ready: impl AsyncFnMut() -> bool) {
             .await
             .unwrap();
     }
+}
+
+/// Wait until the control socket answers and the daemon has recognised at
+/// least `n` frames.
+async fn until_frames(what: &str, socket: &Path, n: u64) {
+    until(what, async || {
+        socket.exists() && status(socket).await["frames"].as_u64() >= Some(n)
+    })
+    .await;
+}
+
+/// Wait until the daemon has taken every signal sent so far.
+async fn until_signals_taken(what: &str, signals: &mpsc::Sender<Signal>) {
+    until(what, async || signals.capacity() == signals.max_capacity()).await;
 }
 
 /// Run the daemon while `drive` plays its part; `drive` is handed the
@@ -174,30 +194,19 @@ fn utterance_kinds(events: &Path) -> Vec<String> {
 #[tokio::test]
 async fn where_is_answered_on_the_socket_and_on_sigusr1_and_status_tells_the_state() {
     let dir = tempfile::tempdir().unwrap();
-    let site = site(&dir.path().join("site"), 2);
-    let s = setup(
-        dir.path(),
-        SiteInput::Loaded(Box::new(site)),
-        Notifier::disabled(),
-    );
+    let s = loaded(dir.path(), 2, Notifier::disabled());
     let socket = s.socket.as_path();
     let mut answer = String::new();
     let answered = &mut answer;
     let summary = run_while(s.spec, |signals| async move {
-        until("frames", async || {
-            socket.exists() && status(socket).await["frames"].as_u64() >= Some(3)
-        })
-        .await;
+        until_frames("frames", socket, 3).await;
         let st = status(socket).await;
         assert_eq!(st["places"], 2, "{st}");
         assert_eq!(st["waiting_for_site"], false, "{st}");
         assert!(st["uptime_seconds"].as_f64().unwrap() > 0.0, "{st}");
         *answered = ask(socket, "where").await;
         signals.send(Signal::Where).await.unwrap();
-        until("SIGUSR1 handled", async || {
-            signals.capacity() == signals.max_capacity()
-        })
-        .await;
+        until_signals_taken("SIGUSR1 handled", &signals).await;
     })
     .await;
     assert!(
@@ -216,21 +225,13 @@ async fn where_is_answered_on_the_socket_and_on_sigusr1_and_status_tells_the_sta
 #[tokio::test]
 async fn a_reload_swaps_the_site_and_a_broken_one_keeps_the_site_in_use() {
     let dir = tempfile::tempdir().unwrap();
+    let s = loaded(dir.path(), 2, Notifier::disabled());
     let site_dir = dir.path().join("site");
-    let first = site(&site_dir, 2);
-    let s = setup(
-        dir.path(),
-        SiteInput::Loaded(Box::new(first)),
-        Notifier::disabled(),
-    );
     let socket = s.socket.as_path();
     let delivered = Arc::clone(&s.delivered);
     let site_dir = site_dir.as_path();
     let summary = run_while(s.spec, |signals| async move {
-        until("frames", async || {
-            socket.exists() && status(socket).await["frames"].as_u64() >= Some(2)
-        })
-        .await;
+        until_frames("frames", socket, 2).await;
         site(site_dir, 3);
         signals.send(Signal::Reload).await.unwrap();
         until("the reloaded site", async || {
@@ -239,10 +240,7 @@ async fn a_reload_swaps_the_site_and_a_broken_one_keeps_the_site_in_use() {
         .await;
         std::fs::write(site_dir.join(LANDMARKS_FILE), b"not a landmarks file").unwrap();
         signals.send(Signal::Reload).await.unwrap();
-        until("the broken reload handled", async || {
-            signals.capacity() == signals.max_capacity()
-        })
-        .await;
+        until_signals_taken("the broken reload handled", &signals).await;
         let before = delivered.load(Ordering::Relaxed);
         until("frames after the broken reload", async || {
             delivered.load(Ordering::Relaxed) > before + 3
@@ -280,12 +278,11 @@ fn notifications(path: &Path) -> std::thread::JoinHandle<Vec<String>> {
 #[tokio::test]
 async fn the_watchdog_is_petted_while_frames_are_recognised() {
     let dir = tempfile::tempdir().unwrap();
-    let site = site(&dir.path().join("site"), 2);
     let notify_path = dir.path().join("notify.sock");
     let received = notifications(&notify_path);
     // A 200 ms timeout: pinged every 100 ms.
     let notifier = Notifier::to_socket(&notify_path, Some(Duration::from_millis(200))).unwrap();
-    let s = setup(dir.path(), SiteInput::Loaded(Box::new(site)), notifier);
+    let s = loaded(dir.path(), 2, notifier);
     let delivered = Arc::clone(&s.delivered);
     run_while(s.spec, |_signals| async move {
         until("frames", async || delivered.load(Ordering::Relaxed) > 10).await;
@@ -376,10 +373,7 @@ async fn a_broken_site_at_boot_waits_and_sighup_loads_the_fixed_one() {
         assert_eq!(ask(socket, "where").await, "No places are enrolled");
         site(site_dir, 2);
         signals.send(Signal::Reload).await.unwrap();
-        until("frames after SIGHUP", async || {
-            status(socket).await["frames"].as_u64() >= Some(2)
-        })
-        .await;
+        until_frames("frames after SIGHUP", socket, 2).await;
         let st = status(socket).await;
         assert_eq!(st["waiting_for_site"], false, "{st}");
         assert_eq!(st["places"], 2, "{st}");
