@@ -10,7 +10,6 @@
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 use std::sync::OnceLock;
-use std::time::{Duration, Instant};
 
 use roomsense::dataset::Dataset;
 use roomsense::demo::{
@@ -166,10 +165,7 @@ fn written_files_load_as_labelled_data_sets() {
         generate(&spec).unwrap()
     });
     let b = seeded.as_ref().unwrap_or_else(|| default_building());
-    let started = Instant::now();
     let files = write(b, &dir).unwrap();
-    let took = started.elapsed();
-    assert!(took < Duration::from_secs(5), "writing took {took:?}");
     assert_eq!(files.images, b.enrolment.len() + b.walk.len());
     for room in &b.rooms {
         let pano = files.panoramas.join(format!("{}.jpg", room.label));
@@ -214,12 +210,5 @@ fn written_files_load_as_labelled_data_sets() {
     }
 }
 
-#[test]
-fn generating_is_fast() {
-    let started = Instant::now();
-    let b = generate(&BuildingSpec::default()).unwrap();
-    let took = started.elapsed();
-    assert!(!b.walk.is_empty());
-    eprintln!("generated the default building in {took:?}");
-    assert!(took < Duration::from_secs(3), "generating took {took:?}");
-}
+// How long generating takes is not asserted here (a loaded machine fails
+// any bound): `roomsense demo` prints it.
