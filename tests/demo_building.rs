@@ -203,10 +203,7 @@ fn written_files_load_as_labelled_data_sets() {
         assert!(row.path.exists(), "{}", row.path.display());
     }
     if let Some(dir) = kept {
-        eprintln!(
-            "kept the demo building in {} (wrote in {took:?})",
-            dir.display()
-        );
+        eprintln!("kept the demo building in {}", dir.display());
     }
 }
 
