@@ -86,11 +86,15 @@ vm_initramfs() {
 vm_boot() {
     local arch=$1 kernel=$2 initrd=$3 share=$4 log=$5 timeout=$6
     shift 6
-    local qemu console
+    local qemu console kargs=
     local -a machine
     case $arch in
     amd64)
-        qemu=qemu-system-x86_64 console=ttyS0
+        # no_timer_check: on a loaded host the emulated CPU falls behind
+        # the emulated PIT while the kernel checks that the IO-APIC timer
+        # ticks, and it panics ("IO-APIC + timer doesn't work!", seen in CI
+        # beside two other builds); the check is for broken boards.
+        qemu=qemu-system-x86_64 console=ttyS0 kargs=" no_timer_check"
         machine=(-M q35 -cpu max)
         ;;
     arm64)
@@ -103,7 +107,7 @@ vm_boot() {
     timeout --foreground "$timeout" "$qemu" "${machine[@]}" -accel tcg,thread=multi -smp 2 -m 2048 \
         -display none -no-reboot -serial "file:$log" -monitor none \
         -kernel "$kernel" -initrd "$initrd" \
-        -append "console=$console panic=-1 quiet loglevel=4" \
+        -append "console=$console panic=-1 quiet loglevel=4$kargs" \
         -virtfs "local,path=$share,mount_tag=share,security_model=none,id=share" \
         "$@" </dev/null
 }

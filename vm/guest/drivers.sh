@@ -117,6 +117,9 @@ arecord -q -D hw:Loopback,1 -f S16_LE -r 22050 -c 1 -t raw $S/rec.raw &
 recorder=$!
 feed 0 $WALK_END
 say "roomsense starts"
+# The log exists before the walk counts its lines (the daemon's shell
+# opens it only once it runs: on a loaded host, after the first count).
+: >$S/roomsense.log
 roomsense --log info,roomsense::daemon::recognizer=trace run --config $S/roomsense.toml --events $S/events.jsonl 2>$S/roomsense.log &
 daemon=$!
 walk_to $PART_A_END 3
