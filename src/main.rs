@@ -7,34 +7,23 @@ mod commands;
 use std::process::ExitCode;
 
 use clap::Parser;
-use tracing_subscriber::EnvFilter;
+
+use commands::logging;
 
 fn main() -> ExitCode {
     let cli = cli::Cli::parse();
-    init_logging(cli.log.as_deref());
+    let journal = logging::init(cli.log.as_deref());
     match commands::run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
         // The exit status of a program killed by SIGPIPE, without the panic.
         Err(err) if err.downcast_ref::<commands::StdoutClosed>().is_some() => ExitCode::from(141),
         Err(err) => {
             // `{:#}` prints the whole context chain on one line.
-            eprintln!("roomsense: error: {err:#}");
+            eprintln!(
+                "{}roomsense: error: {err:#}",
+                logging::error_prefix(journal)
+            );
             ExitCode::FAILURE
         }
     }
-}
-
-/// Logs go to stderr (journald collects them under systemd), `info` by default.
-fn init_logging(filter: Option<&str>) {
-    let filter = match filter {
-        Some(f) => EnvFilter::new(f),
-        None => EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
-    };
-    use std::io::IsTerminal;
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::stderr().is_terminal())
-        .with_target(false)
-        .init();
 }

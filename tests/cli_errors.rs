@@ -114,3 +114,84 @@ fn enroll_refuses_nonsense_durations_and_silent_names_without_panicking() {
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     }
 }
+
+/// Runs `roomsense ARGS` with stderr on a file that `$JOURNAL_STREAM`
+/// names, as systemd sets it up, until `until` appears in that file (or
+/// the command ends); returns the file's lines.
+fn under_journald(dir: &std::path::Path, args: &[&str], until: &str) -> Vec<String> {
+    use std::os::unix::fs::MetadataExt;
+    let path = dir.join("stderr");
+    let stderr = std::fs::File::create(&path).unwrap();
+    let meta = stderr.metadata().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_roomsense"))
+        .args(args)
+        .env_remove("RUST_LOG")
+        .env("JOURNAL_STREAM", format!("{}:{}", meta.dev(), meta.ino()))
+        .stdout(Stdio::null())
+        .stderr(stderr)
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    loop {
+        let text = std::fs::read_to_string(&path).unwrap();
+        let ended = child.try_wait().unwrap().is_some();
+        if text.contains(until) || ended || std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            return std::fs::read_to_string(&path)
+                .unwrap()
+                .lines()
+                .map(str::to_owned)
+                .collect();
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn under_journald_every_line_carries_its_priority() {
+    // Found in the systemd VM: without prefixes journald filed every line,
+    // warnings included, at info, and `journalctl -p warning` showed nothing.
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("roomsense.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[site]\npath = \"{}\"\n[speech]\nbackend = \"log\"\n[daemon]\ncontrol_socket = \"\"\n[pressure]\nenabled = \"off\"\n",
+            dir.path().join("no-site").display()
+        ),
+    )
+    .unwrap();
+    let config = config.to_str().unwrap();
+    let lines = under_journald(
+        dir.path(),
+        &["run", "--config", config],
+        "No places are enrolled",
+    );
+    let waiting = lines.iter().find(|l| l.contains("no places are enrolled"));
+    assert!(waiting.is_some_and(|l| l.starts_with("<4>")), "{lines:#?}");
+    let said = lines.iter().find(|l| l.contains("No places are enrolled"));
+    assert!(said.is_some_and(|l| l.starts_with("<6>")), "{lines:#?}");
+    let prefixed = |l: &&String| l.len() > 3 && l.starts_with('<') && &l[2..3] == ">";
+    assert!(lines.iter().all(|l| prefixed(&l)), "{lines:#?}");
+
+    // The fatal error main prints is an error to journald too.
+    let lines = under_journald(dir.path(), &["check-config", "/nonexistent.toml"], "\u{0}");
+    assert!(
+        lines.iter().any(|l| l.starts_with("<3>roomsense: error:")),
+        "{lines:#?}"
+    );
+}
+
+#[test]
+fn a_stale_journal_stream_is_not_followed() {
+    // A child that inherited $JOURNAL_STREAM but writes elsewhere prints
+    // plain lines (systemd.exec(5)).
+    let out = Command::new(env!("CARGO_BIN_EXE_roomsense"))
+        .args(["check-config", "/nonexistent.toml"])
+        .env("JOURNAL_STREAM", "1:1")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.starts_with("roomsense: error:"), "{stderr}");
+}

@@ -14,6 +14,7 @@ mod demo;
 mod dsift;
 mod eval;
 mod gen_docs;
+pub mod logging;
 mod progress;
 mod run;
 mod site;
