@@ -12,7 +12,7 @@
 //! ```
 
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
@@ -95,11 +95,17 @@ pub struct EventsError {
     pub source: std::io::Error,
 }
 
-/// A JSON-lines writer.
+/// A JSON-lines writer. Each record reaches the file as one whole line when
+/// [`EventLog::write`] returns: someone following the service's events file
+/// (`tail -f`, a test driving a walk) sees every line as it happens, never
+/// a block of them late or half a line. One write per line costs
+/// microseconds, nothing next to a recognised frame.
 #[derive(Debug)]
 pub struct EventLog {
     path: PathBuf,
-    out: BufWriter<File>,
+    out: File,
+    /// The line being written, reused.
+    line: Vec<u8>,
 }
 
 impl EventLog {
@@ -110,7 +116,8 @@ impl EventLog {
         })?;
         Ok(EventLog {
             path: path.to_owned(),
-            out: BufWriter::new(file),
+            out: file,
+            line: Vec::new(),
         })
     }
 
@@ -119,8 +126,10 @@ impl EventLog {
             path: self.path.clone(),
             source,
         };
-        serde_json::to_writer(&mut self.out, record).map_err(|e| err(e.into()))?;
-        self.out.write_all(b"\n").map_err(err)
+        self.line.clear();
+        serde_json::to_writer(&mut self.line, record).map_err(|e| err(e.into()))?;
+        self.line.push(b'\n');
+        self.out.write_all(&self.line).map_err(err)
     }
 
     pub fn flush(&mut self) -> Result<(), EventsError> {
@@ -164,5 +173,25 @@ mod tests {
         assert_eq!(lines[0]["frame"], 3);
         assert_eq!(lines[1]["type"], "capture");
         assert!(lines[1].get("cause").is_none());
+    }
+
+    #[test]
+    fn each_line_is_in_the_file_when_write_returns() {
+        // Found in the drivers VM: a buffered `run --events` lagged a live
+        // walk by many lines.
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("e.jsonl");
+        let mut log = EventLog::create(&p).unwrap();
+        for n in 1..=3 {
+            log.write(&EventRecord::Capture {
+                t: f64::from(n),
+                status: "back".into(),
+                cause: None,
+            })
+            .unwrap();
+            let text = std::fs::read_to_string(&p).unwrap();
+            assert_eq!(text.lines().count(), n as usize, "{text}");
+            assert!(text.ends_with('\n'));
+        }
     }
 }
