@@ -305,10 +305,30 @@ impl AlsaOutput {
         }
         let code = unsafe { (lib.drain)(handle.pcm) };
         if code < 0 {
+            if drain_played(code) {
+                tracing::debug!(device = %self.device, reason = %strerror(lib, code),
+                    "snd_pcm_drain gave up waiting for the last period; the sound was written");
+                return Ok(());
+            }
             return Err(write_error("snd_pcm_drain", code));
         }
         Ok(())
     }
+}
+
+/// Linux's EIO (the same number on every architecture).
+const EIO: c_int = 5;
+
+/// Whether a failed `snd_pcm_drain` still means the announcement reached
+/// the device. Every frame was written by then; the kernel answers EIO
+/// when no period interrupt came within 1.1 buffer times while draining
+/// ("playback drain error (DMA or IRQ trouble?)"). snd-aloop under a busy
+/// CPU does that although the whole sentence arrived at the other end (the
+/// systemd and drivers VMs), and a wearer who heard the sentence must not
+/// be told there is no audio output. Any other code (the device gone,
+/// EBADFD) is a failure.
+fn drain_played(code: c_int) -> bool {
+    code == -EIO
 }
 
 /// Playback that never fails: warns once per outage and carries on.
@@ -428,6 +448,15 @@ mod tests {
         let mut null = AudioOutput::new("null");
         assert!(null.play(&tone()));
         assert_eq!(null.played(), 1);
+    }
+
+    #[test]
+    fn a_drain_that_times_out_still_played_the_sound() {
+        assert!(drain_played(-EIO));
+        // ENODEV (19: unplugged), EBADFD (77), EPIPE (32): not played.
+        for code in [-19, -77, -32] {
+            assert!(!drain_played(code), "{code}");
+        }
     }
 
     #[test]
