@@ -601,6 +601,9 @@ impl Daemon {
     }
 
     fn handle_speech(&mut self, report: &SpeechReport) -> anyhow::Result<()> {
+        if !self.echo {
+            journal_speech(report);
+        }
         self.log(&speech_event(report))
     }
 
@@ -776,11 +779,17 @@ impl Daemon {
             latencies,
             started,
             failure,
+            echo,
             ..
         } = self;
         // The speaker says what is still pending and fresh, then joins.
         drop(speaker);
         while let Ok(r) = reports.try_recv() {
+            // What was said while stopping is in the journal too (the
+            // systemd VM heard an announcement the journal did not list).
+            if !echo {
+                journal_speech(&r);
+            }
             if let Some(log) = events.as_mut() {
                 log.write(&speech_event(&r))?;
             }
@@ -795,6 +804,26 @@ impl Daemon {
             anyhow::bail!("the frame source failed: {cause}");
         }
         Ok(summary)
+    }
+}
+
+/// The service's journal says what the wearer heard: one `info` line per
+/// announcement with audio (replay and demo echo it on stdout instead; the
+/// log backend logs it itself).
+fn journal_speech(report: &SpeechReport) {
+    if let SpeechOutcome::Spoken {
+        delivery,
+        audio: Some(audio),
+        ..
+    } = &report.outcome
+    {
+        tracing::info!(
+            kind = report.utterance.kind.as_str(),
+            delivery = delivery.as_str(),
+            audio_ms = u64::try_from(audio.as_millis()).unwrap_or(u64::MAX),
+            text = %report.utterance.text,
+            "spoken"
+        );
     }
 }
 
