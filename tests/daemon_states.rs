@@ -18,7 +18,7 @@ use roomsense::config::Config;
 use roomsense::daemon::notify::Notifier;
 use roomsense::daemon::{self, FrameInput, PressureFeed, RunSpec, RunSummary, Signal, SiteInput};
 use roomsense::frame::Frame;
-use roomsense::recognizer::landmarks::{LANDMARKS_FILE, Site};
+use roomsense::recognizer::landmarks::{LANDMARKS_FILE, READ_WAIT, Site, SiteLock};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::sync::{mpsc, oneshot};
 
@@ -393,4 +393,87 @@ async fn a_broken_site_at_boot_waits_and_sighup_loads_the_fixed_one() {
         2,
         "{kinds:?}"
     );
+}
+
+#[tokio::test]
+async fn the_loop_pets_the_watchdog_and_answers_while_a_reload_reads_the_site() {
+    // Found in the systemd VM: the reload awaited the site load inside the
+    // loop, and a load slower than WatchdogSec (there: the emulated CPU)
+    // got the daemon killed by the watchdog. Here an enrolment holding the
+    // site's lock makes the reload's load wait (up to READ_WAIT).
+    let dir = tempfile::tempdir().unwrap();
+    let site_dir = dir.path().join("site");
+    let first = site(&site_dir, 2);
+    let notify_path = dir.path().join("notify.sock");
+    let notify = UnixDatagram::bind(&notify_path).unwrap();
+    notify.set_read_timeout(Some(PATIENCE)).unwrap();
+    let (tx, messages) = std::sync::mpsc::channel::<(Instant, String)>();
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 4096];
+        while let Ok(n) = notify.recv(&mut buf) {
+            let text = String::from_utf8_lossy(&buf[..n]).into_owned();
+            if tx.send((Instant::now(), text)).is_err() {
+                break;
+            }
+        }
+    });
+    // Pinged every 50 ms.
+    let notifier = Notifier::to_socket(&notify_path, Some(Duration::from_millis(100))).unwrap();
+    let s = setup(dir.path(), SiteInput::Loaded(Box::new(first)), notifier);
+    let socket = s.socket.as_path();
+    let site_dir = site_dir.as_path();
+    let messages = std::sync::Mutex::new(messages);
+    let next = |what: &'static str| {
+        let messages = &messages;
+        async move {
+            let deadline = Instant::now() + PATIENCE;
+            loop {
+                let got = messages.lock().unwrap().try_recv();
+                match got {
+                    Ok((at, m)) if m == what => return at,
+                    Ok(_) => {}
+                    Err(_) => {
+                        assert!(Instant::now() < deadline, "no {what:?}");
+                        tokio::task::spawn_blocking(|| {
+                            std::thread::sleep(Duration::from_millis(5))
+                        })
+                        .await
+                        .unwrap();
+                    }
+                }
+            }
+        }
+    };
+    run_while(s.spec, |signals| async move {
+        until("frames", async || {
+            socket.exists() && status(socket).await["frames"].as_u64() >= Some(2)
+        })
+        .await;
+        let lock = SiteLock::exclusive(site_dir).unwrap();
+        signals.send(Signal::Reload).await.unwrap();
+        let reloading = next("RELOADING=1\n").await;
+        // While the load waits for the lock, the loop turns.
+        let asked = Instant::now();
+        assert_eq!(status(socket).await["places"], 2);
+        assert!(
+            asked.elapsed() < READ_WAIT / 4,
+            "status took {:?}",
+            asked.elapsed()
+        );
+        let mut pets = 0;
+        while reloading.elapsed() < READ_WAIT / 2 {
+            let at = next("WATCHDOG=1\n").await;
+            if at < reloading + READ_WAIT / 2 {
+                pets += 1;
+            }
+        }
+        assert!(
+            pets >= 3,
+            "{pets} watchdog pings while the reload waited for the site"
+        );
+        drop(lock);
+        next("READY=1\n").await;
+        assert_eq!(status(socket).await["waiting_for_site"], false);
+    })
+    .await;
 }

@@ -251,7 +251,38 @@ enum Event {
     Control(ControlRequest),
     Signal(Signal),
     Timer(Timer),
+    /// A site load started by a reload or a retry has finished; `again`:
+    /// a reload came meanwhile.
+    SiteLoaded {
+        purpose: LoadFor,
+        again: bool,
+        result: anyhow::Result<Box<Site>>,
+    },
     Shutdown,
+}
+
+/// Why a site is being loaded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum LoadFor {
+    /// SIGHUP (`systemctl reload`): systemd waits for READY=1 again.
+    Reload,
+    /// The periodic look for a site while there is none.
+    Retry,
+}
+
+/// A site load running beside the loop: reading a site takes seconds on a
+/// slow card (a 32 MiB whitening matrix, or waiting for an enrolment's
+/// lock), and the loop must meanwhile pet the watchdog (WatchdogSec=10s)
+/// and answer the control socket. Awaited inside `handle`, a reload under
+/// the systemd VM's emulated CPU outlasted the watchdog and got the daemon
+/// killed.
+#[derive(Debug)]
+struct Loading {
+    purpose: LoadFor,
+    task: tokio::task::JoinHandle<anyhow::Result<Site>>,
+    /// A reload asked for while this load ran: the files may have changed
+    /// since it started, so load once more after it.
+    again: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -314,6 +345,8 @@ struct Daemon {
     inputs: Option<Inputs>,
     /// None while waiting for a site.
     pipeline: Option<Pipeline>,
+    /// A site being loaded (reload, retry); at most one at a time.
+    loading: Option<Loading>,
     announcer: Announcer,
     watchdog_period: Duration,
     watchdog: Interval,
@@ -330,6 +363,26 @@ struct Daemon {
 /// tick is immediate).
 fn interval(period: Duration) -> Interval {
     tokio::time::interval_at(tokio::time::Instant::now() + period, period)
+}
+
+/// The result of the site load in flight; pending forever while none is.
+/// Cancel-safe (a `JoinHandle` can be polled again), so it can lose a
+/// `select!` and be asked again.
+async fn site_loaded(loading: &mut Option<Loading>) -> Event {
+    let Some(l) = loading else {
+        return std::future::pending().await;
+    };
+    let result = match (&mut l.task).await {
+        Ok(result) => result,
+        Err(e) => Err(anyhow::Error::new(e).context("the site loading task failed")),
+    };
+    let (purpose, again) = (l.purpose, l.again);
+    *loading = None;
+    Event::SiteLoaded {
+        purpose,
+        again,
+        result: result.map(Box::new),
+    }
 }
 
 /// Pending forever while there is no pipeline.
@@ -396,6 +449,7 @@ impl Daemon {
                 pressure: spec.pressure,
             }),
             pipeline: None,
+            loading: None,
             watchdog_period,
             watchdog: interval(watchdog_period),
             site_retry: {
@@ -484,6 +538,7 @@ impl Daemon {
             _ = self.watchdog.tick() => Event::Timer(Timer::Watchdog),
             _ = self.status.tick() => Event::Timer(Timer::Status),
             _ = self.site_retry.tick(), if waiting => Event::Timer(Timer::SiteRetry),
+            loaded = site_loaded(&mut self.loading) => loaded,
             () = shutdown => Event::Shutdown,
         }
     }
@@ -498,10 +553,20 @@ impl Daemon {
                 tracing::info!("SIGUSR1: where am I?");
                 self.say_where()?;
             }
-            Event::Signal(Signal::Reload) => self.handle_reload().await?,
+            Event::Signal(Signal::Reload) => self.handle_reload(),
             Event::Timer(Timer::Watchdog) => self.handle_watchdog(),
             Event::Timer(Timer::Status) => self.handle_status(),
-            Event::Timer(Timer::SiteRetry) => self.handle_site_retry().await?,
+            Event::Timer(Timer::SiteRetry) => self.handle_site_retry(),
+            Event::SiteLoaded {
+                purpose,
+                again,
+                result,
+            } => {
+                self.handle_site_loaded(purpose, result)?;
+                if again {
+                    self.load(LoadFor::Reload);
+                }
+            }
         }
         Ok(Flow::Continue)
     }
@@ -643,25 +708,63 @@ impl Daemon {
         .to_string()
     }
 
-    /// SIGHUP: load the site again; a site that does not load leaves the
-    /// current one in use (or the daemon waiting).
-    async fn handle_reload(&mut self) -> anyhow::Result<()> {
+    /// SIGHUP: load the site again, beside the loop; a site that does not
+    /// load leaves the current one in use (or the daemon waiting).
+    fn handle_reload(&mut self) {
         tracing::info!(site = %self.site_dir.display(), "SIGHUP: reloading the site");
         self.notifier.reloading();
-        match load_site(&self.site_dir).await {
-            Ok(site) if self.pipeline.is_some() => self.reload_running(site),
-            Ok(site) => {
+        match &mut self.loading {
+            Some(l) => {
+                l.again = true;
+            }
+            None => self.load(LoadFor::Reload),
+        }
+    }
+
+    /// Waiting for a site: look again, quietly (the first failure was said).
+    fn handle_site_retry(&mut self) {
+        if self.loading.is_none() {
+            self.load(LoadFor::Retry);
+        }
+    }
+
+    /// Start loading the site folder off the loop ([`Event::SiteLoaded`]).
+    fn load(&mut self, purpose: LoadFor) {
+        let dir = self.site_dir.clone();
+        self.loading = Some(Loading {
+            purpose,
+            task: tokio::spawn(async move { load_site(&dir).await }),
+            again: false,
+        });
+    }
+
+    fn handle_site_loaded(
+        &mut self,
+        purpose: LoadFor,
+        result: anyhow::Result<Box<Site>>,
+    ) -> anyhow::Result<()> {
+        match (purpose, result.map(|site| *site)) {
+            // READY=1 follows once the recognizer uses it (Reloaded).
+            (_, Ok(site)) if self.pipeline.is_some() => self.reload_running(site),
+            (LoadFor::Reload, Ok(site)) => {
                 self.start(site)?;
                 self.notifier.ready();
             }
-            Err(cause) if self.pipeline.is_some() => {
+            (LoadFor::Retry, Ok(site)) => {
+                tracing::info!(site = %self.site_dir.display(), "a site is enrolled now");
+                self.start(site)?;
+            }
+            (LoadFor::Reload, Err(cause)) if self.pipeline.is_some() => {
                 // Keep the site in use: a half-enrolled site must not silence the device.
                 tracing::error!(cause = %format!("{cause:#}"), "reload failed; keeping the current site");
                 self.notifier.ready();
             }
-            Err(cause) => {
+            (LoadFor::Reload, Err(cause)) => {
                 tracing::error!(cause = %format!("{cause:#}"), "reload failed; still waiting for a site");
                 self.notifier.ready();
+            }
+            (LoadFor::Retry, Err(cause)) => {
+                tracing::debug!(cause = %format!("{cause:#}"), "still no usable site");
             }
         }
         Ok(())
@@ -675,18 +778,6 @@ impl Daemon {
         if let Some(p) = &self.pipeline {
             p.thread.reload(site);
         }
-    }
-
-    /// Waiting for a site: look again, quietly (the first failure was said).
-    async fn handle_site_retry(&mut self) -> anyhow::Result<()> {
-        match load_site(&self.site_dir).await {
-            Ok(site) => {
-                tracing::info!(site = %self.site_dir.display(), "a site is enrolled now");
-                self.start(site)?;
-            }
-            Err(cause) => tracing::debug!(cause = %format!("{cause:#}"), "still no usable site"),
-        }
-        Ok(())
     }
 
     fn handle_watchdog(&self) {
