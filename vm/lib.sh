@@ -42,6 +42,43 @@ vm_rootfs() {
     echo "$dir"
 }
 
+# A bootable guest root file system with systemd as PID 1, from Debian
+# packages installed by mmdebstrap (maintainer scripts run: the host's
+# architecture only), packed as a newc cpio the kernel unpacks as its root
+# (nothing to mount, no block device to emulate). Documentation, man pages
+# and translations are left out while building; dpkg in the guest installs
+# everything again. The essential set's init-system-helpers pulls in
+# usrmerge, and with it all of perl (50 MB to unpack at each boot), for a
+# root that mmdebstrap made merged already: purged again. Cached by
+# architecture, package list and recipe (bump VM_SYSTEM_RECIPE when the
+# hooks change); prints the cpio's path.  vm_system_rootfs ARCH NAME PKG,PKG,...
+VM_SYSTEM_RECIPE=2
+vm_system_rootfs() {
+    local arch=$1 name=$2 packages=$3
+    local key
+    key=$(printf 'system %s %s %s\n' "$VM_SYSTEM_RECIPE" "$arch" "$packages" | sha256sum | cut -c1-12)
+    local cpio=$VM_CACHE/rootfs/$name-$arch-$key.cpio
+    if [[ ! -f $cpio ]]; then
+        [[ $arch == "$(dpkg --print-architecture)" ]] ||
+            vm_die "a systemd root file system for $arch needs its maintainer scripts run: only $(dpkg --print-architecture) here"
+        local dir=$VM_CACHE/rootfs/$name-$arch-$key.tmp
+        rm -rf "$dir"
+        mkdir -p "$dir"
+        echo "vm: building the $arch systemd root file system ($packages)" >&2
+        mmdebstrap --quiet --mode=root --variant=essential --arch="$arch" --include="$packages" \
+            --dpkgopt='path-exclude=/usr/share/doc/*' --dpkgopt='path-exclude=/usr/share/man/*' \
+            --dpkgopt='path-exclude=/usr/share/locale/*' --dpkgopt='path-exclude=/usr/share/info/*' \
+            --customize-hook='rm -f "$1"/etc/dpkg/dpkg.cfg.d/99mmdebstrap' \
+            --customize-hook='chroot "$1" dpkg --purge usrmerge libfile-find-rule-perl libnumber-compare-perl libtext-glob-perl perl libperl5.36 perl-modules-5.36 >/dev/null' \
+            bookworm "$dir" "${VM_MIRRORS[@]}" >&2 ||
+            vm_die "mmdebstrap failed to build the $arch root file system in $dir"
+        vm_initramfs "$dir" "$cpio.tmp"
+        mv "$cpio.tmp" "$cpio"
+        rm -rf "$dir"
+    fi
+    echo "$cpio"
+}
+
 # Copies the modules named (and everything modprobe says they depend on)
 # from the kernel at KDIR into ROOT/lib/modules, then runs depmod there, so
 # `modprobe` inside the guest resolves them.  vm_modules KDIR ROOT MOD...
@@ -81,7 +118,8 @@ vm_initramfs() {
 }
 
 # Boots KERNEL with INITRD under TCG with 2 vCPUs, SHARE as 9p tag `share`,
-# serial console to LOG; gives up after TIMEOUT seconds.
+# serial console to LOG; gives up after TIMEOUT seconds. $VM_APPEND is added
+# to the kernel's command line.
 #   vm_boot ARCH KERNEL INITRD SHARE LOG TIMEOUT [EXTRA_QEMU_ARGS...]
 vm_boot() {
     local arch=$1 kernel=$2 initrd=$3 share=$4 log=$5 timeout=$6
@@ -107,7 +145,7 @@ vm_boot() {
     timeout --foreground "$timeout" "$qemu" "${machine[@]}" -accel tcg,thread=multi -smp 2 -m 2048 \
         -display none -no-reboot -serial "file:$log" -monitor none \
         -kernel "$kernel" -initrd "$initrd" \
-        -append "console=$console panic=-1 quiet loglevel=4$kargs" \
+        -append "console=$console panic=-1 quiet loglevel=4$kargs${VM_APPEND:+ $VM_APPEND}" \
         -virtfs "local,path=$share,mount_tag=share,security_model=none,id=share" \
         "$@" </dev/null
 }

@@ -1,0 +1,131 @@
+"""Checks what the systemd VM's journal and loopback recording hold
+(vm/systemd-test runs this on the host after the guest's own checks).
+
+    check-systemd.py SHARE
+
+SHARE holds roomsense-journal.json (`journalctl -o json -u roomsense`),
+rec.raw (the ALSA loopback's capture side: S16_LE, 22050 Hz, mono),
+rec.start (the guest's clock when the recording started) and times.
+
+1. Log priorities reach journald: the daemon's warnings ("no places are
+   enrolled", "camera lost") are filed at priority 4, and no message still
+   carries a "<N>" prefix (journald took it off every line).
+2. Every announcement the journal says was spoken is in the recording
+   where the journal puts it (its "spoken" line is written once playback
+   ended, audio_ms after it started), about as long as espeak-ng rendered
+   it; and the recording holds no speech that no announcement accounts for.
+"""
+
+import importlib.util
+import json
+import os
+import re
+import sys
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+spec = importlib.util.spec_from_file_location("check_drivers", os.path.join(HERE, "check-drivers.py"))
+drivers = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(drivers)
+
+# How far (s) a stretch of speech may sit from where the journal puts the
+# announcement: the "spoken" line is written when the daemon task handles
+# the speech thread's report (after snd_pcm_drain; under TCG that returns
+# up to a buffer early with EIO, or late), and arecord starts a little
+# after the guest read its clock.
+PLACE_SLACK = 1.5
+
+
+def fail(msg):
+    print(f"check-systemd: FAILED: {msg}", file=sys.stderr)
+    sys.exit(1)
+
+
+def field(message, name):
+    m = re.search(rf'\b{name}=("([^"]*)"|(\S+))', message)
+    if not m:
+        return None
+    return m.group(2) if m.group(2) is not None else m.group(3)
+
+
+def main():
+    share = sys.argv[1]
+    entries = [json.loads(line) for line in open(os.path.join(share, "roomsense-journal.json")) if line.startswith("{")]
+    # The daemon's own lines (systemd's about the unit have another _PID / SYSLOG_IDENTIFIER).
+    daemon = [e for e in entries if e.get("SYSLOG_IDENTIFIER") == "roomsense"]
+    if not daemon:
+        fail("the journal holds no line of the daemon")
+    print(f"check-systemd: {len(daemon)} journal lines of the daemon")
+
+    # 1. Priorities.
+    prefixed = [e["MESSAGE"] for e in daemon if isinstance(e.get("MESSAGE"), str) and re.match(r"<\d>", e["MESSAGE"])]
+    if prefixed:
+        fail(f"journald kept the priority prefix of {len(prefixed)} lines, e.g. {prefixed[0]!r}")
+    for needle in ("no places are enrolled", "camera lost"):
+        found = [e for e in daemon if needle in str(e.get("MESSAGE", ""))]
+        if not found:
+            fail(f"no journal line says {needle!r}")
+        prios = sorted({e.get("PRIORITY") for e in found})
+        if prios != ["4"]:
+            fail(f"{needle!r} is filed at priority {prios}, not 4 (warning)")
+        print(f"check-systemd: {needle!r}: {len(found)} lines at priority 4 (warning)")
+    by_prio = {}
+    for e in daemon:
+        by_prio[e.get("PRIORITY")] = by_prio.get(e.get("PRIORITY"), 0) + 1
+    print(f"check-systemd: the daemon's lines by priority: {dict(sorted(by_prio.items()))}")
+
+    # 2. The recording against the journal.
+    rec_start = float(open(os.path.join(share, "rec.start")).read())
+    rec = np.fromfile(os.path.join(share, "rec.raw"), dtype="<i2").astype(np.float64)
+    print(f"check-systemd: recording {len(rec) / drivers.RATE:.1f} s")
+    heard = drivers.bursts(drivers.envelope(rec))
+    spoken = []
+    for e in daemon:
+        msg = str(e.get("MESSAGE", ""))
+        if " spoken " not in f" {msg} ":
+            continue
+        end = int(e["__REALTIME_TIMESTAMP"]) / 1e6 - rec_start
+        audio = int(field(msg, "audio_ms")) / 1000
+        spoken.append({
+            # Last on the line, unquoted (Display).
+            "text": msg.split("text=", 1)[-1],
+            "delivery": field(msg, "delivery"),
+            "start": end - audio,
+            "end": end,
+            "audio": audio,
+        })
+    if not spoken:
+        fail("the journal says nothing was spoken")
+    used = set()
+    for s in spoken:
+        near = [
+            i for i, (t0, t1) in enumerate(heard)
+            if t0 < s["end"] + PLACE_SLACK and t1 > s["start"] - PLACE_SLACK and i not in used
+        ]
+        where = f"{s['start']:.1f}-{s['end']:.1f} s"
+        if not near:
+            fail(f"{s['text']!r} ({s['delivery']}) spoken at {where} by the journal: no speech in the recording there "
+                 f"(speech at {[f'{a:.1f}-{b:.1f}' for a, b in heard]})")
+        i = min(near, key=lambda i: abs(heard[i][0] - s["start"]))
+        used.add(i)
+        t0, t1 = heard[i]
+        got = t1 - t0
+        print(f"check-systemd: {s['text']!r} ({s['delivery']}): journal {where}, recording {t0:.1f}-{t1:.1f} s "
+              f"({got:.2f} s, espeak-ng rendered {s['audio']:.2f} s)")
+        if not drivers.LENGTH_SLACK[0] <= got - s["audio"] <= drivers.LENGTH_SLACK[1]:
+            fail(f"the speech at {t0:.1f} s lasts {got:.2f} s; {s['text']!r} takes {s['audio']:.2f} s")
+    stray = [heard[i] for i in range(len(heard)) if i not in used]
+    if stray:
+        fail(f"speech in the recording that no announcement accounts for: {[f'{a:.1f}-{b:.1f} s' for a, b in stray]}")
+    unplayed = [s["text"] for s in spoken if s["delivery"] != "played"]
+    if unplayed:
+        fail(f"heard in the recording but ALSA reported these as not played: {unplayed}")
+
+    times = dict(line.strip().split("=", 1) for line in open(os.path.join(share, "times")) if "=" in line)
+    print("check-systemd: times: " + ", ".join(f"{k} {v} s" for k, v in times.items()))
+    print("check-systemd: ok")
+
+
+if __name__ == "__main__":
+    main()

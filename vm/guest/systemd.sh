@@ -1,0 +1,246 @@
+# Runs inside the systemd VM (bash, as root, from the 9p share at $S, as
+# vmtest.service once the system is up): installs the roomsense package
+# with dpkg and checks the unit under systemd, in the order a helper meets
+# it. Each check says "ok:" or "FAILED:"; a failure does not stop the
+# checks after it. The exit status is the number of failures. Times go to
+# $S/times (name=seconds) for the host; the host also checks the speech in
+# the loopback recording against the journal (vm/check-systemd.py).
+set -u
+S=/mnt/share
+FAILS=0
+FRAMES=$(ls $S/frames | wc -l)
+VIVID="n_devs=1 node_types=0x101 num_inputs=1 input_types=0x3 num_outputs=1 output_types=0x1"
+CONFIG=/etc/roomsense/roomsense.toml
+SITE=/var/lib/roomsense/site
+
+say() { echo "guest: $(cut -d' ' -f1 /proc/uptime) $*"; }
+ok() { say "ok: $*"; }
+bad() {
+    say "FAILED: $*"
+    FAILS=$((FAILS + 1))
+}
+check() { # check DESCRIPTION COMMAND...
+    local what=$1
+    shift
+    if "$@"; then ok "$what"; else bad "$what"; fi
+}
+now() { date +%s.%N; }
+since() { awk -v a="$1" -v b="$(now)" 'BEGIN { printf "%.1f", b - a }'; }
+record_time() {
+    echo "$1=$2" >>$S/times
+    say "time $1: $2 s"
+}
+
+# Waits up to $2 seconds for the command $1 to succeed, trying every half
+# second (by the clock: under TCG one journalctl takes a second or more).
+wait_for() {
+    local deadline=$((SECONDS + $2))
+    until eval "$1"; do
+        [ $SECONDS -lt $deadline ] || return 1
+        sleep 0.5
+    done
+}
+
+prop() { systemctl show -p "$1" --value roomsense.service; }
+# The daemon's journal since $since_cursor (messages only).
+journal() { journalctl -u roomsense.service -o cat --no-pager "$@" 2>/dev/null; }
+count() { journal | grep -c -- "$1"; }
+spoken() { journal | grep ' spoken ' | grep -c -- "$1"; }
+
+configure_vivid() {
+    # 1280x720p24 on both nodes, YUYV, the output looped into the capture
+    # without on-screen text (as vm/guest/drivers.sh).
+    idx=$(v4l2-ctl -d /dev/video1 --list-dv-timings | awk '
+        /Index:/ { i = $2 } /Active width: 1280/ { w = 1 } /Active height: 720/ { if (w) h = 1 }
+        /24.00 frames per second/ { if (h) { print i; exit } } /^$/ { w = 0; h = 0 }')
+    [ -n "$idx" ] || return 1
+    v4l2-ctl -d /dev/video1 --set-dv-bt-timings index="$idx" &&
+        v4l2-ctl -d /dev/video0 --set-dv-bt-timings index="$idx" &&
+        v4l2-ctl -d /dev/video1 --set-fmt-video-out width=1280,height=720,pixelformat=YUYV &&
+        v4l2-ctl -d /dev/video0 --set-fmt-video width=1280,height=720,pixelformat=YUYV &&
+        v4l2-ctl -d /dev/video0 -c loop_video=1,osd_text_mode=2
+}
+
+# Shows frames $1..$2 on vivid's output node; each SIGUSR1 moves on one.
+feeder=
+feed() {
+    stop_feed
+    : >$S/fed.txt
+    vivid-feed /dev/video1 $S/frames "$1" "$2" >>$S/fed.txt 2>>$S/feeder.log &
+    feeder=$!
+    wait_for "[ -s $S/fed.txt ]" 10 || bad "vivid-feed did not start (feeder.log)"
+}
+stop_feed() {
+    [ -n "$feeder" ] || return 0
+    kill "$feeder" 2>/dev/null
+    wait "$feeder" 2>/dev/null
+    feeder=
+}
+# One walk frame further each time the daemon has recognised a frame (its
+# per-frame trace line, in the journal through the drop-in below): the
+# emulated CPU takes seconds a frame. Runs until killed.
+stepper= follower=
+step_walk() {
+    rm -f /run/vm-steps
+    mkfifo /run/vm-steps
+    journalctl -u roomsense.service -f -n 0 -o cat >/run/vm-steps 2>/dev/null &
+    follower=$!
+    while read -r line; do
+        case $line in *" recognised "*) kill -USR1 "$feeder" 2>/dev/null ;; esac
+    done </run/vm-steps &
+    stepper=$!
+}
+stop_stepping() {
+    [ -n "$stepper" ] || return 0
+    kill "$follower" "$stepper" 2>/dev/null
+    wait "$follower" "$stepper" 2>/dev/null
+    stepper= follower=
+}
+
+say "systemd $(systemctl --version | head -n 1 | cut -d' ' -f2) is PID 1: $(cat /proc/1/comm)"
+
+# --- The drivers, as on a board: udev names the nodes' groups -----------
+modprobe snd-aloop
+modprobe vivid $VIVID
+udevadm settle
+wait_for '[ -c /dev/video0 ] && [ -c /dev/video1 ] && [ -c /dev/snd/pcmC0D0p ]' 10 || bad "no vivid or snd-aloop nodes"
+check "vivid configured: 1280x720p24 YUYV, looped" configure_vivid
+check "udev gave /dev/video0 to group video and /dev/snd/pcmC0D0p to audio ($(stat -c '%G %a' /dev/video0), $(stat -c '%G %a' /dev/snd/pcmC0D0p))" \
+    test "$(stat -c %G /dev/video0)" = video -a "$(stat -c %G /dev/snd/pcmC0D0p)" = audio
+
+# What roomsense plays to the loopback is recorded from its other end
+# (S16_LE 22050 Hz mono, what espeak-ng renders); the host finds speech in
+# it where the journal says an announcement was played.
+nice -n -10 arecord -q -B 2000000 -D hw:Loopback,1,0 -f S16_LE -r 22050 -c 1 -t raw $S/rec.raw &
+recorder=$!
+now >$S/rec.start
+
+# Test instrumentation, not the unit: the recognizer's per-frame trace line
+# lets the walk step in time with recognition.
+mkdir -p /etc/systemd/system/roomsense.service.d
+printf '[Service]\nEnvironment=RUST_LOG=info,roomsense::daemon::recognizer=trace\n' \
+    >/etc/systemd/system/roomsense.service.d/vm-trace.conf
+
+# --- 1. Installed with no site: says so once and waits ----------------------
+t=$(now)
+dpkg -i $S/roomsense.deb >$S/dpkg.log 2>&1 || bad "dpkg -i failed (dpkg.log)"
+record_time install_and_start "$(since "$t")"
+check "the unit is enabled" test "$(systemctl is-enabled roomsense.service)" = enabled
+check "postinst started it: active (running)" test "$(prop ActiveState)/$(prop SubState)" = active/running
+check "Type=notify, WatchdogSec=10s" test "$(prop Type) $(prop WatchdogUSec)" = "notify 10s"
+pid=$(prop MainPID)
+uid=$(awk '/^Uid:/ { print $2 }' /proc/"$pid"/status)
+groups=$(awk '/^Groups:/ { $1 = ""; print }' /proc/"$pid"/status)
+video=$(getent group video | cut -d: -f3)
+audio=$(getent group audio | cut -d: -f3)
+check "runs as a dynamic user (uid $uid) with groups video ($video) and audio ($audio): $groups" \
+    eval '[ "$uid" -ge 61184 ] && case " $groups " in *" $video "*) true ;; *) false ;; esac && case " $groups " in *" $audio "*) true ;; *) false ;; esac'
+wait_for "[ \$(spoken 'No places are enrolled') -ge 1 ]" 60 || bad "'No places are enrolled' was not spoken"
+# Longer than 5 restarts of RestartSec=2s would take, and than two site retries.
+sleep 15
+check "no site: still active after 15 s, no restart (NRestarts=$(prop NRestarts))" \
+    test "$(prop ActiveState)/$(prop NRestarts)/$(prop MainPID)" = "active/0/$pid"
+check "no site: 'No places are enrolled' spoken once ($(spoken 'No places are enrolled'))" \
+    test "$(spoken 'No places are enrolled')" = 1
+check "no site: the warning is in journalctl -p warning" \
+    eval "journal -p warning | grep -q 'no places are enrolled'"
+
+# --- 2. The helper points the config at this camera, enrols, reloads -----
+# Test instrumentation: under TCG (on a host shared with other builds) one
+# frame takes 3-20 s, and the unit's WatchdogSec=10s (2 ping periods per
+# frame) killed the daemon mid-walk; the emulated CPU gets 30 s. Checked
+# above: the package's unit says 10 s.
+printf '[Service]\nWatchdogSec=30s\n' >/etc/systemd/system/roomsense.service.d/vm-watchdog.conf
+systemctl daemon-reload
+sed -i -e 's/^width = .*/width = 1280/' -e 's/^height = .*/height = 720/' -e 's/^fps = .*/fps = 24/' \
+    -e 's|^audio_device = .*|audio_device = "hw:Loopback,0"|' $CONFIG
+cp $CONFIG $S/roomsense.toml
+roomsense check-config $CONFIG >/dev/null || bad "the edited config does not check"
+systemctl restart roomsense.service || bad "restart after the config change failed"
+feed 0 $((FRAMES - 1))
+# The site trained elsewhere arrives whole (a folder renamed into place), as
+# the README tells a helper; then the reload.
+running=$(count 'roomsense running')
+cp -r $S/site /var/lib/roomsense/.site.new && mv /var/lib/roomsense/.site.new $SITE
+systemctl reload roomsense.service || bad "systemctl reload failed"
+wait_for "[ \$(count 'roomsense running') -gt $running ]" 120 || bad "no 'roomsense running' after the enrolment and reload"
+check "after enrolment + reload the camera opens in the sandbox" eval "journal | grep -q 'camera opened'"
+wait_for "[ \$(count ' recognised ') -ge 2 ]" 120 && ok "after enrolment + reload frames are recognised" ||
+    bad "no frame recognised after the enrolment and reload"
+
+# --- 3. systemctl start: READY=1 and the first room spoken ----------------
+systemctl stop roomsense.service
+feed 0 $((FRAMES - 1))
+spoken_before=$(journal | grep -c ' spoken ')
+step_walk
+t=$(now)
+systemctl start roomsense.service || bad "systemctl start failed"
+ready=$(since "$t")
+record_time start_to_ready "$ready"
+check "systemctl start returned with the unit active (running)" test "$(prop ActiveState)/$(prop SubState)" = active/running
+restarts=$(prop NRestarts)
+first_room() { journal | grep ' spoken ' | tail -n +$((spoken_before + 1)) | grep -cE 'kind="?(place|floor|area)'; }
+if wait_for "[ \$(first_room) -ge 1 ]" 300; then
+    # The journal's own time stamp of the "spoken" line (after playback).
+    at=$(journalctl -u roomsense.service -o short-unix --no-pager | grep ' spoken ' |
+        tail -n +$((spoken_before + 1)) | grep -E 'kind="?(place|floor|area)' | head -n 1 | cut -d' ' -f1)
+    record_time start_to_first_room "$(awk -v a="$t" -v b="$at" 'BEGIN { printf "%.1f", b - a }')"
+    got=$(journal | grep ' spoken ' | tail -n +$((spoken_before + 1)) | grep -E 'kind="?(place|floor|area)' | head -n 1 | sed 's/.*text=//')
+    check "first room spoken: '$got' (the file-based replay of the route: '$(cat $S/first-room.txt)')" \
+        test "$got" = "$(cat $S/first-room.txt)"
+else
+    bad "no room spoken within 300 s of the start ($(count ' recognised ') frames recognised)"
+fi
+stop_stepping
+check "no restart during the walk (NRestarts $restarts -> $(prop NRestarts))" test "$(prop NRestarts)" = "$restarts"
+
+# --- 4. Enrol one more place with the CLI, reload --------------------------
+places() { roomsense landmarks list --site $SITE 2>/dev/null | head -n 1 | sed -n 's/.* \([0-9]*\) places,.*/\1/p'; }
+before=$(places)
+t=$(now)
+roomsense --log warn enroll --site $SITE --labels $S/extra/extra.csv --label place >$S/enroll.log 2>&1 ||
+    bad "roomsense enroll failed (enroll.log)"
+record_time enroll_3_frames "$(since "$t")"
+after=$(places)
+check "enroll added a place ($before -> $after places)" test "$after" = $((before + 1))
+reloaded=$(count 'site reloaded')
+systemctl reload roomsense.service || bad "systemctl reload failed"
+if wait_for "[ \$(count 'site reloaded') -gt $reloaded ]" 120; then
+    ok "reload: $(journal | grep 'site reloaded' | tail -n 1)"
+    check "the reloaded site has the new place" eval "journal | grep 'site reloaded' | tail -n 1 | grep -q 'places=$after '"
+else
+    bad "no 'site reloaded' in the journal after the enrolment ($(journal | grep -i reload | tail -n 2 | tr '\n' ' '))"
+fi
+check "still active after the reload, no restart (NRestarts $restarts -> $(prop NRestarts))" \
+    test "$(prop ActiveState)/$(prop NRestarts)" = "active/$restarts"
+
+# --- 5. The camera goes away: a warning in the journal ---------------------
+v4l2-ctl -d /dev/video0 -c disconnect=1 >/dev/null 2>&1
+stop_feed
+if wait_for "journal -p warning | grep -q 'camera lost'" 60; then
+    ok "journalctl -u roomsense -p warning: $(journal -p warning | grep 'camera lost' | head -n 1)"
+else
+    bad "no 'camera lost' in journalctl -p warning (the daemon logged: $(journal | grep -i 'camera' | tail -n 2 | tr '\n' ' '))"
+fi
+journal -p warning >$S/warnings.txt
+feed 0 0
+
+# --- 6. A hung daemon: SIGSTOP, the watchdog kills, systemd restarts ------
+pid=$(prop MainPID)
+restarts=$(prop NRestarts)
+t=$(now)
+kill -STOP "$pid"
+if wait_for "[ \"\$(prop NRestarts)\" -gt $restarts ] && [ \"\$(prop SubState)\" = running ]" 180; then
+    record_time sigstop_to_restarted "$(since "$t")"
+    ok "the watchdog killed the stopped daemon and systemd restarted it (NRestarts $restarts -> $(prop NRestarts), pid $pid -> $(prop MainPID))"
+    check "systemd says why: watchdog timeout" eval "journalctl -u roomsense.service -o cat --no-pager | grep -q 'Watchdog timeout'"
+else
+    bad "the stopped daemon was not restarted within 180 s (NRestarts $(prop NRestarts), $(prop ActiveState)/$(prop SubState), result $(prop Result))"
+fi
+
+stop_feed
+systemctl stop roomsense.service
+kill "$recorder" 2>/dev/null
+wait "$recorder" 2>/dev/null
+say "done: $FAILS failed"
+exit $FAILS
