@@ -35,6 +35,11 @@ spec.loader.exec_module(drivers)
 # up to a buffer early with EIO, or late), and arecord starts a little
 # after the guest read its clock.
 PLACE_SLACK = 1.5
+# A stretch lasts what espeak-ng rendered, give or take these seconds: the
+# drivers test's slack, with more room above, since here the position is
+# checked too and the host runs other VMs beside (gaps of up to 0.5 s
+# were measured inside a 2 s sentence).
+LENGTH_SLACK = (drivers.LENGTH_SLACK[0], 1.0)
 
 
 def fail(msg):
@@ -113,7 +118,7 @@ def main():
         got = t1 - t0
         print(f"check-systemd: {s['text']!r} ({s['delivery']}): journal {where}, recording {t0:.1f}-{t1:.1f} s "
               f"({got:.2f} s, espeak-ng rendered {s['audio']:.2f} s)")
-        if not drivers.LENGTH_SLACK[0] <= got - s["audio"] <= drivers.LENGTH_SLACK[1]:
+        if not LENGTH_SLACK[0] <= got - s["audio"] <= LENGTH_SLACK[1]:
             fail(f"the speech at {t0:.1f} s lasts {got:.2f} s; {s['text']!r} takes {s['audio']:.2f} s")
     stray = [heard[i] for i in range(len(heard)) if i not in used]
     if stray:

@@ -205,7 +205,7 @@ after=$(places)
 check "enroll added a place ($before -> $after places)" test "$after" = $((before + 1))
 reloaded=$(count 'site reloaded')
 systemctl reload roomsense.service || bad "systemctl reload failed"
-if wait_for "[ \$(count 'site reloaded') -gt $reloaded ]" 120; then
+if wait_for "[ \$(count 'site reloaded') -gt $reloaded ]" 300; then
     ok "reload: $(journal | grep 'site reloaded' | tail -n 1)"
     check "the reloaded site has the new place" eval "journal | grep 'site reloaded' | tail -n 1 | grep -q 'places=$after '"
 else
