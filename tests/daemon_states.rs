@@ -424,7 +424,8 @@ async fn the_loop_pets_the_watchdog_and_answers_while_a_reload_reads_the_site() 
             loop {
                 let got = messages.lock().unwrap().try_recv();
                 match got {
-                    Ok((at, m)) if m == what => return at,
+                    // RELOADING=1 comes with MONOTONIC_USEC= in one message.
+                    Ok((at, m)) if m.starts_with(what) => return at,
                     Ok(_) => {}
                     Err(_) => {
                         assert!(Instant::now() < deadline, "no {what:?}");
