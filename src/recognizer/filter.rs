@@ -1551,17 +1551,23 @@ mod tests {
         assert!(said.contains(&f3), "{said:?}");
     }
 
-    /// Confirm floor 1, ride to floor 2, where the frames look like floor 3
-    /// and floor 1 by turns (never floor 2): what is said, and floor 2's
-    /// posterior at the end.
-    fn scattered_level_after_a_ride(opts: DecisionOptions) -> (Vec<Target>, f64) {
-        let mut f = three_hallways_with(opts);
+    /// Fifteen frames at height 0 that tell floor 1 clearly: what is said.
+    fn confirm_floor_one(f: &mut DecisionFilter) -> Vec<Target> {
         let mut said = Vec::new();
         for i in 0..15 {
             let t = f64::from(i);
             f.observe_height(t, 0.0);
             said.extend(f.update(t, Evidence::Scores(&[0.7, 0.55, 0.55])).announce);
         }
+        said
+    }
+
+    /// Confirm floor 1, ride to floor 2, where the frames look like floor 3
+    /// and floor 1 by turns (never floor 2): what is said, and floor 2's
+    /// posterior at the end.
+    fn scattered_level_after_a_ride(opts: DecisionOptions) -> (Vec<Target>, f64) {
+        let mut f = three_hallways_with(opts);
+        let mut said = confirm_floor_one(&mut f);
         heights(&mut f, 15.0, 10.0, |t| if t < 20.0 { 0.0 } else { 3.5 });
         for i in 0..40 {
             let t = 25.0 + f64::from(i);
@@ -1627,12 +1633,7 @@ mod tests {
     #[test]
     fn a_floor_said_with_the_barometer_is_withdrawn_when_the_sensor_dies() {
         let mut f = three_hallways(DEFAULT_HEIGHT_LEVEL_PROBABILITY);
-        let mut said = Vec::new();
-        for i in 0..15 {
-            let t = f64::from(i);
-            f.observe_height(t, 0.0);
-            said.extend(f.update(t, Evidence::Scores(&[0.7, 0.55, 0.55])).announce);
-        }
+        let mut said = confirm_floor_one(&mut f);
         assert_eq!(said, vec![Target::Floor(0)]);
         // The sensor dies; a ride it did not see may follow. Frames that
         // vision alone cannot place (margins under its gate) must not keep
