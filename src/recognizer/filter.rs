@@ -1633,7 +1633,7 @@ mod tests {
     #[test]
     fn a_floor_said_with_the_barometer_is_withdrawn_when_the_sensor_dies() {
         let mut f = three_hallways(DEFAULT_HEIGHT_LEVEL_PROBABILITY);
-        let mut said = confirm_floor_one(&mut f);
+        let said = confirm_floor_one(&mut f);
         assert_eq!(said, vec![Target::Floor(0)]);
         // The sensor dies; a ride it did not see may follow. Frames that
         // vision alone cannot place (margins under its gate) must not keep
