@@ -102,25 +102,32 @@ def main():
         })
     if not spoken:
         fail("the journal says nothing was spoken")
-    used = set()
+    # Each announcement to the stretch of speech nearest where the journal
+    # puts it. Two announcements in a row ("You are in ..." then "Camera
+    # back" a quarter second after it) are one stretch: the pause between
+    # them is shorter than the pauses between words that bursts() bridges.
+    groups = {}
     for s in spoken:
-        near = [
-            i for i, (t0, t1) in enumerate(heard)
-            if t0 < s["end"] + PLACE_SLACK and t1 > s["start"] - PLACE_SLACK and i not in used
-        ]
+        near = [i for i, (t0, t1) in enumerate(heard) if t0 < s["end"] + PLACE_SLACK and t1 > s["start"] - PLACE_SLACK]
         where = f"{s['start']:.1f}-{s['end']:.1f} s"
         if not near:
             fail(f"{s['text']!r} ({s['delivery']}) spoken at {where} by the journal: no speech in the recording there "
                  f"(speech at {[f'{a:.1f}-{b:.1f}' for a, b in heard]})")
         i = min(near, key=lambda i: abs(heard[i][0] - s["start"]))
-        used.add(i)
+        groups.setdefault(i, []).append(s)
+        print(f"check-systemd: {s['text']!r} ({s['delivery']}): journal {where}, "
+              f"in the recording's {heard[i][0]:.1f}-{heard[i][1]:.1f} s")
+    for i, group in sorted(groups.items()):
         t0, t1 = heard[i]
-        got = t1 - t0
-        print(f"check-systemd: {s['text']!r} ({s['delivery']}): journal {where}, recording {t0:.1f}-{t1:.1f} s "
-              f"({got:.2f} s, espeak-ng rendered {s['audio']:.2f} s)")
-        if not LENGTH_SLACK[0] <= got - s["audio"] <= LENGTH_SLACK[1]:
-            fail(f"the speech at {t0:.1f} s lasts {got:.2f} s; {s['text']!r} takes {s['audio']:.2f} s")
-    stray = [heard[i] for i in range(len(heard)) if i not in used]
+        got, want, n = t1 - t0, sum(s["audio"] for s in group), len(group)
+        texts = [s["text"] for s in group]
+        print(f"check-systemd: {t0:.1f}-{t1:.1f} s: {got:.2f} s of speech; {texts} rendered {want:.2f} s")
+        # Per sentence the slack above, and between sentences at most the
+        # pause that bursts() bridges.
+        low, high = LENGTH_SLACK[0] * n, LENGTH_SLACK[1] * n + drivers.MAX_PAUSE * (n - 1)
+        if not low <= got - want <= high:
+            fail(f"the speech at {t0:.1f} s lasts {got:.2f} s; {texts} take {want:.2f} s")
+    stray = [heard[i] for i in range(len(heard)) if i not in groups]
     if stray:
         fail(f"speech in the recording that no announcement accounts for: {[f'{a:.1f}-{b:.1f} s' for a, b in stray]}")
     unplayed = [s["text"] for s in spoken if s["delivery"] != "played"]

@@ -46,6 +46,18 @@ prop() { systemctl show -p "$1" --value roomsense.service; }
 journal() { journalctl -u roomsense.service -o cat --no-pager "$@" 2>/dev/null; }
 count() { journal | grep -c -- "$1"; }
 spoken() { journal | grep ' spoken ' | grep -c -- "$1"; }
+# Waits up to $2 seconds for $1 seconds without a new "spoken" line: a
+# line is written when playback ends, and no sentence lasts $1 seconds.
+quiet_for() {
+    local deadline=$((SECONDS + $2)) last=-1 n calm=$SECONDS
+    while [ $SECONDS -lt $deadline ]; do
+        n=$(count ' spoken ')
+        if [ "$n" != "$last" ]; then last=$n calm=$SECONDS; fi
+        [ $((SECONDS - calm)) -lt "$1" ] || return 0
+        sleep 0.5
+    done
+    return 1
+}
 
 configure_vivid() {
     # 1280x720p24 on both nodes, YUYV, the output looped into the capture
@@ -222,8 +234,22 @@ if wait_for "journal -p warning | grep -q 'camera lost'" 60; then
 else
     bad "no 'camera lost' in journalctl -p warning (the daemon logged: $(journal | grep -i 'camera' | tail -n 2 | tr '\n' ' '))"
 fi
+# The wearer hears it ("Camera back" may replace it in the queue when the
+# camera returns before it was said).
+camera_said() { journal | grep ' spoken ' | grep -cE 'text=Camera (lost|back)'; }
+if wait_for "[ \$(camera_said) -ge 1 ]" 60; then
+    ok "the wearer heard it: $(journal | grep ' spoken ' | grep -E 'text=Camera (lost|back)' | sed 's/.*text=//' | tr '\n' ',')"
+else
+    bad "neither 'Camera lost' nor 'Camera back' was spoken within 60 s of the warning"
+fi
 journal -p warning >$S/warnings.txt
 feed 0 0
+# SIGSTOP in the middle of a sentence (the camera coming back is said too)
+# cuts it before its "spoken" line is written, and the recording would hold
+# speech that no line accounts for: stop the daemon only once it is quiet.
+if ! quiet_for 6 60; then
+    bad "the daemon did not fall quiet for 6 s within 60 s ($(count ' spoken ') spoken lines)"
+fi
 
 # --- 6. A hung daemon: SIGSTOP, the watchdog kills, systemd restarts ------
 pid=$(prop MainPID)
