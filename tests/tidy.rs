@@ -71,9 +71,10 @@ const FEATURES_FORBIDDEN: &[&str] = &[
 /// The modules that may name tokio.
 const KNOW_TOKIO: &[&str] = &["src/daemon/"];
 
-/// The files that may write `unsafe`: the one SGEMM wrapper and the two
+/// The files that may write `unsafe`: the one SGEMM wrapper and the three
 /// `dlopen`ed C libraries.
 const UNSAFE: &[&str] = &[
+    "src/capture/libopenh264.rs",
     "src/features/gemm.rs",
     "src/speech/alsa.rs",
     "src/speech/espeak.rs",

@@ -34,6 +34,7 @@ pub mod avi;
 pub mod error;
 pub mod h264;
 pub mod images;
+pub mod libopenh264;
 pub mod options;
 pub mod still;
 pub mod thread;

@@ -23,16 +23,16 @@
 //!   MJPEG AVI 0.7 ms (luma-only JPEG decoding). All far inside the budget
 //!   (the recogniser takes a few frames per second); on aarch64 OpenH264
 //!   builds its NEON kernels.
-//! - **Cross-building** for `aarch64-unknown-linux-gnu`: builds with
-//!   Debian's `g++-aarch64-linux-gnu` through `cc` (no nasm, no pkg-config;
-//!   OpenH264's aarch64 NEON assembly is compiled by the same gcc). The
-//!   aarch64 build decodes the same clip bit-exactly under `qemu-aarch64`,
-//!   and `tests/capture_replay.rs` passes there too. It links
-//!   `libstdc++.so.6` dynamically, which every Debian board has.
-//! - **Runtime dependencies on the board.** In-process: none beyond
-//!   libstdc++. The ffmpeg design needs the `ffmpeg` package on the board:
-//!   its Debian 12 `Depends` closure is 302 packages, about 835 MiB
-//!   installed, for a daemon that only replays recordings in development.
+//! - **Where the decoder comes from.** First the `openh264` crate's bundled
+//!   C++ source (the measurements above); now Debian's `libopenh264`,
+//!   loaded at run time ([`super::libopenh264`] says why and what ABI it
+//!   relies on). Its decoder is the same codec (Debian 12: 2.3.1, with the
+//!   x86 and NEON kernels), and the golden replays hold bit for bit.
+//! - **Runtime dependencies on the board.** In-process: `libopenh264-7`
+//!   (1.1 MiB installed, needed only to replay MP4). The ffmpeg design
+//!   needs the `ffmpeg` package: its Debian 12 `Depends` closure is 302
+//!   packages, about 835 MiB installed, for a daemon that only replays
+//!   recordings in development.
 //! - **Errors.** In-process, a broken file is a typed error naming the file
 //!   and the frame (the `mp4` crate's box errors, our AVI reader's
 //!   `Truncated { frame }`, OpenH264's per-packet status); a child process
@@ -42,8 +42,7 @@
 //!   ffmpeg's raw pipe carries none (it needs a second `ffprobe` pass and
 //!   care with `-fps_mode` so frames are not duplicated or dropped).
 //!
-//! What in-process costs: a C++ compiler at build time, and only H.264
-//! 8-bit 4:2:0 progressive video (refused up front with a clear message;
+//! What in-process costs: only H.264 8-bit 4:2:0 progressive video (refused up front with a clear message;
 //! HEVC recordings must be re-encoded: `ffmpeg -i IN -c:v libx264 OUT.mp4`).
 //!
 //! # Invariants
@@ -65,13 +64,13 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use image::GrayImage;
-use openh264::OpenH264API;
 use openh264::decoder::{DecodedYUV, Decoder, DecoderConfig, Flush};
 use openh264::formats::YUVSource;
 use tracing::{debug, warn};
 
 use crate::capture::avi::{AviError, AviReader};
 use crate::capture::h264::{SpsInfo, avcc_to_annexb, parse_sps};
+use crate::capture::libopenh264;
 use crate::capture::still::decode_jpeg_luma;
 use crate::capture::{CaptureError, FrameSource, luma_lut, should_warn, to_processing};
 use crate::frame::Frame;
@@ -597,12 +596,14 @@ impl Mp4H264 {
         }
 
         let config = DecoderConfig::new().flush_after_decode(Flush::NoFlush);
+        let api = libopenh264::api().map_err(|reason| CaptureError::Decoder {
+            path: path.to_owned(),
+            reason,
+        })?;
         let mut decoder =
-            Decoder::with_api_config(OpenH264API::from_source(), config).map_err(|e| {
-                CaptureError::Decoder {
-                    path: path.to_owned(),
-                    reason: e.to_string(),
-                }
+            Decoder::with_api_config(api, config).map_err(|e| CaptureError::Decoder {
+                path: path.to_owned(),
+                reason: e.to_string(),
             })?;
         decoder.decode(&params).map_err(|e| CaptureError::Decoder {
             path: path.to_owned(),
