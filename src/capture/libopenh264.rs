@@ -28,8 +28,8 @@
 
 use std::sync::OnceLock;
 
+use libloading::Library;
 use openh264::OpenH264API;
-use openh264_sys2::API;
 
 /// Sonames tried in order: the newer first (the bindings' own series).
 const SONAMES: &[&str] = &["libopenh264.so.8", "libopenh264.so.7"];
@@ -38,45 +38,65 @@ pub const PACKAGE: &str = "libopenh264-7";
 
 /// Opens the decoder library; `Err` says what is missing and how to get it.
 pub fn api() -> Result<OpenH264API, String> {
-    let mut tried = Vec::new();
-    for soname in SONAMES {
-        // SAFETY: loading runs the library's initialisers (C++ static
-        // constructors of OpenH264, which only fill tables), and the
-        // sonames above are the ABI the bindings match (module doc).
-        match unsafe { OpenH264API::from_blob_path_unchecked(soname) } {
-            Ok(api) => {
-                // SAFETY: WelsGetCodecVersion takes nothing and returns a
-                // struct of four integers by value (all 2.x versions).
-                let v = unsafe { api.WelsGetCodecVersion() };
-                if v.uMajor != 2 {
-                    return Err(format!(
-                        "{soname} is OpenH264 {}.{}.{}; roomsense decodes with the 2.x API",
-                        v.uMajor, v.uMinor, v.uRevision
-                    ));
-                }
-                log_version_once(soname, v.uMajor, v.uMinor, v.uRevision);
-                return Ok(api);
-            }
-            Err(e) => tried.push(format!("{soname}: {e}")),
-        }
-    }
-    Err(format!(
-        "H.264 replay needs the OpenH264 library (apt install {PACKAGE}); could not load it ({})",
-        tried.join("; ")
-    ))
+    let soname = pinned()?;
+    // SAFETY: the library is already loaded (this only takes a reference),
+    // and `soname` is an ABI the bindings match (module doc).
+    unsafe { OpenH264API::from_blob_path_unchecked(soname) }.map_err(|e| format!("{soname}: {e}"))
 }
 
-fn log_version_once(soname: &str, major: u32, minor: u32, revision: u32) {
-    static LOGGED: OnceLock<()> = OnceLock::new();
-    LOGGED.get_or_init(|| {
-        tracing::debug!(library = soname, version = %format!("{major}.{minor}.{revision}"),
-            "OpenH264 loaded");
+/// The soname loaded, kept loaded for the rest of the process: each decoder
+/// holds its own handle and drops it with the file, and without this one
+/// every replayed file would unload the library and run its C++ static
+/// constructors again.
+fn pinned() -> Result<&'static str, String> {
+    static PINNED: OnceLock<Result<(&'static str, Library), String>> = OnceLock::new();
+    let pinned = PINNED.get_or_init(|| {
+        let mut tried = Vec::new();
+        for soname in SONAMES {
+            // SAFETY: loading runs OpenH264's initialisers (C++ static
+            // constructors that only fill tables).
+            match unsafe { Library::new(*soname) } {
+                Ok(lib) => return check_version(soname, &lib).map(|()| (*soname, lib)),
+                Err(e) => tried.push(format!("{soname}: {e}")),
+            }
+        }
+        Err(format!(
+            "H.264 replay needs the OpenH264 library (apt install {PACKAGE}); could not load it ({})",
+            tried.join("; ")
+        ))
     });
+    match pinned {
+        Ok((soname, _)) => Ok(soname),
+        Err(e) => Err(e.clone()),
+    }
+}
+
+fn check_version(soname: &str, lib: &Library) -> Result<(), String> {
+    // SAFETY: WelsGetCodecVersion takes nothing and returns a struct of four
+    // 32-bit integers by value, in every OpenH264 release that has it.
+    let v = unsafe {
+        let get = lib
+            .get::<unsafe extern "C" fn() -> openh264_sys2::OpenH264Version>(
+                b"WelsGetCodecVersion\0",
+            )
+            .map_err(|e| format!("{soname} is not OpenH264: {e}"))?;
+        get()
+    };
+    if v.uMajor != 2 {
+        return Err(format!(
+            "{soname} is OpenH264 {}.{}.{}; roomsense decodes with the 2.x API",
+            v.uMajor, v.uMinor, v.uRevision
+        ));
+    }
+    tracing::debug!(library = soname, version = %format!("{}.{}.{}", v.uMajor, v.uMinor, v.uRevision),
+        "OpenH264 loaded");
+    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use openh264_sys2::API;
 
     #[test]
     fn the_system_decoder_loads_and_is_a_2_x() {
