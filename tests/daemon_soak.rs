@@ -3,10 +3,14 @@
 //! SIGHUP: resident memory must be flat once warm (every `where`, every
 //! frame time and every queued reload used to be kept forever).
 //!
-//! The CI run is short (1000 frames, about ten seconds); the
-//! ignored long run (`cargo test --test daemon_soak -- --ignored`) walks
-//! 100 000 frames (`ROOMSENSE_SOAK_FRAMES` sets another count). Figures measured by hand are in the report of the commit
-//! that added this file and below the thresholds here.
+//! The CI run is short (1000 frames, about ten seconds). The ignored long
+//! run (`cargo test --release --test daemon_soak -- --ignored`) is a day
+//! of frames at 15 fps, 1 296 000 (`ROOMSENSE_SOAK_FRAMES` sets another
+//! count), replayed at full speed against a site of 96-pixel-wide frames:
+//! what is soaked is the pipeline around recognition (capture, mailboxes,
+//! the filter, control, reloads, speech), and small frames make a day of
+//! them take minutes, not hours. It holds resident memory flat within 1 MB
+//! after warm-up; the figures measured are in the note of the issue.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -26,8 +30,15 @@ use roomsense::frame::{Frame, resize_to_width};
 mod common;
 
 /// Growth of resident memory tolerated between the end of the warm-up
-/// (a third of the run) and the end.
-const MAX_GROWTH_KB: u64 = 8 * 1024;
+/// (a third of the run) and the end: the short run is still warming its
+/// allocator (8 MB), the long run must be flat (1 MB).
+const SHORT_MAX_GROWTH_KB: u64 = 8 * 1024;
+const LONG_MAX_GROWTH_KB: u64 = 1024;
+
+/// A day of frames at 15 fps.
+const DAY_AT_15_FPS: u64 = 24 * 3600 * 15;
+/// Frame width of the long run's site.
+const LONG_WIDTH: u32 = 96;
 
 /// The demo walk, looped `frames` times over, as a camera that never stops.
 struct Looping {
@@ -44,7 +55,8 @@ impl FrameSource for Looping {
         }
         let mut f = self.walk[(self.next % self.walk.len() as u64) as usize].clone();
         f.seq = self.next;
-        f.captured_at = Duration::from_millis(self.next * 100);
+        // 15 fps, as a camera.
+        f.captured_at = Duration::from_micros(self.next * 66_667);
         self.next += 1;
         self.seen.store(self.next, Ordering::Relaxed);
         Ok(Some(f))
@@ -91,9 +103,9 @@ fn in_unit_environment(test: &str) -> bool {
     false
 }
 
-fn soak(frames: u64) {
+fn soak(frames: u64, width: u32, max_growth_kb: u64) {
     let dir = tempfile::tempdir().unwrap();
-    let (building, site) = common::demo_site(dir.path());
+    let (building, site) = common::demo_site_at(dir.path(), width);
     let walk: Vec<Frame> = building
         .walk
         .iter()
@@ -101,7 +113,7 @@ fn soak(frames: u64) {
         .map(|(i, w)| Frame {
             seq: i as u64,
             captured_at: w.t,
-            gray: resize_to_width(&w.image, DEFAULT_PROCESSING_WIDTH),
+            gray: resize_to_width(&w.image, width),
         })
         .collect();
 
@@ -157,6 +169,7 @@ fn soak(frames: u64) {
     let mut config = Config::defaults().unwrap();
     config.daemon.status_interval = Duration::from_secs(1);
     config.daemon.control_socket = Some(socket);
+    let started = std::time::Instant::now();
     let summary = daemon::run_blocking(RunSpec {
         config,
         site: roomsense::daemon::SiteInput::Loaded(Box::new(site)),
@@ -170,6 +183,7 @@ fn soak(frames: u64) {
         notifier: roomsense::daemon::notify::Notifier::disabled(),
     })
     .unwrap();
+    let wall = started.elapsed().as_secs_f64();
     done.store(true, Ordering::Relaxed);
     let (asked, hups, samples) = pressure.join().unwrap();
     assert_eq!(summary.frames, frames);
@@ -200,11 +214,12 @@ fn soak(frames: u64) {
         })
         .collect();
     eprintln!(
-        "{frames} frames, {asked} where requests, {hups} SIGHUPs: resident {after_warmup} kB after warm-up, {at_end} kB at the end (peak per sixth of the run, kB: {curve:?}; {} samples)",
+        "{frames} frames ({width} px wide) in {wall:.0} s, {} dropped before recognition, {asked} where requests, {hups} SIGHUPs: resident {after_warmup} kB after warm-up, {at_end} kB at the end (peak per sixth of the run, kB: {curve:?}; {} samples)",
+        summary.dropped_frames,
         samples.len()
     );
     assert!(
-        at_end <= after_warmup + MAX_GROWTH_KB,
+        at_end <= after_warmup + max_growth_kb,
         "resident memory grew from {after_warmup} kB to {at_end} kB"
     );
 }
@@ -212,12 +227,12 @@ fn soak(frames: u64) {
 #[test]
 fn memory_is_flat_under_where_requests_and_reload_bursts() {
     if in_unit_environment("memory_is_flat_under_where_requests_and_reload_bursts") {
-        soak(1000);
+        soak(1000, DEFAULT_PROCESSING_WIDTH, SHORT_MAX_GROWTH_KB);
     }
 }
 
 #[test]
-#[ignore = "long: about ten minutes of recognition; run by hand"]
+#[ignore = "long: a day of frames; run by hand"]
 fn memory_is_flat_over_a_long_walk() {
     if !in_unit_environment("memory_is_flat_over_a_long_walk") {
         return;
@@ -225,6 +240,6 @@ fn memory_is_flat_over_a_long_walk() {
     let frames = std::env::var("ROOMSENSE_SOAK_FRAMES")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(100_000);
-    soak(frames);
+        .unwrap_or(DAY_AT_15_FPS);
+    soak(frames, LONG_WIDTH, LONG_MAX_GROWTH_KB);
 }

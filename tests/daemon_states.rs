@@ -390,6 +390,39 @@ async fn a_broken_site_at_boot_waits_and_sighup_loads_the_fixed_one() {
 }
 
 #[tokio::test]
+async fn a_site_locked_by_an_enrolment_at_boot_is_being_updated_not_missing() {
+    // The systemd VM: the watchdog restarted the daemon during an enrolment,
+    // and the wearer heard "No places are enrolled" about a site of 30.
+    let dir = tempfile::tempdir().unwrap();
+    let site_dir = dir.path().join("site");
+    site(&site_dir, 2);
+    let lock = SiteLock::exclusive(&site_dir).unwrap();
+    let s = setup(
+        dir.path(),
+        SiteInput::Folder(site_dir.clone()),
+        Notifier::disabled(),
+    );
+    let socket = s.socket.as_path();
+    run_while(s.spec, |_signals| async move {
+        until("the control socket", async || socket.exists()).await;
+        assert_eq!(status(socket).await["waiting_for_site"], true);
+        assert_eq!(ask(socket, "where").await, "Places are being updated");
+        // The enrolment ends; the next retry loads the site.
+        drop(lock);
+        until_frames("frames once the lock is gone", socket, 2).await;
+        assert_eq!(status(socket).await["places"], 2);
+    })
+    .await;
+    let kinds = utterance_kinds(&s.events);
+    assert_eq!(
+        kinds.iter().filter(|k| *k == "site-busy").count(),
+        2,
+        "once at boot, once for \"where\": {kinds:?}"
+    );
+    assert!(!kinds.iter().any(|k| k == "no-site"), "{kinds:?}");
+}
+
+#[tokio::test]
 async fn the_loop_pets_the_watchdog_and_answers_while_a_reload_reads_the_site() {
     // Found in the systemd VM: the reload awaited the site load inside the
     // loop, and a load slower than WatchdogSec (there: the emulated CPU)

@@ -207,6 +207,13 @@ pub async fn run(
     daemon.finish()
 }
 
+/// Whether loading failed only because a writer holds the site's lock.
+fn is_busy(cause: &anyhow::Error) -> bool {
+    cause
+        .chain()
+        .any(|e| matches!(e.downcast_ref(), Some(LandmarkError::Busy { .. })))
+}
+
 /// Load the site at `dir` off the async task (it reads the whole model).
 async fn load_site(dir: &Path) -> anyhow::Result<Site> {
     let dir = dir.to_owned();
@@ -345,6 +352,9 @@ struct Daemon {
     inputs: Option<Inputs>,
     /// None while waiting for a site.
     pipeline: Option<Pipeline>,
+    /// While waiting: the site exists but a writer holds its lock (so the
+    /// wearer hears "being updated", not "no places").
+    site_busy: bool,
     /// A site being loaded (reload, retry); at most one at a time.
     loading: Option<Loading>,
     announcer: Announcer,
@@ -449,6 +459,7 @@ impl Daemon {
                 pressure: spec.pressure,
             }),
             pipeline: None,
+            site_busy: false,
             loading: None,
             watchdog_period,
             watchdog: interval(watchdog_period),
@@ -509,18 +520,38 @@ impl Daemon {
 
     /// No usable site at boot: say so once and wait for one.
     fn wait_for_site(&mut self, cause: &anyhow::Error) -> anyhow::Result<()> {
-        tracing::warn!(
-            cause = %format!("{cause:#}"),
-            site = %self.site_dir.display(),
-            retry_seconds = SITE_RETRY.as_secs(),
-            "no places are enrolled; waiting for a site (enroll one, or fix it and send SIGHUP)"
-        );
+        self.site_busy = is_busy(cause);
+        if self.site_busy {
+            tracing::warn!(
+                cause = %format!("{cause:#}"),
+                site = %self.site_dir.display(),
+                retry_seconds = SITE_RETRY.as_secs(),
+                "the site is being changed by another program; waiting for it"
+            );
+        } else {
+            tracing::warn!(
+                cause = %format!("{cause:#}"),
+                site = %self.site_dir.display(),
+                retry_seconds = SITE_RETRY.as_secs(),
+                "no places are enrolled; waiting for a site (enroll one, or fix it and send SIGHUP)"
+            );
+        }
         self.notifier.status(&format!(
             "waiting for a site in {}",
             self.site_dir.display()
         ));
         self.site_retry.reset();
-        self.say(self.speech.templates.no_site(), 0.0)
+        let utterance = self.waiting_utterance();
+        self.say(utterance, 0.0)
+    }
+
+    /// What the wearer hears while there is no site in use.
+    fn waiting_utterance(&self) -> Utterance {
+        if self.site_busy {
+            self.speech.templates.site_busy()
+        } else {
+            self.speech.templates.no_site()
+        }
     }
 
     /// The next thing to react to.
@@ -685,7 +716,7 @@ impl Daemon {
     /// Say the current place again (or that there is no site); returns the text.
     fn say_where(&mut self) -> anyhow::Result<String> {
         let utterance = if self.pipeline.is_none() {
-            self.speech.templates.no_site()
+            self.waiting_utterance()
         } else {
             self.announcer
                 .repeat(self.last.target.as_ref(), self.last.frame)
@@ -761,10 +792,12 @@ impl Daemon {
             }
             (LoadFor::Reload, Err(cause)) => {
                 tracing::error!(cause = %format!("{cause:#}"), "reload failed; still waiting for a site");
+                self.site_busy = is_busy(&cause);
                 self.notifier.ready();
             }
             (LoadFor::Retry, Err(cause)) => {
                 tracing::debug!(cause = %format!("{cause:#}"), "still no usable site");
+                self.site_busy = is_busy(&cause);
             }
         }
         Ok(())

@@ -109,6 +109,9 @@ pub enum UtteranceKind {
     Repeat,
     /// The daemon has no usable site: nothing can be recognised yet.
     NoSite,
+    /// The site is being changed by another program (an enrolment holds
+    /// its lock): the daemon waits for it.
+    SiteBusy,
 }
 
 impl UtteranceKind {
@@ -123,6 +126,7 @@ impl UtteranceKind {
             UtteranceKind::CameraBack => "camera-back",
             UtteranceKind::Repeat => "repeat",
             UtteranceKind::NoSite => "no-site",
+            UtteranceKind::SiteBusy => "site-busy",
         }
     }
 }

@@ -88,6 +88,10 @@ pub struct SpeechOptions {
     /// missing or broken and the daemon waits for one.
     /// Default `"No places are enrolled"`.
     pub no_site_template: String,
+    /// What to say instead while the site is there but another program (an
+    /// enrolment, a retraining) is changing it. Default `"Places are being
+    /// updated"`.
+    pub site_busy_template: String,
 }
 
 impl Default for SpeechOptions {
@@ -108,6 +112,7 @@ impl Default for SpeechOptions {
             camera_lost_template: "Camera lost".into(),
             camera_back_template: "Camera back".into(),
             no_site_template: "No places are enrolled".into(),
+            site_busy_template: "Places are being updated".into(),
         }
     }
 }
@@ -219,6 +224,7 @@ impl SpeechOptions {
             camera_lost: Template::parse("camera_lost_template", &self.camera_lost_template, &[])?,
             camera_back: Template::parse("camera_back_template", &self.camera_back_template, &[])?,
             no_site: Template::parse("no_site_template", &self.no_site_template, &[])?,
+            site_busy: Template::parse("site_busy_template", &self.site_busy_template, &[])?,
         };
         Ok(SpeechSpec {
             backend,

@@ -247,6 +247,7 @@ pub struct Templates {
     pub camera_lost: Template,
     pub camera_back: Template,
     pub no_site: Template,
+    pub site_busy: Template,
 }
 
 impl Templates {
@@ -269,6 +270,7 @@ impl Templates {
             camera_lost: fixed("Camera lost", None),
             camera_back: fixed("Camera back", None),
             no_site: fixed("No places are enrolled", None),
+            site_busy: fixed("Places are being updated", None),
         }
     }
 
@@ -319,6 +321,11 @@ impl Templates {
     /// There is no usable site yet.
     pub fn no_site(&self) -> Utterance {
         Utterance::new(UtteranceKind::NoSite, self.no_site.render(""))
+    }
+
+    /// The site is there but being changed; the daemon waits for it.
+    pub fn site_busy(&self) -> Utterance {
+        Utterance::new(UtteranceKind::SiteBusy, self.site_busy.render(""))
     }
 }
 

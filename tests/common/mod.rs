@@ -69,12 +69,18 @@ pub fn data_dir() -> PathBuf {
 /// The demo building in `dir/building` and its site in `dir/site`, trained
 /// and enrolled as `roomsense demo` does.
 pub fn demo_site(dir: &Path) -> (Building, Site) {
+    demo_site_at(dir, DEFAULT_PROCESSING_WIDTH)
+}
+
+/// [`demo_site`] with frames of `processing_width` pixels (a small width
+/// makes recognition cheap where only the pipeline around it is tested).
+pub fn demo_site_at(dir: &Path, processing_width: u32) -> (Building, Site) {
     let building = generate(&BuildingSpec::default()).unwrap();
     let files = write(&building, &dir.join("building")).unwrap();
     let enrolment = Dataset::load(&files.enroll_csv).unwrap();
     let spec = TrainSpec {
         descriptor: DESCRIPTOR.parse::<DescriptorSpec>().unwrap(),
-        processing_width: DEFAULT_PROCESSING_WIDTH,
+        processing_width,
         dsift: DsiftOptions::default().validate().unwrap(),
         kmeans: KmeansOptions::default(),
         sample: DEFAULT_SAMPLE,
