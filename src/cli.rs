@@ -172,6 +172,11 @@ pub struct EnrollArgs {
     /// The name to speak (default: derived from the label, "floor 10, hallway").
     #[arg(long, value_parser = parse_name)]
     pub name: Option<String>,
+    /// --place is a place the site does not have yet. Without it such a
+    /// name is refused, with the nearest one the site has: a typo must not
+    /// make a new place the wearer will hear.
+    #[arg(long, requires = "place")]
+    pub new_place: bool,
     /// Frames of the walk: a folder of images.
     #[arg(long, conflicts_with_all = ["video", "camera"])]
     pub images: Option<PathBuf>,
@@ -219,7 +224,11 @@ pub enum LandmarksAction {
         site: PathBuf,
         #[arg(long)]
         place: String,
-        /// Only landmarks whose source contains this text.
+        /// Only landmarks of this source, named whole: a row or frame as
+        /// `list --all` prints it (`gallery.csv:12`), a recording
+        /// (`gallery.csv`, `clips/kitchen.mp4`) or its file name
+        /// (`kitchen.mp4`); never a part of a name (`gallery.csv:1` is not
+        /// `gallery.csv:10`).
         #[arg(long)]
         source: Option<String>,
     },

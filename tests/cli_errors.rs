@@ -195,3 +195,88 @@ fn a_stale_journal_stream_is_not_followed() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.starts_with("roomsense: error:"), "{stderr}");
 }
+
+#[test]
+fn a_typo_in_the_place_is_refused_with_the_nearest_name_and_no_work_done() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut tiny = common::tiny_site(dir.path());
+    let len = tiny.model.encoder.len();
+    tiny.add("floor10__hallway", None, "h1".into(), vec![0.25; len])
+        .unwrap();
+    tiny.save_landmarks().unwrap();
+    let site = dir.path().to_str().unwrap();
+    // The frames do not exist: the refusal comes before anything is read.
+    let out = roomsense(&[
+        "enroll",
+        "--site",
+        site,
+        "--place",
+        "floor10__hallwya",
+        "--images",
+        "/nonexistent",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("no place \"floor10__hallwya\"")
+            && stderr.contains("did you mean floor10__hallway?")
+            && stderr.contains("--new-place"),
+        "{stderr}"
+    );
+    // With --new-place the same name is taken (and fails only on the frames).
+    let out = roomsense(&[
+        "enroll",
+        "--site",
+        site,
+        "--place",
+        "floor10__hallwya",
+        "--new-place",
+        "--images",
+        "/nonexistent",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(!stderr.contains("did you mean"), "{stderr}");
+    assert!(stderr.contains("/nonexistent"), "{stderr}");
+}
+
+#[test]
+fn remove_matches_a_source_whole_not_a_part_of_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut tiny = common::tiny_site(dir.path());
+    let len = tiny.model.encoder.len();
+    for line in [1, 10, 11, 16] {
+        tiny.add("c", None, format!("fullgal.csv:{line}"), vec![0.25; len])
+            .unwrap();
+    }
+    tiny.save_landmarks().unwrap();
+    let site = dir.path().to_str().unwrap();
+    let remove = |source: &str| {
+        roomsense(&[
+            "landmarks",
+            "remove",
+            "--site",
+            site,
+            "--place",
+            "c",
+            "--source",
+            source,
+        ])
+    };
+    let out = remove("fullgal.csv:1");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("removed 1 landmarks"));
+    let out = remove("fullgal");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("matched whole") && stderr.contains("fullgal.csv"),
+        "{stderr}"
+    );
+    let out = remove("fullgal.csv");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("removed 3 landmarks"));
+}

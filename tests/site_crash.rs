@@ -61,6 +61,7 @@ impl Op {
                 &site,
                 "--place",
                 "c",
+                "--new-place",
                 "--name",
                 "the c room",
                 "--images",

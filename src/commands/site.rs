@@ -119,6 +119,15 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
             .place
             .as_deref()
             .ok_or_else(|| anyhow!("--place is required without --labels"))?;
+        if !args.new_place
+            && !site.places.is_empty()
+            && !site.places.iter().any(|p| p.label == place)
+        {
+            bail!(
+                "{} (a new place needs --new-place)",
+                missing_place(&site, place)
+            );
+        }
         let config = load_config(args)?;
         let cspec = config.capture.at_width(site.model.processing_width);
         let (kind, limit) = match (&args.images, &args.video, &args.camera) {
@@ -195,6 +204,41 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
         site.places.len()
     );
     Ok(())
+}
+
+/// "no place X in S", with the nearest label the site has when one is
+/// close enough to be a typo of it.
+fn missing_place(site: &Site, place: &str) -> String {
+    let nearest = site
+        .places
+        .iter()
+        .map(|p| (edit_distance(&p.label, place), p.label.as_str()))
+        .min();
+    match nearest {
+        Some((d, label)) if d <= 3.max(place.len() / 4) => format!(
+            "no place {place:?} in {}; did you mean {label}?",
+            site.dir.display()
+        ),
+        _ => format!("no place {place:?} in {}", site.dir.display()),
+    }
+}
+
+/// Levenshtein distance in characters.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut diagonal = row[0];
+        row[0] = i + 1;
+        for (j, cb) in b.iter().enumerate() {
+            let above = row[j + 1];
+            row[j + 1] = (above + 1)
+                .min(row[j] + 1)
+                .min(diagonal + usize::from(ca != *cb));
+            diagonal = above;
+        }
+    }
+    row[b.len()]
 }
 
 fn load_config(args: &EnrollArgs) -> anyhow::Result<Config> {
@@ -316,16 +360,21 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
             source,
         } => {
             let (site, n) = Site::update(site, |site| {
+                let recordings: Vec<String> = site
+                    .recordings_of(place)
+                    .into_iter()
+                    .map(str::to_owned)
+                    .collect();
                 let n = site.remove(place, source.as_deref());
                 if n == 0 {
-                    bail!(
-                        "no landmark of {place:?}{} in {}",
-                        source
-                            .as_ref()
-                            .map(|s| format!(" from {s:?}"))
-                            .unwrap_or_default(),
-                        site.dir.display()
-                    );
+                    match source {
+                        Some(s) if !recordings.is_empty() => bail!(
+                            "no landmark of {place:?} from {s:?} in {} (sources are matched whole; {place:?} has: {})",
+                            site.dir.display(),
+                            recordings.join("; ")
+                        ),
+                        _ => bail!("{}", missing_place(site, place)),
+                    }
                 }
                 Ok(n)
             })?;
@@ -337,7 +386,7 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
         LandmarksAction::Rename { site, place, name } => {
             Site::update(site, |site| {
                 if !site.places.iter().any(|p| &p.label == place) {
-                    bail!("no place {place:?} in {}", site.dir.display());
+                    bail!("{}", missing_place(site, place));
                 }
                 site.place_index(place, Some(name));
                 Ok(())

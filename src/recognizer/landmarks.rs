@@ -670,13 +670,16 @@ impl Site {
     /// Remove the landmarks of `label` (only those whose source contains
     /// `source`, if given); a place left without landmarks is dropped.
     /// Returns how many landmarks went.
+    /// Removes the landmarks of place `label` (those of one source only,
+    /// matched whole: see [`source_matches`]); a place left with none goes.
     pub fn remove(&mut self, label: &str, source: Option<&str>) -> usize {
         let Some(p) = self.places.iter().position(|x| x.label == label) else {
             return 0;
         };
         let before = self.landmarks.len();
-        self.landmarks
-            .retain(|l| !(l.place as usize == p && source.is_none_or(|s| l.source.contains(s))));
+        self.landmarks.retain(|l| {
+            !(l.place as usize == p && source.is_none_or(|s| source_matches(&l.source, s)))
+        });
         let removed = before - self.landmarks.len();
         if !self.landmarks.iter().any(|l| l.place as usize == p) {
             self.places.remove(p);
@@ -687,6 +690,20 @@ impl Site {
             }
         }
         removed
+    }
+
+    /// The distinct recordings (sources without their row or frame) of a
+    /// place, for an error that says what there is.
+    pub fn recordings_of(&self, label: &str) -> Vec<&str> {
+        let mut out: Vec<&str> = self
+            .landmarks
+            .iter()
+            .filter(|l| self.places[l.place as usize].label == label)
+            .map(|l| recording(&l.source))
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
     }
 
     /// Landmark count per place index.
@@ -783,6 +800,36 @@ fn parse_landmarks(
     Ok((places, landmarks))
 }
 
+/// A landmark's recording: its source without the row (`labels.csv:12`) or
+/// frame (`video walk.mp4 (...)#12`) it came from.
+fn recording(source: &str) -> &str {
+    match source.rfind(['#', ':']) {
+        Some(i) if i + 1 < source.len() && source[i + 1..].bytes().all(|b| b.is_ascii_digit()) => {
+            &source[..i]
+        }
+        _ => source,
+    }
+}
+
+/// Whether `--source wanted` names this landmark's `source`, whole: the
+/// source itself (`gallery.csv:12`), its recording (`gallery.csv`, or a
+/// walk as `landmarks list --all` prints it without `#N`), the recording's
+/// file (`clips/kitchen.mp4`) or that file's name (`kitchen.mp4`). Never a
+/// part of a name: `gallery.csv:1` is not `gallery.csv:10`.
+pub fn source_matches(source: &str, wanted: &str) -> bool {
+    let rec = recording(source);
+    if wanted == source || wanted == rec {
+        return true;
+    }
+    // A walk's recording is "<kind> <path> (<details>)" (FrameSource::describe).
+    let path = ["video ", "image folder ", "labels ", "camera "]
+        .iter()
+        .find_map(|kind| rec.strip_prefix(kind))
+        .map_or(rec, |rest| rest.rsplit_once(" (").map_or(rest, |(p, _)| p));
+    let file = Path::new(path).file_name().and_then(|f| f.to_str());
+    wanted == path || Some(wanted) == file
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -833,6 +880,31 @@ pub(crate) mod tests {
             Err(LandmarkError::Exists { .. })
         ));
         Site::create(dir.path(), tiny_model(), true).unwrap();
+    }
+
+    #[test]
+    fn a_source_is_matched_whole() {
+        let row = "clips/fullgal.csv:1";
+        assert!(source_matches(row, "clips/fullgal.csv:1"));
+        assert!(source_matches(row, "clips/fullgal.csv"));
+        assert!(source_matches(row, "fullgal.csv"));
+        assert!(!source_matches(
+            "clips/fullgal.csv:10",
+            "clips/fullgal.csv:1"
+        ));
+        assert!(!source_matches(row, "fullgal"));
+        let frame = "video walks/kitchen.mp4 (H.264 High 640x360, 306 frames)#12";
+        assert!(source_matches(frame, "kitchen.mp4"));
+        assert!(source_matches(frame, "walks/kitchen.mp4"));
+        assert!(source_matches(
+            frame,
+            "video walks/kitchen.mp4 (H.264 High 640x360, 306 frames)"
+        ));
+        assert!(!source_matches(frame, "kitchen"));
+        assert!(!source_matches(frame, "High"));
+        let folder = "image folder walks/hall (40 images)#3";
+        assert!(source_matches(folder, "walks/hall"));
+        assert!(source_matches(folder, "hall"));
     }
 
     #[test]
