@@ -174,6 +174,8 @@ fn utterance_label(u: &Utterance) -> String {
     let place = u.place.as_deref().map(label).filter(|l| !l.is_empty());
     match (u.kind, place) {
         (UtteranceKind::Place, Some(p)) => p,
+        // "floor_2", not "floor_floor_2": a floor's label may already say so.
+        (kind, Some(p)) if p.starts_with(&format!("{kind}_")) => p,
         (kind, Some(p)) => format!("{kind}_{p}"),
         (kind, None) => kind.as_str().to_owned(),
     }
@@ -318,9 +320,17 @@ mod tests {
         let floor = Utterance::new(UtteranceKind::Floor, "You are on floor 2")
             .with_place("floor 2")
             .with_frame(Some(7));
+        assert_eq!(file_name(12, &floor), "000012_frame000007_floor_2.wav");
+        let area = Utterance::new(UtteranceKind::Area, "You are in a hallway")
+            .with_place("area:hallway")
+            .with_frame(Some(8));
+        assert_eq!(file_name(13, &area), "000013_frame000008_area_hallway.wav");
+        let basement = Utterance::new(UtteranceKind::Floor, "You are on basement 3")
+            .with_place("floor:basement3")
+            .with_frame(Some(9));
         assert_eq!(
-            file_name(12, &floor),
-            "000012_frame000007_floor_floor_2.wav"
+            file_name(14, &basement),
+            "000014_frame000009_floor_basement3.wav"
         );
     }
 
