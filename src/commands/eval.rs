@@ -28,7 +28,28 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     };
     print!("{}", render(&out));
     if let Some(path) = &args.json {
-        let json = serde_json::to_string_pretty(&JsonReport::new(&out))?;
+        let mut report = serde_json::to_value(JsonReport::new(&out))?;
+        // What made these numbers, so a JSON file on its own can be rerun.
+        // Scores from dumps carry their descriptors' names only.
+        let descriptors: Vec<serde_json::Value> = if args.scores.is_empty() {
+            spec.descriptors
+                .iter()
+                .map(|d| serde_json::json!({"name": d.name, "spec": d.spec.to_string()}))
+                .collect()
+        } else {
+            out.sequences
+                .iter()
+                .map(|s| serde_json::json!({"name": s.descriptor, "from_scores": args.scores}))
+                .collect()
+        };
+        report["provenance"] = serde_json::json!({
+            "roomsense": env!("CARGO_PKG_VERSION"),
+            "command": std::env::args().collect::<Vec<_>>(),
+            "seed": spec.seed,
+            "descriptors": descriptors,
+            "processing_width": spec.processing_width,
+        });
+        let json = serde_json::to_string_pretty(&report)?;
         std::fs::write(path, json).with_context(|| format!("cannot write {}", path.display()))?;
         eprintln!("wrote {}", path.display());
     }
