@@ -397,6 +397,8 @@ const CONTAINERS: &[(&[u8; 4], usize)] = &[
     (b"stbl", 0),
     (b"edts", 0),
     (b"dinf", 0),
+    // A full box (version, flags) with an entry count before its entries.
+    (b"dref", 8),
     (b"udta", 0),
     (b"mvex", 0),
     (b"moof", 0),
@@ -825,6 +827,18 @@ mod tests {
         // Found by the fuzzer: the `mp4` crate skips a child of size 0 by 0
         // bytes, forever.
         let bytes = include_bytes!("../../tests/data/fuzz/moov-child-of-size-0.mp4");
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("hang.mp4");
+        std::fs::write(&p, bytes).unwrap();
+        let err = VideoSource::open(&p, 32).unwrap_err().to_string();
+        assert!(err.contains("malformed index"), "{err}");
+    }
+
+    #[test]
+    fn a_box_of_size_zero_inside_dref_is_malformed_not_a_hang() {
+        // Found by 1M-case fuzzing: the `mp4` crate skips a `dref` entry of
+        // size 0 by 0 bytes, once per entry of a count of up to 2^32.
+        let bytes = include_bytes!("../../tests/data/fuzz/dref-child-of-size-0.mp4");
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("hang.mp4");
         std::fs::write(&p, bytes).unwrap();
