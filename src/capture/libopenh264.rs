@@ -13,8 +13,9 @@
 //!   board without the package runs, and replaying an MP4 says what to
 //!   install.
 //!
-//! Decoding is the same: H.264 decoding is exact by the standard, and the
-//! golden replays (`tests/replay_golden.rs`) pin the frames bit for bit.
+//! Decoding is the same: H.264 decoding is exact by the standard; measured,
+//! the frames of an x264 High clip with B-frames are bit-identical to
+//! ffmpeg's decode, and the golden replays' announcements did not change.
 //!
 //! # ABI
 //! The crate's bindings come from OpenH264 2.7's headers; Debian 12 has
@@ -23,15 +24,16 @@
 //! both: diffing `codec_api.h`, `codec_def.h` and `codec_app_def.h`, they
 //! differ only in PSNR fields of the encoder's structs, which we never
 //! touch. Upstream changes the soname when it breaks the ABI, so the
-//! library is opened by soname (7: 2.3-2.4, the one CI tests; 8: the 2.5+
-//! series the bindings were generated from) and its major version checked.
+//! library is opened by soname (7: Debian 12's, the one CI tests; 8: the
+//! next one, Debian 13's `libopenh264-8`, untested here) and its major
+//! version checked.
 
 use std::sync::OnceLock;
 
 use libloading::Library;
 use openh264::OpenH264API;
 
-/// Sonames tried in order: the newer first (the bindings' own series).
+/// Sonames tried in order: the newer first (nearer the bindings' 2.7).
 const SONAMES: &[&str] = &["libopenh264.so.8", "libopenh264.so.7"];
 /// The Debian package that provides the library.
 pub const PACKAGE: &str = "libopenh264-7";

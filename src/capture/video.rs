@@ -27,7 +27,8 @@
 //!   C++ source (the measurements above); now Debian's `libopenh264`,
 //!   loaded at run time ([`super::libopenh264`] says why and what ABI it
 //!   relies on). Its decoder is the same codec (Debian 12: 2.3.1, with the
-//!   x86 and NEON kernels), and the golden replays hold bit for bit.
+//!   x86 and NEON kernels): bit-identical to ffmpeg on a High-profile clip
+//!   with B-frames, and the golden replays unchanged.
 //! - **Runtime dependencies on the board.** In-process: `libopenh264-7`
 //!   (1.1 MiB installed, needed only to replay MP4). The ffmpeg design
 //!   needs the `ffmpeg` package: its Debian 12 `Depends` closure is 302
