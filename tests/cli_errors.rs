@@ -205,16 +205,14 @@ fn a_typo_in_the_place_is_refused_with_the_nearest_name_and_no_work_done() {
         .unwrap();
     tiny.save_landmarks().unwrap();
     let site = dir.path().to_str().unwrap();
+    let enroll = |extra: &[&str]| {
+        let mut args = vec!["enroll", "--site", site, "--place", "floor10__hallwya"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--images", "/nonexistent"]);
+        roomsense(&args)
+    };
     // The frames do not exist: the refusal comes before anything is read.
-    let out = roomsense(&[
-        "enroll",
-        "--site",
-        site,
-        "--place",
-        "floor10__hallwya",
-        "--images",
-        "/nonexistent",
-    ]);
+    let out = enroll(&[]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{stderr}");
     assert!(
@@ -224,16 +222,7 @@ fn a_typo_in_the_place_is_refused_with_the_nearest_name_and_no_work_done() {
         "{stderr}"
     );
     // With --new-place the same name is taken (and fails only on the frames).
-    let out = roomsense(&[
-        "enroll",
-        "--site",
-        site,
-        "--place",
-        "floor10__hallwya",
-        "--new-place",
-        "--images",
-        "/nonexistent",
-    ]);
+    let out = enroll(&["--new-place"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{stderr}");
     assert!(!stderr.contains("did you mean"), "{stderr}");

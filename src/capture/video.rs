@@ -823,15 +823,21 @@ mod tests {
         frames
     }
 
+    /// The error of opening a kept fuzz input that must be refused.
+    fn refusal(bytes: &[u8]) -> String {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("input.mp4");
+        std::fs::write(&p, bytes).unwrap();
+        VideoSource::open(&p, 32).unwrap_err().to_string()
+    }
+
     #[test]
     fn a_box_of_size_zero_inside_moov_is_malformed_not_a_hang() {
         // Found by the fuzzer: the `mp4` crate skips a child of size 0 by 0
         // bytes, forever.
-        let bytes = include_bytes!("../../tests/data/fuzz/moov-child-of-size-0.mp4");
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("hang.mp4");
-        std::fs::write(&p, bytes).unwrap();
-        let err = VideoSource::open(&p, 32).unwrap_err().to_string();
+        let err = refusal(include_bytes!(
+            "../../tests/data/fuzz/moov-child-of-size-0.mp4"
+        ));
         assert!(err.contains("malformed index"), "{err}");
     }
 
@@ -839,11 +845,9 @@ mod tests {
     fn a_box_of_size_zero_inside_dref_is_malformed_not_a_hang() {
         // Found by 1M-case fuzzing: the `mp4` crate skips a `dref` entry of
         // size 0 by 0 bytes, once per entry of a count of up to 2^32.
-        let bytes = include_bytes!("../../tests/data/fuzz/dref-child-of-size-0.mp4");
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("hang.mp4");
-        std::fs::write(&p, bytes).unwrap();
-        let err = VideoSource::open(&p, 32).unwrap_err().to_string();
+        let err = refusal(include_bytes!(
+            "../../tests/data/fuzz/dref-child-of-size-0.mp4"
+        ));
         assert!(err.contains("malformed index"), "{err}");
     }
 
@@ -851,11 +855,9 @@ mod tests {
     fn a_sample_count_larger_than_the_file_is_malformed_not_a_hang() {
         // Found by the fuzzer: `stsz` with a constant sample size and a
         // count of 2^32 - 1-ish, in 2437 bytes.
-        let bytes = include_bytes!("../../tests/data/fuzz/sample-count-past-the-file.mp4");
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("many.mp4");
-        std::fs::write(&p, bytes).unwrap();
-        let err = VideoSource::open(&p, 32).unwrap_err().to_string();
+        let err = refusal(include_bytes!(
+            "../../tests/data/fuzz/sample-count-past-the-file.mp4"
+        ));
         assert!(err.contains("more than the file"), "{err}");
     }
 

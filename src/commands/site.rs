@@ -212,7 +212,7 @@ fn missing_place(site: &Site, place: &str) -> String {
     let nearest = site
         .places
         .iter()
-        .map(|p| (edit_distance(&p.label, place), p.label.as_str()))
+        .map(|p| (strsim::levenshtein(&p.label, place), p.label.as_str()))
         .min();
     match nearest {
         Some((d, label)) if d <= 3.max(place.len() / 4) => format!(
@@ -221,24 +221,6 @@ fn missing_place(site: &Site, place: &str) -> String {
         ),
         _ => format!("no place {place:?} in {}", site.dir.display()),
     }
-}
-
-/// Levenshtein distance in characters.
-fn edit_distance(a: &str, b: &str) -> usize {
-    let b: Vec<char> = b.chars().collect();
-    let mut row: Vec<usize> = (0..=b.len()).collect();
-    for (i, ca) in a.chars().enumerate() {
-        let mut diagonal = row[0];
-        row[0] = i + 1;
-        for (j, cb) in b.iter().enumerate() {
-            let above = row[j + 1];
-            row[j + 1] = (above + 1)
-                .min(row[j] + 1)
-                .min(diagonal + usize::from(ca != *cb));
-            diagonal = above;
-        }
-    }
-    row[b.len()]
 }
 
 fn load_config(args: &EnrollArgs) -> anyhow::Result<Config> {
@@ -360,13 +342,10 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
             source,
         } => {
             let (site, n) = Site::update(site, |site| {
-                let recordings: Vec<String> = site
-                    .recordings_of(place)
-                    .into_iter()
-                    .map(str::to_owned)
-                    .collect();
                 let n = site.remove(place, source.as_deref());
                 if n == 0 {
+                    // Nothing was removed: the place's recordings are as they were.
+                    let recordings = site.recordings_of(place);
                     match source {
                         Some(s) if !recordings.is_empty() => bail!(
                             "no landmark of {place:?} from {s:?} in {} (sources are matched whole; {place:?} has: {})",
