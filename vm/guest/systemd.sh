@@ -46,14 +46,25 @@ prop() { systemctl show -p "$1" --value roomsense.service; }
 journal() { journalctl -u roomsense.service -o cat --no-pager "$@" 2>/dev/null; }
 count() { journal | grep -c -- "$1"; }
 spoken() { journal | grep ' spoken ' | grep -c -- "$1"; }
-# Waits up to $2 seconds for $1 seconds without a new "spoken" line: a
-# line is written when playback ends, and no sentence lasts $1 seconds.
-quiet_for() {
-    local deadline=$((SECONDS + $2)) last=-1 n calm=$SECONDS
+# Whether nothing plays on the loopback: the daemon opens the playback
+# device for each sentence and closes it once the sentence is out.
+silent() {
+    local f
+    for f in /proc/asound/Loopback/pcm0p/sub*/status; do
+        [ -e "$f" ] || return 1
+        [ "$(cat "$f")" = closed ] || return 1
+    done
+}
+# SIGSTOPs process $1 between two sentences, trying for up to $2 seconds: a
+# sentence begun before the stop is let go on (SIGCONT) and tried again.
+stop_between_sentences() {
+    local deadline=$((SECONDS + $2))
     while [ $SECONDS -lt $deadline ]; do
-        n=$(count ' spoken ')
-        if [ "$n" != "$last" ]; then last=$n calm=$SECONDS; fi
-        [ $((SECONDS - calm)) -lt "$1" ] || return 0
+        if silent; then
+            kill -STOP "$1"
+            silent && return 0
+            kill -CONT "$1"
+        fi
         sleep 0.5
     done
     return 1
@@ -244,18 +255,15 @@ else
 fi
 journal -p warning >$S/warnings.txt
 feed 0 0
-# SIGSTOP in the middle of a sentence (the camera coming back is said too)
-# cuts it before its "spoken" line is written, and the recording would hold
-# speech that no line accounts for: stop the daemon only once it is quiet.
-if ! quiet_for 6 60; then
-    bad "the daemon did not fall quiet for 6 s within 60 s ($(count ' spoken ') spoken lines)"
-fi
+# SIGSTOP in the middle of a sentence (after "Camera back" the room is said
+# again) cuts it before its "spoken" line is written, and the recording would
+# hold speech that no line accounts for: stop the daemon between sentences.
 
 # --- 6. A hung daemon: SIGSTOP, the watchdog kills, systemd restarts ------
 pid=$(prop MainPID)
 restarts=$(prop NRestarts)
+stop_between_sentences "$pid" 60 || bad "the daemon never fell silent within 60 s to be stopped"
 t=$(now)
-kill -STOP "$pid"
 if wait_for "[ \"\$(prop NRestarts)\" -gt $restarts ] && [ \"\$(prop SubState)\" = running ]" 180; then
     record_time sigstop_to_restarted "$(since "$t")"
     ok "the watchdog killed the stopped daemon and systemd restarted it (NRestarts $restarts -> $(prop NRestarts), pid $pid -> $(prop MainPID))"
