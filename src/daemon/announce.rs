@@ -1,11 +1,17 @@
 //! From the decision's [`Target`] to the words said: which place, floor or
-//! area of the site a target is, worded by [`crate::speech::wording`] (the
-//! site's spoken place names, the floor and area names derived from the
-//! labels, and the speech templates).
+//! area of the site a target is, worded in the templates' language
+//! ([`crate::speech::language`]: the floor and area phrases derived from the
+//! labels) and put into its sentences.
+//!
+//! A place's name is the one the site stores, except that a name the site
+//! derived from the label at enrolment (the language-neutral
+//! [`spoken_name`], "floor 10, hallway") is derived again in the
+//! templates' language ("planta 10, pasillo"): a name a helper gave
+//! (`--name "la cocina"`) is said as given.
 
 use crate::recognizer::filter::{Hierarchy, Target};
 use crate::recognizer::landmarks::Site;
-use crate::speech::wording::{area_words, floor_words};
+use crate::speech::wording::spoken_name;
 use crate::speech::{Templates, Utterance};
 
 /// The names a site's announcements use.
@@ -21,9 +27,21 @@ impl Announcer {
     pub fn new(site: &Site, templates: Templates) -> Announcer {
         let labels: Vec<String> = site.places.iter().map(|p| p.label.clone()).collect();
         let hierarchy = Hierarchy::from_labels(&labels);
+        let language = templates.language;
+        let spoken = site
+            .places
+            .iter()
+            .map(|p| {
+                if p.spoken == spoken_name(&p.label) {
+                    language.spoken_name(&p.label)
+                } else {
+                    p.spoken.clone()
+                }
+            })
+            .collect();
         Announcer {
             templates,
-            spoken: site.places.iter().map(|p| p.spoken.clone()).collect(),
+            spoken,
             labels,
             hierarchy,
         }
@@ -78,7 +96,7 @@ impl Announcer {
                 frame,
             ),
             Target::Floor(f) => t.floor(
-                &floor_words(
+                &t.language.floor_phrase(
                     self.hierarchy
                         .floors
                         .get(*f as usize)
@@ -87,7 +105,7 @@ impl Announcer {
                 frame,
             ),
             Target::Area(a) => t.area(
-                &area_words(
+                &t.language.area_phrase(
                     self.hierarchy
                         .areas
                         .get(*a as usize)
@@ -176,5 +194,50 @@ mod tests {
             "You are in floor 2, hallway"
         );
         assert_eq!(a.repeat(None, None).text, "I am not sure where you are");
+    }
+
+    #[test]
+    fn derived_names_follow_the_language_given_names_do_not() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut site = Site::create(dir.path(), tiny_model(), false).unwrap();
+        site.add(
+            "floor10__hallway",
+            None,
+            "x".into(),
+            vec![0.0, 1.0, 2.0, 3.0],
+        )
+        .unwrap();
+        site.add(
+            "floor10__kitchen",
+            Some("la cocina grande"),
+            "x".into(),
+            vec![0.0, 1.0, 2.0, 3.0],
+        )
+        .unwrap();
+        let options = crate::speech::SpeechOptions {
+            language: "es".into(),
+            ..Default::default()
+        };
+        let a = Announcer::new(&site, options.validate().unwrap().templates);
+        assert_eq!(
+            a.utterance(&Target::Place(0), None).text,
+            "Estás en planta 10, pasillo"
+        );
+        assert_eq!(
+            a.utterance(&Target::Place(1), None).text,
+            "Estás en la cocina grande"
+        );
+        assert_eq!(
+            a.utterance(&Target::Floor(0), None).text,
+            "Estás en la planta 10"
+        );
+        assert_eq!(
+            a.utterance(&Target::Area(0), None).text,
+            "Estás en un pasillo"
+        );
+        assert_eq!(
+            a.utterance(&Target::Area(1), None).text,
+            "Estás en una cocina"
+        );
     }
 }

@@ -4,8 +4,10 @@
 //! # Layout
 //! - [`options`]: `SpeechOptions` (the `[speech]` config section) validated
 //!   into a [`SpeechSpec`], including the message [`Templates`].
-//! - [`wording`]: how a place is worded: spoken names from labels, the
-//!   article of an area, and the sentences ([`Templates`]).
+//! - [`language`]: the shipped languages' tables ([`Language`]): every
+//!   sentence, and how a label's floor and kind of area are worded.
+//! - [`wording`]: the sentences, parsed ([`Templates`]), and the
+//!   language-neutral name a site stores for a label.
 //! - [`espeak`]: a safe wrapper around libespeak-ng, loaded at run time.
 //! - [`alsa`]: playback through ALSA's libasound, loaded at run time.
 //! - [`recording`]: each announcement as a RIFF WAV file, written atomically.
@@ -41,6 +43,7 @@
 
 pub mod alsa;
 pub mod espeak;
+pub mod language;
 pub mod options;
 pub mod recording;
 pub mod sink;
@@ -53,6 +56,7 @@ use std::time::{Duration, Instant};
 
 pub use alsa::{AlsaOutput, AudioOutput};
 pub use espeak::{Espeak, Voice, VoiceSettings};
+pub use language::Language;
 pub use options::{SpeechOptions, SpeechSpec};
 pub use recording::{WavRecorder, read_wav, wav_bytes, write_wav_atomic};
 pub use sink::{
@@ -112,6 +116,36 @@ pub enum UtteranceKind {
     /// The site is being changed by another program (an enrolment holds
     /// its lock): the daemon waits for it.
     SiteBusy,
+    /// The start cue, once recognition runs.
+    Started,
+    /// A button raised the volume.
+    Louder,
+    /// A button lowered the volume.
+    Quieter,
+    /// A button raised the speaking rate.
+    Faster,
+    /// A button lowered the speaking rate.
+    Slower,
+    /// The volume is at its maximum.
+    Loudest,
+    /// The volume is at its minimum.
+    Quietest,
+    /// The rate is at its maximum.
+    Fastest,
+    /// The rate is at its minimum.
+    Slowest,
+    /// Announcements were paused.
+    Paused,
+    /// Announcements were switched on again.
+    Resumed,
+    /// The camera could not be opened at start.
+    NoCamera,
+    /// A site exists but could not be loaded.
+    SiteBroken,
+    /// Spoken status: the camera delivers frames.
+    CameraWorking,
+    /// Spoken status: how many places are enrolled.
+    PlacesCount,
 }
 
 impl UtteranceKind {
@@ -127,6 +161,21 @@ impl UtteranceKind {
             UtteranceKind::Repeat => "repeat",
             UtteranceKind::NoSite => "no-site",
             UtteranceKind::SiteBusy => "site-busy",
+            UtteranceKind::Started => "started",
+            UtteranceKind::Louder => "louder",
+            UtteranceKind::Quieter => "quieter",
+            UtteranceKind::Faster => "faster",
+            UtteranceKind::Slower => "slower",
+            UtteranceKind::Loudest => "loudest",
+            UtteranceKind::Quietest => "quietest",
+            UtteranceKind::Fastest => "fastest",
+            UtteranceKind::Slowest => "slowest",
+            UtteranceKind::Paused => "paused",
+            UtteranceKind::Resumed => "resumed",
+            UtteranceKind::NoCamera => "no-camera",
+            UtteranceKind::SiteBroken => "site-broken",
+            UtteranceKind::CameraWorking => "camera-working",
+            UtteranceKind::PlacesCount => "places-count",
         }
     }
 }

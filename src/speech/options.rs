@@ -17,8 +17,9 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 
 use super::espeak::VoiceSettings;
+use super::language::Language;
 use super::sink::{BACKENDS, find_backend};
-use super::wording::{Placeholder, Template, Templates};
+use super::wording::{Templates, for_each_sentence};
 use crate::options::InvalidValue;
 
 /// espeak-ng's speaking-rate limits in words per minute (`espeakRATE_MINIMUM`
@@ -42,9 +43,15 @@ pub struct SpeechOptions {
     /// Output backend, a name from [`BACKENDS`]. Default `"espeak"`: the
     /// device exists to talk.
     pub backend: String,
+    /// The language of every sentence and of the names derived from
+    /// labels, a code from [`Language::ALL`]: "en", "es", "de" or "fr".
+    /// Default `"en"`.
+    pub language: String,
     /// espeak-ng voice or language name (`espeak-ng --voices`, Language
-    /// column). Default `"en"`: the design card's language.
-    pub voice: String,
+    /// column). Default: the language's own voice ([`Language::default_voice`]:
+    /// "en", "es", "de", "fr"). A voice that is not installed falls back to
+    /// that one with a warning.
+    pub voice: Option<String>,
     /// Words per minute, 80-450. Default 160: the value chosen on the design
     /// card, a little slower than espeak-ng's own 175 (`espeakRATE_NORMAL`)
     /// for a first-time listener. Experienced screen-reader users often
@@ -66,53 +73,100 @@ pub struct SpeechOptions {
     /// 3000: walking speed is ~1.4 m/s, so after 3 s the user may be in the
     /// next room and an old answer misleads more than silence.
     pub max_age_ms: i64,
-    /// What to say for a recognised place; must contain `{place}`.
-    /// Default `"You are in {place}"`.
-    pub template: String,
-    /// What to say when only the floor is known; must contain `{floor}`.
-    /// Default `"You are on {floor}"`.
-    pub floor_template: String,
+    // The sentences: each key overrides the language's sentence (see
+    // `Language::sentences`; `config/roomsense.toml` lists the English ones).
+    /// Override of what to say for a recognised place; must contain `{place}`.
+    pub template: Option<String>,
+    /// What to say when only the floor is known; must contain `{floor}`,
+    /// which in German and French carries its preposition ("auf Etage 10").
+    pub floor_template: Option<String>,
     /// What to say when only the kind of area is known (the place could be
     /// one of several alike hallways); must contain `{area}`, which is
     /// spoken with its article ("a hallway", "an elevator").
-    /// Default `"You are in {area}"`.
-    pub area_template: String,
-    /// What to say when nothing is confident. Default `"I am not sure where you are"`.
-    pub unsure_template: String,
-    /// What to say when the camera stops delivering frames.
-    /// Default `"Camera lost"`: says why the device went quiet.
-    pub camera_lost_template: String,
-    /// What to say when frames come back. Default `"Camera back"`.
-    pub camera_back_template: String,
+    pub area_template: Option<String>,
+    /// What to say when nothing is confident.
+    pub unsure_template: Option<String>,
+    /// What to say when the camera stops delivering frames: says why the
+    /// device went quiet.
+    pub camera_lost_template: Option<String>,
+    /// What to say when frames come back.
+    pub camera_back_template: Option<String>,
     /// What to say, once at start and on "where am I?", while the site is
     /// missing or broken and the daemon waits for one.
-    /// Default `"No places are enrolled"`.
-    pub no_site_template: String,
+    pub no_site_template: Option<String>,
     /// What to say instead while the site is there but another program (an
-    /// enrolment, a retraining) is changing it. Default `"Places are being
-    /// updated"`.
-    pub site_busy_template: String,
+    /// enrolment, a retraining) is changing it.
+    pub site_busy_template: Option<String>,
+    /// The start cue, once recognition runs.
+    pub started_template: Option<String>,
+    /// Said after a button raised the volume.
+    pub louder_template: Option<String>,
+    /// Said after a button lowered the volume.
+    pub quieter_template: Option<String>,
+    /// Said after a button raised the rate.
+    pub faster_template: Option<String>,
+    /// Said after a button lowered the rate.
+    pub slower_template: Option<String>,
+    /// Said instead of `louder_template` at the maximum volume.
+    pub loudest_template: Option<String>,
+    /// Said instead of `quieter_template` at the minimum volume.
+    pub quietest_template: Option<String>,
+    /// Said instead of `faster_template` at the maximum rate.
+    pub fastest_template: Option<String>,
+    /// Said instead of `slower_template` at the minimum rate.
+    pub slowest_template: Option<String>,
+    /// Said when announcements are paused.
+    pub paused_template: Option<String>,
+    /// Said when announcements are switched on again.
+    pub resumed_template: Option<String>,
+    /// Said at start when the camera cannot be opened.
+    pub no_camera_template: Option<String>,
+    /// Said when a site exists but cannot be loaded.
+    pub site_broken_template: Option<String>,
+    /// Part of the spoken status: the camera delivers frames.
+    pub camera_working_template: Option<String>,
+    /// Part of the spoken status; must contain `{count}`.
+    pub places_count_template: Option<String>,
+    /// Said instead of `places_count_template` when one place is enrolled.
+    pub one_place_template: Option<String>,
 }
 
 impl Default for SpeechOptions {
     fn default() -> Self {
         SpeechOptions {
             backend: "espeak".into(),
-            voice: "en".into(),
+            language: "en".into(),
+            voice: None,
             rate: 160,
             volume: 100,
             pitch: 50,
             audio_device: "default".into(),
             record_dir: None,
             max_age_ms: 3000,
-            template: "You are in {place}".into(),
-            floor_template: "You are on {floor}".into(),
-            area_template: "You are in {area}".into(),
-            unsure_template: "I am not sure where you are".into(),
-            camera_lost_template: "Camera lost".into(),
-            camera_back_template: "Camera back".into(),
-            no_site_template: "No places are enrolled".into(),
-            site_busy_template: "Places are being updated".into(),
+            template: None,
+            floor_template: None,
+            area_template: None,
+            unsure_template: None,
+            camera_lost_template: None,
+            camera_back_template: None,
+            no_site_template: None,
+            site_busy_template: None,
+            started_template: None,
+            louder_template: None,
+            quieter_template: None,
+            faster_template: None,
+            slower_template: None,
+            loudest_template: None,
+            quietest_template: None,
+            fastest_template: None,
+            slowest_template: None,
+            paused_template: None,
+            resumed_template: None,
+            no_camera_template: None,
+            site_broken_template: None,
+            camera_working_template: None,
+            places_count_template: None,
+            one_place_template: None,
         }
     }
 }
@@ -130,6 +184,9 @@ pub struct SpeechSpec {
     pub record_dir: Option<PathBuf>,
     /// Older utterances are dropped when their turn comes.
     pub max_age: Duration,
+    /// The language of the messages; its default voice is the fallback
+    /// for a voice that is not installed.
+    pub language: Language,
     /// The messages, parsed.
     pub templates: Templates,
 }
@@ -147,6 +204,7 @@ impl Default for SpeechSpec {
                 audio_device: "default".into(),
                 record_dir: None,
                 max_age: Duration::from_secs(3),
+                language: Language::En,
                 templates: Templates::fallback(),
             },
         }
@@ -170,7 +228,22 @@ impl SpeechOptions {
                 ));
             }
         };
-        let voice = self.voice.trim();
+        let Some(language) = Language::from_code(&self.language) else {
+            let shipped: Vec<_> = Language::ALL
+                .iter()
+                .map(|l| format!("{:?}", l.code()))
+                .collect();
+            return Err(InvalidValue::new(
+                "language",
+                format!(
+                    "is {:?}; shipped languages: {}",
+                    self.language,
+                    shipped.join(", ")
+                ),
+            ));
+        };
+        let given_voice = self.voice.as_deref();
+        let voice = given_voice.unwrap_or(language.default_voice()).trim();
         if voice.is_empty() {
             return Err(InvalidValue::new(
                 "voice",
@@ -180,7 +253,7 @@ impl SpeechOptions {
         if voice.contains('\0') {
             return Err(InvalidValue::new(
                 "voice",
-                format!("is {:?}, which contains a NUL byte", self.voice),
+                format!("is {:?}, which contains a NUL byte", voice),
             ));
         }
         let rate = in_range("rate", self.rate, &RATE_RANGE, "words per minute")?;
@@ -212,20 +285,7 @@ impl SpeechOptions {
                 "is empty; remove the key to record nothing",
             ));
         }
-        let templates = Templates {
-            place: Template::parse("template", &self.template, &[Placeholder::Place])?,
-            floor: Template::parse(
-                "floor_template",
-                &self.floor_template,
-                &[Placeholder::Floor],
-            )?,
-            area: Template::parse("area_template", &self.area_template, &[Placeholder::Area])?,
-            unsure: Template::parse("unsure_template", &self.unsure_template, &[])?,
-            camera_lost: Template::parse("camera_lost_template", &self.camera_lost_template, &[])?,
-            camera_back: Template::parse("camera_back_template", &self.camera_back_template, &[])?,
-            no_site: Template::parse("no_site_template", &self.no_site_template, &[])?,
-            site_busy: Template::parse("site_busy_template", &self.site_busy_template, &[])?,
-        };
+        let templates = Templates::new(language, |key| self.sentence_override(key))?;
         Ok(SpeechSpec {
             backend,
             voice: VoiceSettings {
@@ -237,8 +297,24 @@ impl SpeechOptions {
             audio_device: self.audio_device.clone(),
             record_dir: self.record_dir.clone(),
             max_age: Duration::from_millis(u64::from(max_age_ms)),
+            language,
             templates,
         })
+    }
+}
+
+impl SpeechOptions {
+    /// The `*_template` override called `key`, if set.
+    fn sentence_override(&self, key: &str) -> Option<&str> {
+        macro_rules! lookup {
+            ($($field:ident: $key:ident, [$($ph:expr),*];)*) => {{
+                $(if key == stringify!($key) {
+                    return self.$key.as_deref();
+                })*
+                None
+            }};
+        }
+        for_each_sentence!(lookup)
     }
 }
 
@@ -337,6 +413,71 @@ mod tests {
         check("audio_device = \"\"", Err("`audio_device` is empty"));
         check("record_dir = \"\"", Err("`record_dir` is empty"));
         check("record_dir = \"/var/lib/roomsense/utterances\"", Ok(()));
+    }
+
+    #[test]
+    fn language_selects_the_sentences_and_the_voice() {
+        let spec = options("language = \"de\"").validate().unwrap();
+        assert_eq!(spec.language, Language::De);
+        assert_eq!(spec.voice.voice, "de");
+        assert_eq!(
+            spec.templates.unsure(None).text,
+            "Ich weiß nicht genau, wo Sie sind"
+        );
+        let spec = options("language = \"fr\"\nvoice = \"fr-be\"")
+            .validate()
+            .unwrap();
+        assert_eq!(spec.voice.voice, "fr-be");
+        assert_eq!(spec.templates.camera_lost().text, "Caméra perdue");
+        for lang in Language::ALL {
+            let text = format!("language = {:?}", lang.code());
+            let spec = options(&text).validate().unwrap();
+            assert_eq!(spec.voice.voice, lang.default_voice());
+            assert_eq!(spec.templates.language, lang);
+        }
+        check(
+            "language = \"it\"",
+            Err("`language` is \"it\"; shipped languages: \"en\", \"es\", \"de\", \"fr\""),
+        );
+        check("language = \"EN\"", Err("`language` is \"EN\""));
+        check("language = \"es\"\nvoice = \" \"", Err("`voice` is empty"));
+    }
+
+    #[test]
+    fn overrides_replace_the_language_sentence() {
+        // An old English config keeps working, in any language.
+        let spec = options("template = \"You are in {place}\"\nlanguage = \"es\"")
+            .validate()
+            .unwrap();
+        assert_eq!(spec.templates.place("x", None).text, "You are in x");
+        assert_eq!(
+            spec.templates.floor("la planta 2", None).text,
+            "Estás en la planta 2"
+        );
+        let spec = options("louder_template = \"More\"\nplaces_count_template = \"{count} rooms\"")
+            .validate()
+            .unwrap();
+        assert_eq!(spec.templates.louder().text, "More");
+        assert_eq!(spec.templates.places_count(4).text, "4 rooms");
+        assert_eq!(spec.templates.places_count(1).text, "1 place enrolled");
+        check(
+            "places_count_template = \"{place} rooms\"",
+            Err(
+                "`places_count_template` is \"{place} rooms\": placeholder {place} is not available here; allowed: {count}",
+            ),
+        );
+        check(
+            "one_place_template = \"{count} room\"",
+            Err("placeholder {count} is not available here; this message takes no placeholders"),
+        );
+        check(
+            "started_template = \"\"",
+            Err("`started_template` is \"\": it is empty"),
+        );
+        // Every override key exists and is checked.
+        for key in Templates::keys() {
+            check(&format!("{key} = \"  \""), Err(&format!("`{key}` is")));
+        }
     }
 
     #[test]

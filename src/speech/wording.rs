@@ -1,102 +1,51 @@
-//! How a place is worded, all in one place: the names spoken for labels
-//! ([`spoken_name`]: "floor10__hallway" -> "floor 10, hallway"), the kind of
-//! area with its article ([`area_words`]: "an elevator", "a central area"),
-//! and the sentences around them ([`Templates`], from the `[speech]`
-//! templates: "You are in {place}").
+//! How a place is worded: the sentences around the names ([`Templates`],
+//! from the language table with the `[speech]` overrides: "You are in
+//! {place}"), and the language-neutral name a site stores for a label
+//! ([`spoken_name`]: "floor10__hallway" -> "floor 10, hallway"). The words
+//! of each language, and how a label becomes its floor and area phrases,
+//! are [`super::language`]'s.
 //!
 //! Invariants: pure functions of their text (no I/O, no state); a template
 //! accepts only its own placeholders, so a config typo is an error at load
 //! time and never a sentence that says "{plac}"; a value is inserted
 //! verbatim (braces in a place name are not placeholders).
 
+use super::language::Language;
 use super::{Utterance, UtteranceKind};
 use crate::options::InvalidValue;
 
 /// "floor10__hallway" -> "floor 10, hallway"; "basement3__food_corner" ->
 /// "basement 3, food corner": the double underscore separates levels of the
-/// name, single underscores are spaces, and a number glued to a word is split off.
+/// name, single underscores are spaces, and a number glued to a word is
+/// split off. The language-neutral name a site stores for a place enrolled
+/// without `--name`; what is said is [`Language::spoken_name`], which
+/// translates the floor and kind words.
 pub fn spoken_name(label: &str) -> String {
     label
         .split("__")
         .filter(|p| !p.is_empty())
-        .map(|part| {
-            let words = part.replace(['_', '-'], " ");
-            let mut out = String::new();
-            let mut prev: Option<char> = None;
-            for c in words.chars() {
-                if let Some(p) = prev
-                    && p.is_alphabetic()
-                    && c.is_ascii_digit()
-                {
-                    out.push(' ');
-                }
-                out.push(c);
-                prev = Some(c);
-            }
-            out.split_whitespace().collect::<Vec<_>>().join(" ")
-        })
+        .map(part_words)
         .collect::<Vec<_>>()
         .join(", ")
 }
 
-/// How a floor is spoken: its label's [`spoken_name`] ("floor10" -> "floor
-/// 10").
-pub fn floor_words(label: &str) -> String {
-    spoken_name(label)
-}
-
-/// How the kind of area is spoken: its label's [`spoken_name`] with an
-/// article, and "area" after a qualifier ("elevator" -> "an elevator",
-/// "central" -> "a central area").
-pub fn area_words(label: &str) -> String {
-    with_article(&spoken_name(label))
-}
-
-/// Words that name a kind of place on their own ("a hallway"); any other
-/// last word is a qualifier and gets "area" ("central" -> "a central area").
-const PLACE_NOUNS: &[&str] = &[
-    "area",
-    "room",
-    "hall",
-    "hallway",
-    "corridor",
-    "lobby",
-    "office",
-    "kitchen",
-    "stairs",
-    "staircase",
-    "lounge",
-    "classroom",
-    "cafeteria",
-    "auditorium",
-    "entrance",
-    "elevator",
-    "lift",
-    "toilet",
-    "bathroom",
-    "library",
-    "shop",
-    "store",
-    "garage",
-    "garden",
-    "terrace",
-    "space",
-];
-
-/// The spoken kind of area: "hallway" -> "a hallway", "elevator" -> "an
-/// elevator", "central" -> "a central area".
-pub fn with_article(name: &str) -> String {
-    let last = name.rsplit(' ').next().unwrap_or("").to_lowercase();
-    let noun = if PLACE_NOUNS.contains(&last.as_str()) {
-        name.to_owned()
-    } else {
-        format!("{name} area")
-    };
-    let vowel = noun
-        .chars()
-        .next()
-        .is_some_and(|c| "aeiouAEIOU".contains(c));
-    format!("{} {noun}", if vowel { "an" } else { "a" })
+/// One level of a label as words: "floor10" -> "floor 10", "food_corner"
+/// -> "food corner".
+pub fn part_words(part: &str) -> String {
+    let words = part.replace(['_', '-'], " ");
+    let mut out = String::new();
+    let mut prev: Option<char> = None;
+    for c in words.chars() {
+        if let Some(p) = prev
+            && p.is_alphabetic()
+            && c.is_ascii_digit()
+        {
+            out.push(' ');
+        }
+        out.push(c);
+        prev = Some(c);
+    }
+    out.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 /// A placeholder a template may contain.
@@ -108,16 +57,24 @@ pub enum Placeholder {
     Floor,
     /// `{area}`: the kind of area, with its article ("a hallway").
     Area,
+    /// `{count}`: a number, e.g. of enrolled places.
+    Count,
 }
 
 impl Placeholder {
-    const ALL: [Placeholder; 3] = [Placeholder::Place, Placeholder::Floor, Placeholder::Area];
+    const ALL: [Placeholder; 4] = [
+        Placeholder::Place,
+        Placeholder::Floor,
+        Placeholder::Area,
+        Placeholder::Count,
+    ];
 
     fn name(self) -> &'static str {
         match self {
             Placeholder::Place => "place",
             Placeholder::Floor => "floor",
             Placeholder::Area => "area",
+            Placeholder::Count => "count",
         }
     }
 }
@@ -218,6 +175,14 @@ impl Template {
         })
     }
 
+    /// A template that is `text` as written, with no placeholders.
+    fn literal(text: &str) -> Self {
+        Template {
+            source: text.to_owned(),
+            pieces: vec![Piece::Text(text.to_owned())],
+        }
+    }
+
     /// The template as written in the config.
     pub fn source(&self) -> &str {
         &self.source
@@ -237,9 +202,13 @@ impl Template {
     }
 }
 
-/// Every message the daemon says, parsed and checked.
+/// Every message the daemon says, parsed and checked, and the language
+/// whose words fill them ([`Language::spoken_name`], [`Language::floor_phrase`],
+/// [`Language::area_phrase`]).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Templates {
+    /// The language of the sentences and of the names put into them.
+    pub language: Language,
     pub place: Template,
     pub floor: Template,
     pub area: Template,
@@ -248,30 +217,119 @@ pub struct Templates {
     pub camera_back: Template,
     pub no_site: Template,
     pub site_busy: Template,
+    pub started: Template,
+    pub louder: Template,
+    pub quieter: Template,
+    pub faster: Template,
+    pub slower: Template,
+    pub loudest: Template,
+    pub quietest: Template,
+    pub fastest: Template,
+    pub slowest: Template,
+    pub paused: Template,
+    pub resumed: Template,
+    pub no_camera: Template,
+    pub site_broken: Template,
+    pub camera_working: Template,
+    pub places_count: Template,
+    pub one_place: Template,
 }
 
-impl Templates {
-    /// Literal templates that need no parsing, for
-    /// [`SpeechSpec::default`](super::SpeechSpec::default)'s unreachable fallback.
-    pub(super) fn fallback() -> Self {
-        let fixed = |s: &str, slot: Option<Placeholder>| {
-            let mut pieces = vec![Piece::Text(s.to_owned())];
-            pieces.extend(slot.map(Piece::Slot));
-            Template {
-                source: s.to_owned(),
-                pieces,
-            }
-        };
-        Templates {
-            place: fixed("You are in ", Some(Placeholder::Place)),
-            floor: fixed("You are on ", Some(Placeholder::Floor)),
-            area: fixed("You are in ", Some(Placeholder::Area)),
-            unsure: fixed("I am not sure where you are", None),
-            camera_lost: fixed("Camera lost", None),
-            camera_back: fixed("Camera back", None),
-            no_site: fixed("No places are enrolled", None),
-            site_busy: fixed("Places are being updated", None),
+/// Every sentence: its config key (the [`SpeechOptions`](super::SpeechOptions)
+/// field), its field in
+/// [`Sentences`](super::language::Sentences) and
+/// [`Templates`], and the placeholders it must contain.
+macro_rules! for_each_sentence {
+    ($m:ident) => {
+        $m! {
+            place: template, [Placeholder::Place];
+            floor: floor_template, [Placeholder::Floor];
+            area: area_template, [Placeholder::Area];
+            unsure: unsure_template, [];
+            camera_lost: camera_lost_template, [];
+            camera_back: camera_back_template, [];
+            no_site: no_site_template, [];
+            site_busy: site_busy_template, [];
+            started: started_template, [];
+            louder: louder_template, [];
+            quieter: quieter_template, [];
+            faster: faster_template, [];
+            slower: slower_template, [];
+            loudest: loudest_template, [];
+            quietest: quietest_template, [];
+            fastest: fastest_template, [];
+            slowest: slowest_template, [];
+            paused: paused_template, [];
+            resumed: resumed_template, [];
+            no_camera: no_camera_template, [];
+            site_broken: site_broken_template, [];
+            camera_working: camera_working_template, [];
+            places_count: places_count_template, [Placeholder::Count];
+            one_place: one_place_template, [];
         }
+    };
+}
+pub(super) use for_each_sentence;
+
+impl Templates {
+    /// The sentences of `language`, each replaced by `override_of(key)` when
+    /// that returns one (`key` is the config key, e.g. `"floor_template"`).
+    /// Errors name the key and the text.
+    pub fn new<'a>(
+        language: Language,
+        override_of: impl Fn(&str) -> Option<&'a str>,
+    ) -> Result<Templates, InvalidValue> {
+        let sentences = language.sentences();
+        macro_rules! build {
+            ($($field:ident: $key:ident, [$($ph:expr),*];)*) => {
+                Templates {
+                    language,
+                    $($field: Template::parse(
+                        stringify!($key),
+                        override_of(stringify!($key)).unwrap_or(sentences.$field),
+                        &[$($ph),*],
+                    )?,)*
+                }
+            };
+        }
+        Ok(for_each_sentence!(build))
+    }
+
+    /// The config keys of every sentence, in [`Templates`]' order.
+    pub fn keys() -> Vec<&'static str> {
+        macro_rules! keys {
+            ($($field:ident: $key:ident, [$($ph:expr),*];)*) => {
+                vec![$(stringify!($key)),*]
+            };
+        }
+        for_each_sentence!(keys)
+    }
+
+    /// Every sentence with its config key, in [`Templates`]' order.
+    pub fn all(&self) -> Vec<(&'static str, &Template)> {
+        macro_rules! all {
+            ($($field:ident: $key:ident, [$($ph:expr),*];)*) => {
+                vec![$((stringify!($key), &self.$field)),*]
+            };
+        }
+        for_each_sentence!(all)
+    }
+
+    /// English templates built without parsing, for
+    /// [`SpeechSpec::default`](super::SpeechSpec::default)'s unreachable
+    /// fallback: a sentence that failed to parse would be said as written.
+    pub(super) fn fallback() -> Self {
+        let sentences = Language::En.sentences();
+        macro_rules! literal {
+            ($($field:ident: $key:ident, [$($ph:expr),*];)*) => {
+                Templates {
+                    language: Language::En,
+                    $($field: Template::parse(stringify!($key), sentences.$field, &[$($ph),*])
+                        .unwrap_or_else(|_| Template::literal(sentences.$field)),)*
+                }
+            };
+        }
+        for_each_sentence!(literal)
     }
 
     /// "You are in {place}", triggered by `frame`.
@@ -288,15 +346,16 @@ impl Templates {
             .with_frame(frame)
     }
 
-    /// "You are on {floor}": the coarse answer.
+    /// "You are on {floor}": the coarse answer; `floor` is already a
+    /// [`Language::floor_phrase`].
     pub fn floor(&self, floor: &str, frame: Option<u64>) -> Utterance {
         Utterance::new(UtteranceKind::Floor, self.floor.render(floor))
             .with_place(floor)
             .with_frame(frame)
     }
 
-    /// "You are in a hallway": the kind of area; `area` already carries
-    /// its article.
+    /// "You are in a hallway": the kind of area; `area` is already a
+    /// [`Language::area_phrase`], with its article.
     pub fn area(&self, area: &str, frame: Option<u64>) -> Utterance {
         Utterance::new(UtteranceKind::Area, self.area.render(area))
             .with_place(area)
@@ -308,24 +367,110 @@ impl Templates {
         Utterance::new(UtteranceKind::Unsure, self.unsure.render("")).with_frame(frame)
     }
 
+    fn fixed(kind: UtteranceKind, template: &Template) -> Utterance {
+        Utterance::new(kind, template.render(""))
+    }
+
     /// The camera stopped delivering frames.
     pub fn camera_lost(&self) -> Utterance {
-        Utterance::new(UtteranceKind::CameraLost, self.camera_lost.render(""))
+        Self::fixed(UtteranceKind::CameraLost, &self.camera_lost)
     }
 
     /// The camera is back.
     pub fn camera_back(&self) -> Utterance {
-        Utterance::new(UtteranceKind::CameraBack, self.camera_back.render(""))
+        Self::fixed(UtteranceKind::CameraBack, &self.camera_back)
     }
 
     /// There is no usable site yet.
     pub fn no_site(&self) -> Utterance {
-        Utterance::new(UtteranceKind::NoSite, self.no_site.render(""))
+        Self::fixed(UtteranceKind::NoSite, &self.no_site)
     }
 
     /// The site is there but being changed; the daemon waits for it.
     pub fn site_busy(&self) -> Utterance {
-        Utterance::new(UtteranceKind::SiteBusy, self.site_busy.render(""))
+        Self::fixed(UtteranceKind::SiteBusy, &self.site_busy)
+    }
+
+    /// The start cue, once recognition runs: "Ready".
+    pub fn started(&self) -> Utterance {
+        Self::fixed(UtteranceKind::Started, &self.started)
+    }
+
+    /// A button raised the volume: "Louder".
+    pub fn louder(&self) -> Utterance {
+        Self::fixed(UtteranceKind::Louder, &self.louder)
+    }
+
+    /// A button lowered the volume: "Quieter".
+    pub fn quieter(&self) -> Utterance {
+        Self::fixed(UtteranceKind::Quieter, &self.quieter)
+    }
+
+    /// A button raised the rate: "Faster".
+    pub fn faster(&self) -> Utterance {
+        Self::fixed(UtteranceKind::Faster, &self.faster)
+    }
+
+    /// A button lowered the rate: "Slower".
+    pub fn slower(&self) -> Utterance {
+        Self::fixed(UtteranceKind::Slower, &self.slower)
+    }
+
+    /// The volume is at its maximum: "Loudest".
+    pub fn loudest(&self) -> Utterance {
+        Self::fixed(UtteranceKind::Loudest, &self.loudest)
+    }
+
+    /// The volume is at its minimum: "Quietest".
+    pub fn quietest(&self) -> Utterance {
+        Self::fixed(UtteranceKind::Quietest, &self.quietest)
+    }
+
+    /// The rate is at its maximum: "Fastest".
+    pub fn fastest(&self) -> Utterance {
+        Self::fixed(UtteranceKind::Fastest, &self.fastest)
+    }
+
+    /// The rate is at its minimum: "Slowest".
+    pub fn slowest(&self) -> Utterance {
+        Self::fixed(UtteranceKind::Slowest, &self.slowest)
+    }
+
+    /// Announcements are paused: "Announcements paused".
+    pub fn paused(&self) -> Utterance {
+        Self::fixed(UtteranceKind::Paused, &self.paused)
+    }
+
+    /// Announcements are on again: "Announcements on".
+    pub fn resumed(&self) -> Utterance {
+        Self::fixed(UtteranceKind::Resumed, &self.resumed)
+    }
+
+    /// The camera cannot be opened at start: "No camera".
+    pub fn no_camera(&self) -> Utterance {
+        Self::fixed(UtteranceKind::NoCamera, &self.no_camera)
+    }
+
+    /// A site exists but fails to load: "The places could not be loaded"
+    /// (no site at all is [`Templates::no_site`]).
+    pub fn site_broken(&self) -> Utterance {
+        Self::fixed(UtteranceKind::SiteBroken, &self.site_broken)
+    }
+
+    /// Part of the spoken status: "Camera working".
+    pub fn camera_working(&self) -> Utterance {
+        Self::fixed(UtteranceKind::CameraWorking, &self.camera_working)
+    }
+
+    /// Part of the spoken status: "12 places enrolled", or the `one_place`
+    /// sentence ("1 place enrolled") when `count` is 1.
+    pub fn places_count(&self, count: usize) -> Utterance {
+        let text = if count == 1 {
+            self.one_place.render("")
+        } else {
+            self.places_count.render(&count.to_string())
+        };
+        Utterance::new(UtteranceKind::PlacesCount, text)
     }
 }
 
@@ -346,22 +491,86 @@ mod tests {
     }
 
     #[test]
-    fn articles() {
-        assert_eq!(with_article("hallway"), "a hallway");
-        assert_eq!(with_article("open area"), "an open area");
-        assert_eq!(with_article("elevator"), "an elevator");
-        assert_eq!(with_article("central"), "a central area");
-        assert_eq!(with_article("back"), "a back area");
-        assert_eq!(with_article("printer room"), "a printer room");
+    fn english_names_match_the_stored_names() {
+        // An English site enrolled without names says what it stores.
+        for label in ["floor10__hallway", "basement3__food_corner", "kitchen"] {
+            assert_eq!(Language::En.spoken_name(label), spoken_name(label));
+        }
     }
 
     #[test]
-    fn floors_and_areas_are_worded_from_their_labels() {
-        assert_eq!(floor_words("floor10"), "floor 10");
-        assert_eq!(floor_words("basement3"), "basement 3");
-        assert_eq!(area_words("elevator"), "an elevator");
-        assert_eq!(area_words("food_corner"), "a food corner area");
-        assert_eq!(area_words("printer_room"), "a printer room");
+    fn every_language_parses_and_overrides_replace_one_sentence() {
+        for lang in Language::ALL {
+            let t = Templates::new(lang, |_| None).unwrap();
+            assert_eq!(t.language, lang);
+            assert_eq!(t.all().len(), Templates::keys().len());
+            assert_eq!(t.place.source(), lang.sentences().place);
+        }
+        let t = Templates::new(Language::Es, |key| {
+            (key == "template").then_some("Aquí: {place}")
+        })
+        .unwrap();
+        assert_eq!(t.place("la cocina", None).text, "Aquí: la cocina");
+        assert_eq!(t.unsure(None).text, "No sé bien dónde estás");
+        let err = Templates::new(Language::De, |key| {
+            (key == "places_count_template").then_some("Orte")
+        })
+        .unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("`places_count_template` is \"Orte\": it must contain {count}"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn new_sentences_and_their_kinds() {
+        let t = SpeechSpec::default().templates;
+        let cases = [
+            (t.started(), "Ready", UtteranceKind::Started),
+            (t.louder(), "Louder", UtteranceKind::Louder),
+            (t.quieter(), "Quieter", UtteranceKind::Quieter),
+            (t.faster(), "Faster", UtteranceKind::Faster),
+            (t.slower(), "Slower", UtteranceKind::Slower),
+            (t.loudest(), "Loudest", UtteranceKind::Loudest),
+            (t.quietest(), "Quietest", UtteranceKind::Quietest),
+            (t.fastest(), "Fastest", UtteranceKind::Fastest),
+            (t.slowest(), "Slowest", UtteranceKind::Slowest),
+            (t.paused(), "Announcements paused", UtteranceKind::Paused),
+            (t.resumed(), "Announcements on", UtteranceKind::Resumed),
+            (t.no_camera(), "No camera", UtteranceKind::NoCamera),
+            (
+                t.site_broken(),
+                "The places could not be loaded",
+                UtteranceKind::SiteBroken,
+            ),
+            (
+                t.camera_working(),
+                "Camera working",
+                UtteranceKind::CameraWorking,
+            ),
+            (
+                t.places_count(12),
+                "12 places enrolled",
+                UtteranceKind::PlacesCount,
+            ),
+            (
+                t.places_count(1),
+                "1 place enrolled",
+                UtteranceKind::PlacesCount,
+            ),
+            (
+                t.places_count(0),
+                "0 places enrolled",
+                UtteranceKind::PlacesCount,
+            ),
+        ];
+        for (u, text, kind) in cases {
+            assert_eq!((u.text.as_str(), u.kind), (text, kind));
+        }
+        let fr = Templates::new(Language::Fr, |_| None).unwrap();
+        assert_eq!(fr.places_count(3).text, "3 lieux enregistrés");
+        assert_eq!(fr.places_count(1).text, "1 lieu enregistré");
     }
 
     #[test]
@@ -423,6 +632,7 @@ mod tests {
             parsed.floor.render("floor 2")
         );
         assert_eq!(fallback.unsure.render(""), parsed.unsure.render(""));
+        assert_eq!(fallback, parsed);
     }
 
     proptest::proptest! {
