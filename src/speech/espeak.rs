@@ -353,6 +353,51 @@ impl Espeak {
         Ok(espeak)
     }
 
+    /// [`Espeak::open`], except that a voice that is not installed falls
+    /// back to `fallback` (the language's default voice) with a warning
+    /// naming both: the wearer still hears speech, the journal says why it
+    /// is not the voice configured. Only when `fallback` fails too is it an
+    /// error ([`SpeechError::UnknownVoice`] for the configured voice, saying
+    /// that the fallback failed as well).
+    pub fn open_with_fallback(
+        settings: &VoiceSettings,
+        fallback: &str,
+    ) -> Result<Espeak, SpeechError> {
+        let wanted = match Espeak::open(settings) {
+            Err(SpeechError::UnknownVoice { voice, suggestions }) if voice != fallback => {
+                SpeechError::UnknownVoice { voice, suggestions }
+            }
+            other => return other,
+        };
+        let fallback_settings = VoiceSettings {
+            voice: fallback.to_owned(),
+            ..settings.clone()
+        };
+        match Espeak::open(&fallback_settings) {
+            Ok(espeak) => {
+                tracing::warn!(
+                    voice = %settings.voice,
+                    fallback,
+                    cause = %wanted,
+                    "espeak-ng voice not installed; speaking with the language's default voice"
+                );
+                Ok(espeak)
+            }
+            Err(SpeechError::UnknownVoice { .. }) => match wanted {
+                SpeechError::UnknownVoice { voice, suggestions } => {
+                    Err(SpeechError::UnknownVoice {
+                        voice,
+                        suggestions: format!(
+                            "{suggestions}, and the fallback voice {fallback:?} is not installed either"
+                        ),
+                    })
+                }
+                other => Err(other),
+            },
+            Err(other) => Err(other),
+        }
+    }
+
     /// Samples per second of the audio [`Espeak::synthesize`] returns.
     pub fn sample_rate(&self) -> u32 {
         self.engine.sample_rate

@@ -127,7 +127,8 @@ pub fn find_backend(name: &str) -> Option<&'static Backend> {
 
 /// Build the sink `spec` asks for, wrapped in [`Recording`] if
 /// `spec.record_dir` is set. Fails fast at startup on a missing library,
-/// an unknown voice or an unusable record directory.
+/// a voice that is unknown and whose language's default voice is unknown
+/// too, or an unusable record directory.
 pub fn open_sink(spec: &SpeechSpec) -> Result<Box<dyn SpeechSink>, SpeechError> {
     let backend = find_backend(spec.backend).ok_or_else(|| SpeechError::UnknownBackend {
         name: spec.backend.to_owned(),
@@ -152,12 +153,15 @@ pub struct EspeakSink {
 }
 
 impl EspeakSink {
-    /// Open espeak-ng with `spec.voice`; the audio device is opened per utterance.
+    /// Open espeak-ng with `spec.voice`, or, if that voice is not
+    /// installed, the language's default voice (with a warning); the audio
+    /// device is opened per utterance.
     pub fn open(spec: &SpeechSpec) -> Result<Self, SpeechError> {
-        let espeak = Espeak::open(&spec.voice)?;
+        let espeak = Espeak::open_with_fallback(&spec.voice, spec.language.default_voice())?;
         tracing::info!(
             version = espeak.version(),
-            voice = %spec.voice.voice,
+            voice = %espeak.settings().voice,
+            language = %spec.language,
             rate = spec.voice.rate,
             device = %spec.audio_device,
             "espeak-ng ready"
