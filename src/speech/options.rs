@@ -3,10 +3,12 @@
 //!
 //! Validation is pure (no library is loaded, no file is touched): a voice
 //! name is checked against the installed voices only when the `espeak`
-//! backend opens, because only libespeak-ng knows them.
+//! backend opens, because only libespeak-ng knows them; one that is not
+//! installed then falls back to the language's default voice.
 //!
-//! The message templates are parsed here into [`Templates`]; how they are
-//! written and what they say is [`super::wording`]'s. Each template accepts
+//! `language` picks a table of [`super::language`]; each `*_template` key,
+//! when set, replaces that table's sentence. The sentences are parsed here
+//! into [`Templates`] (see [`super::wording`]). Each template accepts
 //! only its own placeholders, and the place and floor templates must use
 //! theirs, so a typo is a config error rather than an announcement that
 //! says "{plac}" to a blind user.
