@@ -15,6 +15,7 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 
 use crate::capture::{CaptureOptions, CaptureSpec};
+use crate::input::{InputOptions, InputSpec};
 use crate::pressure::{PressureOptions, PressureSpec};
 use crate::recognizer::filter::{DecisionOptions, DecisionSpec};
 use crate::speech::{SpeechOptions, SpeechSpec};
@@ -72,9 +73,14 @@ pub struct DaemonOptions {
     pub status_interval_seconds: f64,
     /// Control clients served at once; the next is told so and closed.
     pub max_control_connections: usize,
+    /// Where the rate, volume and pause the wearer set with the buttons are
+    /// kept across restarts; empty keeps them only while the daemon runs.
+    /// Under systemd, `StateDirectory=roomsense`.
+    pub wearer_settings: PathBuf,
 }
 
 pub const DEFAULT_CONTROL_SOCKET: &str = "/run/roomsense/control.sock";
+pub const DEFAULT_WEARER_SETTINGS: &str = "/var/lib/roomsense/wearer.toml";
 /// Often enough to see a problem in the journal, rare enough not to flood it.
 pub const DEFAULT_STATUS_INTERVAL_SECONDS: f64 = 10.0;
 /// A button and a screen-reader script need one or two; 16 leaves room for
@@ -90,6 +96,7 @@ impl Default for DaemonOptions {
             control_socket: PathBuf::from(DEFAULT_CONTROL_SOCKET),
             status_interval_seconds: DEFAULT_STATUS_INTERVAL_SECONDS,
             max_control_connections: DEFAULT_MAX_CONTROL_CONNECTIONS,
+            wearer_settings: PathBuf::from(DEFAULT_WEARER_SETTINGS),
         }
     }
 }
@@ -100,6 +107,7 @@ pub struct DaemonSpec {
     pub control_socket: Option<PathBuf>,
     pub status_interval: Duration,
     pub max_control_connections: usize,
+    pub wearer_settings: Option<PathBuf>,
 }
 
 impl DaemonOptions {
@@ -123,6 +131,8 @@ impl DaemonOptions {
             control_socket: (!self.control_socket.as_os_str().is_empty())
                 .then(|| self.control_socket.clone()),
             status_interval: Duration::from_secs_f64(s),
+            wearer_settings: (!self.wearer_settings.as_os_str().is_empty())
+                .then(|| self.wearer_settings.clone()),
         })
     }
 }
@@ -138,6 +148,7 @@ pub struct RawConfig {
     pub speech: SpeechOptions,
     pub daemon: DaemonOptions,
     pub pressure: PressureOptions,
+    pub input: InputOptions,
 }
 
 /// The validated configuration.
@@ -149,6 +160,7 @@ pub struct Config {
     pub speech: SpeechSpec,
     pub daemon: DaemonSpec,
     pub pressure: PressureSpec,
+    pub input: InputSpec,
     pub raw: RawConfig,
 }
 
@@ -169,6 +181,7 @@ impl RawConfig {
             speech: self.speech.validate().map_err(|e| e.within("speech"))?,
             daemon: self.daemon.validate().map_err(|e| e.within("daemon"))?,
             pressure: self.pressure.validate().map_err(|e| e.within("pressure"))?,
+            input: self.input.validate().map_err(|e| e.within("input"))?,
             raw: self.clone(),
         })
     }
