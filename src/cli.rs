@@ -43,6 +43,10 @@ pub enum Command {
     Dsift(DsiftArgs),
     /// Check a configuration file: unknown keys and bad values are errors.
     CheckConfig(CheckConfigArgs),
+    /// Ask the running service what a button would: `roomsense ask where`,
+    /// `ask louder`, `ask status` (JSON). For button helpers and scripts in
+    /// the `roomsense` group.
+    Ask(AskArgs),
     /// Write the man pages and shell completions generated from these
     /// definitions (the Debian package build runs it; hidden from --help).
     #[command(hide = true)]
@@ -52,6 +56,16 @@ pub enum Command {
 /// Where `roomsense run` reads its configuration without `--config`: the
 /// Debian package's conffile, the path the systemd unit names too.
 pub const DEFAULT_CONFIG: &str = "/etc/roomsense/roomsense.toml";
+
+#[derive(Debug, Args)]
+pub struct AskArgs {
+    /// What to ask: where, repeat, louder, quieter, faster, slower, pause,
+    /// resume, pause-resume, say-status (spoken), or status (JSON).
+    pub command: String,
+    /// The service's control socket (`[daemon] control_socket`).
+    #[arg(long, default_value = roomsense::config::DEFAULT_CONTROL_SOCKET)]
+    pub socket: PathBuf,
+}
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
@@ -106,6 +120,12 @@ pub struct ReplayArgs {
     /// Configuration file (decision thresholds, speech); defaults if absent.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Press the wearer's buttons from the terminal during the replay
+    /// (best with `--speed realtime`): type a key and Enter (`w` where am
+    /// I, `r` repeat, `+`/`-` louder/quieter, `f`/`s` faster/slower, `p`
+    /// pause, `i` status).
+    #[arg(long)]
+    pub keys: bool,
 }
 
 #[derive(Debug, Args)]
@@ -123,6 +143,12 @@ pub struct DemoArgs {
     /// heard in turn; `max` (default) as fast as recognition goes.
     #[arg(long, value_enum, default_value = "max")]
     pub speed: SpeedArg,
+    /// Press the wearer's buttons from the terminal while the walk goes on
+    /// (implies `--speed realtime`): type a key and Enter, e.g. `w` where
+    /// am I, `+` louder, `p` pause, `i` status; or pipe them in:
+    /// `(sleep 5; echo w; sleep 3; echo i) | roomsense demo --keys`.
+    #[arg(long)]
+    pub keys: bool,
 }
 
 #[derive(Debug, Args)]

@@ -18,10 +18,11 @@ fn main() -> ExitCode {
         // The exit status of a program killed by SIGPIPE, without the panic.
         Err(err) if err.downcast_ref::<commands::StdoutClosed>().is_some() => ExitCode::from(141),
         Err(err) => {
-            // `{:#}` prints the whole context chain on one line.
+            // The whole chain on one line, each cause once.
             eprintln!(
-                "{}roomsense: error: {err:#}",
-                logging::error_prefix(journal)
+                "{}roomsense: error: {}",
+                logging::error_prefix(journal),
+                roomsense::error_line(err.as_ref())
             );
             ExitCode::FAILURE
         }

@@ -126,6 +126,8 @@ fn a_camera_lost_mid_walk_is_said_once_each_way_and_dark_frames_name_no_room() {
         speech_fallback: true,
         pressure: daemon::PressureFeed::None,
         notifier: roomsense::daemon::notify::Notifier::disabled(),
+        start_cue: false,
+        terminal_keys: false,
     })
     .unwrap();
     assert_eq!(*openings.lock().unwrap(), 3);

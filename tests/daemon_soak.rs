@@ -181,6 +181,8 @@ fn soak(frames: u64, width: u32, max_growth_kb: u64) {
         speech_fallback: true,
         pressure: daemon::PressureFeed::None,
         notifier: roomsense::daemon::notify::Notifier::disabled(),
+        start_cue: false,
+        terminal_keys: false,
     })
     .unwrap();
     let wall = started.elapsed().as_secs_f64();

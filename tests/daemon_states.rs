@@ -94,6 +94,7 @@ fn setup(dir: &Path, site: SiteInput, notifier: Notifier) -> Setup {
     let mut config = Config::defaults().unwrap();
     config.speech.backend = "log";
     config.daemon.control_socket = Some(socket.clone());
+    config.daemon.wearer_settings = Some(dir.join("wearer.toml"));
     Setup {
         spec: RunSpec {
             config,
@@ -106,6 +107,8 @@ fn setup(dir: &Path, site: SiteInput, notifier: Notifier) -> Setup {
             speech_fallback: true,
             pressure: PressureFeed::None,
             notifier,
+            start_cue: false,
+            terminal_keys: false,
         },
         delivered,
         socket,
@@ -132,7 +135,8 @@ async fn ask(socket: &Path, line: &str) -> String {
 }
 
 async fn status(socket: &Path) -> serde_json::Value {
-    serde_json::from_str(&ask(socket, "status").await).unwrap()
+    let answer = ask(socket, "status").await;
+    serde_json::from_str(&answer).unwrap_or_else(|e| panic!("status answered {answer:?}: {e}"))
 }
 
 /// Wait (real time, without blocking the runtime) until `ready` holds.
@@ -177,8 +181,15 @@ async fn run_while<F: Future<Output = ()>>(
         drive(signal_tx).await;
         let _ = stop_tx.send(());
     };
-    let (summary, ()) = tokio::join!(daemon::run(spec, shutdown, signal_rx), driver);
-    summary.unwrap()
+    let run = daemon::run(spec, shutdown, signal_rx);
+    tokio::pin!(run, driver);
+    // A daemon that fails while the driver still waits is the failure to
+    // report (the control socket's task outlives it and says "shutting down").
+    tokio::select! {
+        summary = &mut run => panic!("the daemon stopped before the test was done: {summary:?}"),
+        () = &mut driver => {}
+    }
+    run.await.unwrap()
 }
 
 fn utterance_kinds(events: &Path) -> Vec<String> {
@@ -370,7 +381,7 @@ async fn a_broken_site_at_boot_waits_and_sighup_loads_the_fixed_one() {
         let st = status(socket).await;
         assert_eq!(st["waiting_for_site"], true, "{st}");
         assert_eq!(st["places"], 0, "{st}");
-        assert_eq!(ask(socket, "where").await, "No places are enrolled");
+        assert_eq!(ask(socket, "where").await, "The places could not be loaded");
         site(site_dir, 2);
         signals.send(Signal::Reload).await.unwrap();
         until_frames("frames after SIGHUP", socket, 2).await;
@@ -381,12 +392,14 @@ async fn a_broken_site_at_boot_waits_and_sighup_loads_the_fixed_one() {
     })
     .await;
     let kinds = utterance_kinds(&s.events);
-    // Once at boot, once more because "where" was asked.
+    // Once at boot, once more because "where" was asked: a site that is
+    // there but broken is not "no places".
     assert_eq!(
-        kinds.iter().filter(|k| *k == "no-site").count(),
+        kinds.iter().filter(|k| *k == "site-broken").count(),
         2,
         "{kinds:?}"
     );
+    assert!(!kinds.iter().any(|k| k == "no-site"), "{kinds:?}");
 }
 
 #[tokio::test]
@@ -504,4 +517,211 @@ async fn the_loop_pets_the_watchdog_and_answers_while_a_reload_reads_the_site() 
         assert_eq!(status(socket).await["waiting_for_site"], false);
     })
     .await;
+}
+
+fn utterance_texts(events: &Path) -> Vec<(String, String)> {
+    std::fs::read_to_string(events)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|e| e["type"] == "utterance")
+        .map(|e| {
+            (
+                e["kind"].as_str().unwrap().to_owned(),
+                e["text"].as_str().unwrap().to_owned(),
+            )
+        })
+        .collect()
+}
+
+/// A key press and release, as evdev delivers them.
+fn click(code: u16) -> Vec<u8> {
+    use roomsense::input::evdev::{InputEvent, KeyChange};
+    [
+        InputEvent::key(1.0, code, KeyChange::Pressed),
+        InputEvent::syn(1.0),
+        InputEvent::key(1.1, code, KeyChange::Released),
+        InputEvent::syn(1.1),
+    ]
+    .iter()
+    .flat_map(InputEvent::encode)
+    .collect()
+}
+
+#[tokio::test]
+async fn every_button_action_is_said_back_and_the_settings_outlive_a_restart() {
+    use std::io::Write;
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = loaded(dir.path(), 2, Notifier::disabled());
+    // A keypad: a FIFO in a fake /dev/input (tests/input_devices.rs).
+    let dev = dir.path().join("input");
+    std::fs::create_dir(&dev).unwrap();
+    let node = dev.join("keypad");
+    assert!(
+        std::process::Command::new("mkfifo")
+            .arg(&node)
+            .status()
+            .unwrap()
+            .success()
+    );
+    s.spec.config.input.devices = vec![roomsense::input::options::DeviceSelector::Path(
+        node.clone(),
+    )];
+    s.spec.config.input.dev_root = dev.clone();
+    let socket = s.socket.as_path();
+    let events = s.events.clone();
+    let node = node.as_path();
+    let said = |kind: &'static str| {
+        let events = events.clone();
+        move || {
+            utterance_kinds(&events)
+                .iter()
+                .filter(|k| *k == kind)
+                .count()
+        }
+    };
+    run_while(s.spec, |_signals| async move {
+        until_frames("frames", socket, 2).await;
+        // The keypad: louder, pause and resume (one key), quieter.
+        let mut keypad = tokio::task::spawn_blocking({
+            let node = node.to_owned();
+            move || std::fs::OpenOptions::new().write(true).open(node).unwrap()
+        })
+        .await
+        .unwrap();
+        for (code, kind) in [
+            (115, "louder"),
+            (164, "paused"),
+            (164, "resumed"),
+            (114, "quieter"),
+        ] {
+            let before = said(kind)();
+            keypad.write_all(&click(code)).unwrap();
+            until(kind, async || said(kind)() > before).await;
+        }
+        // The socket does what the keys do, and answers with what was said.
+        assert_eq!(ask(socket, "louder").await, "Louder");
+        assert_eq!(ask(socket, "faster").await, "Faster");
+        assert_eq!(ask(socket, "slower").await, "Slower");
+        assert_eq!(ask(socket, "faster").await, "Faster");
+        assert_eq!(ask(socket, "repeat").await, "Faster");
+        assert_eq!(ask(socket, "pause").await, "Announcements paused");
+        let status = ask(socket, "say-status").await;
+        assert!(
+            status.starts_with("2 places enrolled. Camera working. Announcements paused. "),
+            "{status}"
+        );
+        assert_eq!(ask(socket, "resume").await, "Announcements on");
+        for _ in 0..10 {
+            ask(socket, "louder").await;
+        }
+        assert_eq!(ask(socket, "louder").await, "Loudest");
+        for _ in 0..10 {
+            ask(socket, "quieter").await;
+        }
+        assert_eq!(ask(socket, "louder").await, "Louder");
+        assert!(
+            ask(socket, "lauder")
+                .await
+                .starts_with("error: unknown command")
+        );
+    })
+    .await;
+    let texts = utterance_texts(&s.events);
+    for kind in [
+        "louder", "quieter", "paused", "resumed", "faster", "slower", "repeat", "status", "loudest",
+    ] {
+        assert!(texts.iter().any(|(k, _)| k == kind), "no {kind}: {texts:?}");
+    }
+    // Kept: volume 100 + 20 - 20 + 20, then to the top, the bottom and one
+    // up; the rate one step faster; announcing.
+    let saved = std::fs::read_to_string(dir.path().join("wearer.toml")).unwrap();
+    assert!(saved.contains("volume = 40\n"), "{saved}");
+    assert!(saved.contains("rate = 180\n"), "{saved}");
+    assert!(saved.contains("paused = false\n"), "{saved}");
+
+    // A restart keeps them: paused now, the next start's cue says so.
+    let s = loaded(dir.path(), 2, Notifier::disabled());
+    let mut spec = s.spec;
+    spec.start_cue = true;
+    let socket = s.socket.as_path();
+    run_while(spec, |_signals| async move {
+        until_frames("frames", socket, 1).await;
+        assert_eq!(ask(socket, "pause").await, "Announcements paused");
+        assert_eq!(ask(socket, "quieter").await, "Quieter");
+    })
+    .await;
+    let saved = std::fs::read_to_string(dir.path().join("wearer.toml")).unwrap();
+    assert!(
+        saved.contains("volume = 20\n") && saved.contains("rate = 180\n"),
+        "{saved}"
+    );
+    let s = loaded(dir.path(), 2, Notifier::disabled());
+    let mut spec = s.spec;
+    spec.start_cue = true;
+    let socket = s.socket.as_path();
+    run_while(spec, |_signals| async move {
+        until_frames("frames", socket, 1).await;
+    })
+    .await;
+    let texts = utterance_texts(&s.events);
+    assert_eq!(
+        texts.first(),
+        Some(&("paused".to_owned(), "Announcements paused".to_owned())),
+        "{texts:?}"
+    );
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_start_without_a_site_says_so_and_the_cue_follows_once_one_is_enrolled() {
+    let dir = tempfile::tempdir().unwrap();
+    let site_dir = dir.path().join("site");
+    let mut s = setup(
+        dir.path(),
+        SiteInput::Folder(site_dir.clone()),
+        Notifier::disabled(),
+    );
+    s.spec.start_cue = true;
+    let delivered = Arc::clone(&s.delivered);
+    let site_dir = site_dir.as_path();
+    run_while(s.spec, |_signals| async move {
+        tokio::time::sleep(daemon::SITE_RETRY * 3).await;
+        site(site_dir, 2);
+        tokio::time::sleep(daemon::SITE_RETRY * 2).await;
+        until("frames", async || delivered.load(Ordering::Relaxed) > 2).await;
+    })
+    .await;
+    let kinds = utterance_kinds(&s.events);
+    assert_eq!(kinds[..2], ["no-site", "started"], "{kinds:?}");
+}
+
+/// A camera that is not there: every open fails, as a missing /dev/video0.
+#[tokio::test]
+async fn a_start_without_a_camera_says_no_camera_and_keeps_answering() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = loaded(dir.path(), 2, Notifier::disabled());
+    s.spec.source = FrameInput::Factory(Box::new(|| {
+        Err(CaptureError::DeviceOpen {
+            device: "/dev/video0".into(),
+            source: std::io::Error::from(std::io::ErrorKind::NotFound),
+        })
+    }));
+    s.spec.start_cue = true;
+    let socket = s.socket.as_path();
+    let events = s.events.clone();
+    run_while(s.spec, |_signals| async move {
+        until("no camera said", async || {
+            events.exists() && utterance_kinds(&events).iter().any(|k| k == "no-camera")
+        })
+        .await;
+        let status = ask(socket, "say-status").await;
+        assert!(
+            status.starts_with("2 places enrolled. Camera lost. "),
+            "{status}"
+        );
+    })
+    .await;
+    let kinds = utterance_kinds(&s.events);
+    assert!(kinds.contains(&"started".to_owned()), "{kinds:?}");
+    assert!(!kinds.contains(&"camera-lost".to_owned()), "{kinds:?}");
 }

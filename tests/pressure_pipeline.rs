@@ -122,6 +122,8 @@ fn run(pressure: PressureFeed, given: Arc<AtomicUsize>) -> Vec<serde_json::Value
         speech_fallback: true,
         pressure,
         notifier: roomsense::daemon::notify::Notifier::disabled(),
+        start_cue: false,
+        terminal_keys: false,
     })
     .unwrap();
     assert_eq!(summary.frames, fx.frames.len() as u64);

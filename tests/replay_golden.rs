@@ -186,6 +186,8 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
         speech_fallback: false,
         pressure: roomsense::daemon::PressureFeed::None,
         notifier: roomsense::daemon::notify::Notifier::disabled(),
+        start_cue: false,
+        terminal_keys: false,
     })
     .unwrap();
     drop(speech);

@@ -59,8 +59,11 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     let site_dir = dir.join("site");
     let mut site = Site::create(&site_dir, model, true)?;
     let mut config = Config::defaults().map_err(|e| anyhow!("default config: {e}"))?;
-    // The demo answers no button: the socket belongs to the service.
+    // The socket, the buttons and the wearer's saved settings belong to the
+    // service; the demo takes keys from the terminal (--keys) if asked.
     config.daemon.control_socket = None;
+    config.input.devices.clear();
+    config.daemon.wearer_settings = None;
     enroll_labels(&mut site, &enrolment, "place", &config.capture.quality)?;
     site.save_landmarks()?;
     outln!(
@@ -72,11 +75,18 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     );
 
     outln!("3. walking through the building (3 frames with a hand over the lens); what it says:");
+    if args.keys {
+        outln!(
+            "   keys: {} (type one, then Enter)",
+            roomsense::input::terminal::help()
+        );
+    }
     let summary = daemon::run_blocking(RunSpec {
         config,
         site: roomsense::daemon::SiteInput::Loaded(Box::new(site)),
         source: FrameInput::Kind(SourceKind::Labels(files.walk_csv.clone())),
         speed: match args.speed {
+            _ if args.keys => Speed::Realtime,
             SpeedArg::Max => Speed::Max,
             SpeedArg::Realtime => Speed::Realtime,
         },
@@ -86,6 +96,8 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         speech_fallback: true,
         pressure: daemon::PressureFeed::None,
         notifier: roomsense::daemon::notify::Notifier::from_env(),
+        start_cue: false,
+        terminal_keys: args.keys,
     })?;
 
     // How right was it? The walk's truth is in walk.csv.

@@ -9,6 +9,7 @@ macro_rules! outln {
     };
 }
 
+mod ask;
 mod check_config;
 mod demo;
 mod dsift;
@@ -31,6 +32,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Enroll(args) => site::enroll(&args),
         Command::Landmarks(args) => site::landmarks(&args),
         Command::CheckConfig(args) => check_config::run(&args),
+        Command::Ask(args) => ask::run(&args),
         Command::Demo(args) => demo::run(&args),
         Command::GenDocs(args) => gen_docs::run(&args),
     }

@@ -26,6 +26,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         speech_fallback: false,
         pressure: PressureFeed::Sensor,
         notifier: Notifier::from_env(),
+        start_cue: true,
+        terminal_keys: false,
     };
     let summary = daemon::run_blocking(spec)?;
     tracing::info!(
@@ -41,8 +43,14 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         Some(p) => config::load(p)?,
         None => Config::defaults().map_err(|e| anyhow!("default config: {e}"))?,
     };
-    // A replay answers no button: the socket belongs to the service.
+    // The socket, the buttons and the wearer's saved settings belong to the
+    // service; a replay takes keys from the terminal (--keys) if asked.
     config.daemon.control_socket = None;
+    config.input.devices.clear();
+    config.daemon.wearer_settings = None;
+    if args.keys {
+        eprintln!("keys: {} (then Enter)", roomsense::input::terminal::help());
+    }
     let site = Site::load(&args.site)?;
     let source = match (&args.video, &args.frames) {
         (Some(v), _) => SourceKind::Video(v.clone()),
@@ -73,6 +81,8 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         speech_fallback: true,
         pressure,
         notifier: Notifier::from_env(),
+        start_cue: false,
+        terminal_keys: args.keys,
     };
     let summary = daemon::run_blocking(spec)?;
     print_summary(&summary)?;

@@ -2,8 +2,12 @@
 //! script) connects to a unix stream socket and sends one line.
 //!
 //! ```text
-//! where    -> repeats the current place aloud at once; answers with its text
-//! status   -> one line of JSON: place, fps, frames, dropped, uptime, barometer height
+//! where        -> says where the wearer is now; answers with what was said
+//! status       -> one line of JSON: place, fps, frames, dropped, uptime, barometer height
+//! <action>     -> what a button does (crate::input::Action): repeat, louder,
+//!                 quieter, faster, slower, pause, resume, pause-resume;
+//!                 answers with what was said
+//! say-status   -> the spoken status (a long press of the "where" button)
 //! ```
 //!
 //! `echo where | socat - UNIX-CONNECT:/run/roomsense/control.sock`, or
@@ -32,6 +36,8 @@ use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{Semaphore, mpsc, oneshot};
 
+use crate::input::Action;
+
 /// The longest command line (the longest command is "where am i?"; a few
 /// hundred bytes leaves room for whitespace and a future argument).
 pub const MAX_LINE: usize = 256;
@@ -56,16 +62,21 @@ pub struct ControlRequest {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Command {
-    Where,
+    /// The status as JSON, for programs.
     Status,
+    /// What a button does; the answer is what was said.
+    Act(Action),
 }
 
 impl Command {
     fn parse(line: &str) -> Option<Command> {
         match line.trim().to_ascii_lowercase().as_str() {
-            "where" | "where am i" | "where am i?" => Some(Command::Where),
+            "where am i" | "where am i?" => Some(Command::Act(Action::Where)),
             "status" => Some(Command::Status),
-            _ => None,
+            "say-status" | "say status" => Some(Command::Act(Action::Status)),
+            other => Action::parse(other)
+                .filter(|&a| a != Action::Status)
+                .map(Command::Act),
         }
     }
 }
@@ -114,6 +125,14 @@ fn clear_stale(path: &Path) -> Result<(), ControlError> {
         path: path.to_owned(),
         source,
     })
+}
+
+/// Remove the socket file at `path` once nobody serves it (a clean stop);
+/// anything else there is left alone.
+pub fn remove_socket(path: &Path) {
+    if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_socket()) {
+        let _ = std::fs::remove_file(path);
+    }
 }
 
 /// Bind `path` (replacing a stale socket file) and serve requests into
@@ -219,8 +238,14 @@ fn echo(text: &str) -> String {
 
 async fn answer(line: &str, requests: &mpsc::Sender<ControlRequest>) -> String {
     let Some(command) = Command::parse(line) else {
+        let actions = Action::ALL
+            .iter()
+            .filter(|&&a| a != Action::Status)
+            .map(|a| a.as_str())
+            .collect::<Vec<_>>()
+            .join(", ");
         return format!(
-            "error: unknown command {} (known: where, status)",
+            "error: unknown command {} (known: status, say-status, {actions})",
             echo(line)
         );
     };
@@ -274,9 +299,13 @@ mod tests {
 
     #[test]
     fn commands_parse() {
-        assert_eq!(Command::parse("where\n"), Some(Command::Where));
-        assert_eq!(Command::parse("Where am I?"), Some(Command::Where));
+        let act = |a| Some(Command::Act(a));
+        assert_eq!(Command::parse("where\n"), act(Action::Where));
+        assert_eq!(Command::parse("Where am I?"), act(Action::Where));
         assert_eq!(Command::parse("status"), Some(Command::Status));
+        assert_eq!(Command::parse("say-status"), act(Action::Status));
+        assert_eq!(Command::parse("louder"), act(Action::Louder));
+        assert_eq!(Command::parse("pause-resume"), act(Action::PauseResume));
         assert_eq!(Command::parse("reboot"), None);
     }
 
@@ -288,7 +317,7 @@ mod tests {
         let _server = listen(&path, 4, tx).unwrap();
         let answerer = tokio::spawn(async move {
             let req = rx.recv().await.unwrap();
-            assert_eq!(req.command, Command::Where);
+            assert_eq!(req.command, Command::Act(Action::Where));
             req.reply.send("You are in the kitchen".into()).unwrap();
         });
         let mut s = UnixStream::connect(&path).await.unwrap();
@@ -365,7 +394,8 @@ mod tests {
         s.get_mut().write_all(line.as_bytes()).await.unwrap();
         let answer = reply(&mut s).await.unwrap();
         assert!(answer.starts_with("error: unknown command"), "{answer}");
-        assert!(answer.len() < 100, "{answer}");
+        assert!(!answer.contains(&"y".repeat(ECHO_LEN + 1)), "{answer}");
+        assert!(answer.len() < 200, "{answer}");
         s.get_mut().write_all(b"where\n").await.unwrap();
         assert_eq!(reply(&mut s).await.unwrap(), "here");
     }

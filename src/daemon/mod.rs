@@ -33,6 +33,7 @@ pub mod notify;
 pub mod recognizer;
 pub mod signals;
 mod stats;
+pub mod wearer;
 
 use std::future::Future;
 use std::path::{Path, PathBuf};
@@ -46,6 +47,7 @@ use tokio::time::{Interval, MissedTickBehavior};
 
 use crate::capture::{CaptureHandle, SourceFactory, SourceKind, Speed, ThreadSpec};
 use crate::config::Config;
+use crate::input::{Action, InputMsg};
 use crate::recognizer::filter::Target;
 use crate::recognizer::landmarks::{LandmarkError, Site};
 use crate::recognizer::recognize::{Recognition, Recognizer};
@@ -58,12 +60,15 @@ pub use recognizer::PressureFeed;
 use recognizer::{PressureInput, RecognizerMsg, RecognizerThread};
 pub use signals::Signal;
 use stats::{Latencies, Window};
+use wearer::{Step, WearerSettings};
 
 /// Queue between the recognizer thread and the daemon task: deep enough to
 /// ride out a slow events-file write, small enough to bound memory.
 const RECOGNITION_QUEUE: usize = 64;
 const SPEECH_REPORT_QUEUE: usize = 64;
 const CONTROL_QUEUE: usize = 8;
+/// Key presses waiting for the loop; a wearer presses a few a second at most.
+const INPUT_QUEUE: usize = 16;
 /// How often a daemon without a usable site looks for one again: soon
 /// enough that a helper who just enrolled hears the device start, rare
 /// enough that a broken site's model is not re-read all the time.
@@ -119,6 +124,10 @@ pub struct RunSpec {
     pub pressure: PressureFeed,
     /// systemd's notification socket ([`Notifier::from_env`]), or a test's.
     pub notifier: Notifier,
+    /// Say the start cue ("Ready") once recognition runs (the service).
+    pub start_cue: bool,
+    /// Also take the buttons from the terminal's keys (demo, replay).
+    pub terminal_keys: bool,
 }
 
 /// One announcement as decided.
@@ -161,6 +170,35 @@ impl RunSummary {
     }
 }
 
+/// The wearer's settings: the saved ones, else the config's.
+fn wearer_settings(speech: &SpeechSpec, file: Option<&Path>) -> WearerSettings {
+    let from_config = WearerSettings::starting(speech.voice.rate, speech.voice.volume);
+    let Some(path) = file else {
+        return from_config;
+    };
+    match WearerSettings::load(path) {
+        Ok(Some(saved)) => {
+            tracing::info!(file = %path.display(), rate = saved.rate, volume = saved.volume, paused = saved.paused, "the wearer's settings");
+            saved
+        }
+        Ok(None) => from_config,
+        Err(problem) => {
+            tracing::warn!(problem = %problem, "the wearer's saved settings are not usable; using the config's");
+            from_config
+        }
+    }
+}
+
+/// Sentences said as one: "7 places enrolled. Camera working. You are in ...".
+fn join_sentences(parts: &[String]) -> String {
+    parts
+        .iter()
+        .map(|p| p.trim().trim_end_matches('.'))
+        .filter(|p| !p.is_empty())
+        .collect::<Vec<_>>()
+        .join(". ")
+}
+
 /// Build a runtime and run with the process's signals (for the commands).
 pub fn run_blocking(spec: RunSpec) -> anyhow::Result<RunSummary> {
     let runtime = tokio::runtime::Builder::new_current_thread()
@@ -189,6 +227,7 @@ pub async fn run(
         Ok(site) => {
             daemon.start(site)?;
             daemon.notifier.ready();
+            daemon.say_start_cue()?;
         }
         Err(cause) => {
             // Ready all the same: systemd would otherwise time the start
@@ -204,14 +243,42 @@ pub async fn run(
             break;
         }
     }
+    if let Some(control) = daemon.control.take() {
+        control.stop().await;
+        // A clean stop leaves no socket file for a client to find refused.
+        if let Some(path) = &daemon.config.daemon.control_socket {
+            control::remove_socket(path);
+        }
+    }
     daemon.finish()
 }
 
-/// Whether loading failed only because a writer holds the site's lock.
-fn is_busy(cause: &anyhow::Error) -> bool {
-    cause
-        .chain()
-        .any(|e| matches!(e.downcast_ref(), Some(LandmarkError::Busy { .. })))
+/// Why there is no site in use, for what the wearer hears.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SiteWait {
+    /// Nothing is enrolled (no site folder, or no landmarks in it).
+    Missing,
+    /// A writer (an enrolment) holds the site's lock.
+    Busy,
+    /// The site is there but does not load (corrupt, unreadable).
+    Broken,
+}
+
+impl SiteWait {
+    fn of(cause: &anyhow::Error) -> SiteWait {
+        let kind = |pred: fn(&LandmarkError) -> bool| {
+            cause
+                .chain()
+                .any(|e| e.downcast_ref::<LandmarkError>().is_some_and(pred))
+        };
+        if kind(|e| matches!(e, LandmarkError::Busy { .. })) {
+            SiteWait::Busy
+        } else if kind(|e| matches!(e, LandmarkError::NotASite { .. })) {
+            SiteWait::Missing
+        } else {
+            SiteWait::Broken
+        }
+    }
 }
 
 /// Load the site at `dir` off the async task (it reads the whole model).
@@ -256,6 +323,7 @@ enum Event {
     /// The speech thread took an utterance up.
     Speech(SpeechReport),
     Control(ControlRequest),
+    Input(InputMsg),
     Signal(Signal),
     Timer(Timer),
     /// A site load started by a reload or a retry has finished; `again`:
@@ -324,6 +392,37 @@ struct Pipeline {
     messages: mpsc::Receiver<RecognizerMsg>,
 }
 
+/// A task that ends with its owner.
+#[derive(Debug)]
+struct AbortOnDrop(Option<tokio::task::JoinHandle<()>>);
+
+impl AbortOnDrop {
+    /// Stop the task and wait until it is gone (its socket closed).
+    async fn stop(mut self) {
+        if let Some(task) = self.0.take() {
+            task.abort();
+            let _ = task.await;
+        }
+    }
+}
+
+impl Drop for AbortOnDrop {
+    fn drop(&mut self) {
+        if let Some(task) = &self.0 {
+            task.abort();
+        }
+    }
+}
+
+/// The camera as the daemon last heard of it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum CameraState {
+    /// No frame and no failure yet.
+    Starting,
+    Working,
+    Lost,
+}
+
 /// What was last decided, for "where am I?", status and the events file.
 #[derive(Debug, Default)]
 struct Last {
@@ -346,15 +445,26 @@ struct Daemon {
     speaker: Speaker,
     reports: mpsc::Receiver<SpeechReport>,
     requests: mpsc::Receiver<ControlRequest>,
-    /// The control socket's task; held for the run.
-    _control: Option<tokio::task::JoinHandle<()>>,
+    /// The control socket's task, stopped with the daemon (a dropped
+    /// `JoinHandle` would leave it serving, answering "shutting down" and
+    /// holding the socket against the next run in the same process).
+    control: Option<AbortOnDrop>,
+    /// Key presses and input devices coming and going.
+    input: mpsc::Receiver<InputMsg>,
+    /// Rate, volume and pause as the wearer set them.
+    wearer: WearerSettings,
+    wearer_file: Option<PathBuf>,
+    /// The last thing said (for "repeat"), and the camera as last heard of.
+    last_said: Option<Utterance>,
+    camera: CameraState,
+    start_cue: bool,
     /// Until the pipeline starts.
     inputs: Option<Inputs>,
     /// None while waiting for a site.
     pipeline: Option<Pipeline>,
-    /// While waiting: the site exists but a writer holds its lock (so the
-    /// wearer hears "being updated", not "no places").
-    site_busy: bool,
+    /// While waiting: why (so the wearer hears "being updated" or "could
+    /// not be loaded", not "no places").
+    site_wait: SiteWait,
     /// A site being loaded (reload, retry); at most one at a time.
     loading: Option<Loading>,
     announcer: Announcer,
@@ -430,6 +540,7 @@ impl Daemon {
         let control = match &spec.config.daemon.control_socket {
             Some(path) => Some(
                 control::listen(path, spec.config.daemon.max_control_connections, request_tx)
+                    .map(|task| AbortOnDrop(Some(task)))
                     .context("cannot start the control socket")?,
             ),
             None => None,
@@ -438,6 +549,18 @@ impl Daemon {
             SiteInput::Loaded(site) => site.dir.clone(),
             SiteInput::Folder(dir) => dir.clone(),
         };
+        let (input_tx, input) = mpsc::channel(INPUT_QUEUE);
+        let send = move |msg| input_tx.blocking_send(msg).is_ok();
+        crate::input::spawn_devices(&spec.config.input, &send)
+            .context("cannot start the input threads")?;
+        if spec.terminal_keys {
+            crate::input::terminal::spawn(send.clone())
+                .context("cannot start reading the terminal's keys")?;
+        }
+        drop(send);
+        let wearer_file = spec.config.daemon.wearer_settings.clone();
+        let wearer = wearer_settings(&speech, wearer_file.as_deref());
+        speaker.set_prosody(wearer.prosody());
         let watchdog_period = spec.notifier.ping_period().unwrap_or(NO_WATCHDOG);
         let daemon = Daemon {
             announcer: Announcer::without_places(speech.templates.clone()),
@@ -452,14 +575,20 @@ impl Daemon {
             speaker,
             reports,
             requests,
-            _control: control,
+            control,
+            input,
+            wearer,
+            wearer_file,
+            last_said: None,
+            camera: CameraState::Starting,
+            start_cue: spec.start_cue,
             inputs: Some(Inputs {
                 source: spec.source,
                 speed: spec.speed,
                 pressure: spec.pressure,
             }),
             pipeline: None,
-            site_busy: false,
+            site_wait: SiteWait::Missing,
             loading: None,
             watchdog_period,
             watchdog: interval(watchdog_period),
@@ -520,20 +649,27 @@ impl Daemon {
 
     /// No usable site at boot: say so once and wait for one.
     fn wait_for_site(&mut self, cause: &anyhow::Error) -> anyhow::Result<()> {
-        self.site_busy = is_busy(cause);
-        if self.site_busy {
+        self.site_wait = SiteWait::of(cause);
+        if self.site_wait == SiteWait::Busy {
             tracing::warn!(
-                cause = %format!("{cause:#}"),
+                cause = %crate::error_line(cause.as_ref()),
                 site = %self.site_dir.display(),
                 retry_seconds = SITE_RETRY.as_secs(),
                 "the site is being changed by another program; waiting for it"
             );
-        } else {
-            tracing::warn!(
-                cause = %format!("{cause:#}"),
+        } else if self.site_wait == SiteWait::Broken {
+            tracing::error!(
+                cause = %crate::error_line(cause.as_ref()),
                 site = %self.site_dir.display(),
                 retry_seconds = SITE_RETRY.as_secs(),
-                "no places are enrolled; waiting for a site (enroll one, or fix it and send SIGHUP)"
+                "the site does not load; waiting for a usable one (fix or re-enroll it, then send SIGHUP)"
+            );
+        } else {
+            tracing::warn!(
+                cause = %crate::error_line(cause.as_ref()),
+                site = %self.site_dir.display(),
+                retry_seconds = SITE_RETRY.as_secs(),
+                "no places are enrolled; waiting for a site (enroll one, then send SIGHUP)"
             );
         }
         self.notifier.status(&format!(
@@ -547,10 +683,11 @@ impl Daemon {
 
     /// What the wearer hears while there is no site in use.
     fn waiting_utterance(&self) -> Utterance {
-        if self.site_busy {
-            self.speech.templates.site_busy()
-        } else {
-            self.speech.templates.no_site()
+        let t = &self.speech.templates;
+        match self.site_wait {
+            SiteWait::Busy => t.site_busy(),
+            SiteWait::Missing => t.no_site(),
+            SiteWait::Broken => t.site_broken(),
         }
     }
 
@@ -565,6 +702,7 @@ impl Daemon {
             msg = recognizer_message(&mut self.pipeline) => Event::Recognizer(msg),
             Some(report) = self.reports.recv() => Event::Speech(report),
             Some(request) = self.requests.recv() => Event::Control(request),
+            Some(msg) = self.input.recv() => Event::Input(msg),
             Some(signal) = signals.recv() => Event::Signal(signal),
             _ = self.watchdog.tick() => Event::Timer(Timer::Watchdog),
             _ = self.status.tick() => Event::Timer(Timer::Status),
@@ -580,6 +718,7 @@ impl Daemon {
             Event::Recognizer(None) | Event::Shutdown => return Ok(Flow::Stop),
             Event::Speech(report) => self.handle_speech(&report)?,
             Event::Control(request) => self.handle_control(request)?,
+            Event::Input(msg) => self.handle_input(msg)?,
             Event::Signal(Signal::Where) => {
                 tracing::info!("SIGUSR1: where am I?");
                 self.say_where()?;
@@ -616,11 +755,20 @@ impl Daemon {
                 tracing::warn!(cause = %cause, "camera lost");
                 self.log_capture(t, "lost", Some(cause))?;
                 self.last.target = None;
-                self.say(self.speech.templates.camera_lost(), t)?;
+                let never_seen = self.camera == CameraState::Starting;
+                self.camera = CameraState::Lost;
+                let t_ = &self.speech.templates;
+                let u = if never_seen {
+                    t_.no_camera()
+                } else {
+                    t_.camera_lost()
+                };
+                self.say(u, t)?;
             }
             RecognizerMsg::CameraBack { t } => {
                 tracing::info!("camera back");
                 self.log_capture(t, "back", None)?;
+                self.camera = CameraState::Working;
                 self.say(self.speech.templates.camera_back(), t)?;
             }
             RecognizerMsg::PressureLost { cause, t } => {
@@ -662,6 +810,9 @@ impl Daemon {
         height_m: Option<f64>,
     ) -> anyhow::Result<()> {
         self.summary.frames += 1;
+        if self.camera == CameraState::Starting {
+            self.camera = CameraState::Working;
+        }
         if !r.quality.is_ok() {
             self.summary.unusable_frames += 1;
         }
@@ -691,7 +842,12 @@ impl Daemon {
         }
         if let Some(target) = &r.decision.announce {
             self.last.target = Some(target.clone());
-            self.say(self.announcer.utterance(target, Some(r.seq)), r.t)?;
+            let u = self.announcer.utterance(target, Some(r.seq));
+            if self.wearer.paused {
+                tracing::debug!(text = %u.text, "announcements paused; not said");
+            } else {
+                self.say(u, r.t)?;
+            }
         }
         Ok(())
     }
@@ -705,12 +861,161 @@ impl Daemon {
 
     fn handle_control(&mut self, request: ControlRequest) -> anyhow::Result<()> {
         let answer = match request.command {
-            Command::Where => self.say_where()?,
+            Command::Act(action) => {
+                tracing::info!(action = %action, "control socket");
+                self.act(action)?
+            }
             Command::Status => self.status_json(),
         };
         // The client may have gone; nothing to do about it.
         let _ = request.reply.send(answer);
         Ok(())
+    }
+
+    /// A key press, or an input device coming or going.
+    fn handle_input(&mut self, msg: InputMsg) -> anyhow::Result<()> {
+        match msg {
+            InputMsg::Press { device, press } => {
+                tracing::info!(
+                    device = %device,
+                    key = %crate::input::evdev::key_name(press.key),
+                    long = press.long,
+                    action = %press.action,
+                    "button"
+                );
+                self.act(press.action)?;
+            }
+            InputMsg::Opened {
+                device,
+                node,
+                again,
+            } => {
+                let how = if again { "back" } else { "open" };
+                tracing::info!(device = %device, node = %node.display(), "input device {how}");
+            }
+            InputMsg::Unavailable {
+                device,
+                cause,
+                was_open,
+            } => {
+                if was_open {
+                    tracing::warn!(device = %device, cause = %cause, "input device lost; waiting for it");
+                } else {
+                    tracing::warn!(device = %device, cause = %cause, "input device missing; waiting for it");
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Do what a button or the control socket asks; returns what was said.
+    fn act(&mut self, action: Action) -> anyhow::Result<String> {
+        let t = &self.speech.templates;
+        let u = match action {
+            Action::Where => return self.say_where(),
+            Action::Repeat => match &self.last_said {
+                Some(last) => {
+                    let mut again =
+                        Utterance::new(speech::UtteranceKind::Repeat, last.text.clone());
+                    again.place.clone_from(&last.place);
+                    again
+                }
+                None => return self.say_where(),
+            },
+            Action::Louder => match self.wearer.louder() {
+                Step::Changed => t.louder(),
+                Step::AtLimit => t.loudest(),
+            },
+            Action::Quieter => match self.wearer.quieter() {
+                Step::Changed => t.quieter(),
+                Step::AtLimit => t.quietest(),
+            },
+            Action::Faster => match self.wearer.faster() {
+                Step::Changed => t.faster(),
+                Step::AtLimit => t.fastest(),
+            },
+            Action::Slower => match self.wearer.slower() {
+                Step::Changed => t.slower(),
+                Step::AtLimit => t.slowest(),
+            },
+            Action::Pause | Action::Resume | Action::PauseResume => {
+                self.wearer.paused = match action {
+                    Action::Pause => true,
+                    Action::Resume => false,
+                    _ => !self.wearer.paused,
+                };
+                if self.wearer.paused {
+                    t.paused()
+                } else {
+                    t.resumed()
+                }
+            }
+            Action::Status => self.status_utterance(),
+        };
+        if matches!(
+            action,
+            Action::Louder
+                | Action::Quieter
+                | Action::Faster
+                | Action::Slower
+                | Action::Pause
+                | Action::Resume
+                | Action::PauseResume
+        ) {
+            self.speaker.set_prosody(self.wearer.prosody());
+            self.save_wearer();
+        }
+        let text = u.text.clone();
+        self.say(u, self.last.t)?;
+        Ok(text)
+    }
+
+    /// Keep the wearer's settings for the next start; a failure is logged
+    /// (the setting holds while running).
+    fn save_wearer(&self) {
+        if let Some(path) = &self.wearer_file
+            && let Err(e) = self.wearer.save(path)
+        {
+            tracing::warn!(file = %path.display(), cause = %e, "cannot keep the wearer's settings for the next start");
+        }
+    }
+
+    /// The spoken status: how many places (or why none), the camera, a
+    /// paused mode, and where the wearer is as surely as it is known.
+    fn status_utterance(&self) -> Utterance {
+        let t = &self.speech.templates;
+        let mut parts = Vec::new();
+        if self.pipeline.is_none() {
+            parts.push(self.waiting_utterance().text);
+        } else {
+            parts.push(t.places_count(self.announcer.place_count()).text);
+            parts.push(match self.camera {
+                CameraState::Lost => t.camera_lost().text,
+                CameraState::Working | CameraState::Starting => t.camera_working().text,
+            });
+            if self.wearer.paused {
+                parts.push(t.paused().text);
+            }
+            parts.push(
+                self.announcer
+                    .repeat(self.last.target.as_ref(), self.last.frame)
+                    .text,
+            );
+        }
+        Utterance::new(speech::UtteranceKind::Status, join_sentences(&parts))
+    }
+
+    /// The start cue, once recognition runs (the service only).
+    fn say_start_cue(&mut self) -> anyhow::Result<()> {
+        if !self.start_cue {
+            return Ok(());
+        }
+        let u = if self.wearer.paused {
+            self.speech.templates.paused()
+        } else {
+            self.speech.templates.started()
+        };
+        self.say(u, 0.0)
     }
 
     /// Say the current place again (or that there is no site); returns the text.
@@ -780,24 +1085,26 @@ impl Daemon {
             (LoadFor::Reload, Ok(site)) => {
                 self.start(site)?;
                 self.notifier.ready();
+                self.say_start_cue()?;
             }
             (LoadFor::Retry, Ok(site)) => {
                 tracing::info!(site = %self.site_dir.display(), "a site is enrolled now");
                 self.start(site)?;
+                self.say_start_cue()?;
             }
             (LoadFor::Reload, Err(cause)) if self.pipeline.is_some() => {
                 // Keep the site in use: a half-enrolled site must not silence the device.
-                tracing::error!(cause = %format!("{cause:#}"), "reload failed; keeping the current site");
+                tracing::error!(cause = %crate::error_line(cause.as_ref()), "reload failed; keeping the current site");
                 self.notifier.ready();
             }
             (LoadFor::Reload, Err(cause)) => {
-                tracing::error!(cause = %format!("{cause:#}"), "reload failed; still waiting for a site");
-                self.site_busy = is_busy(&cause);
+                tracing::error!(cause = %crate::error_line(cause.as_ref()), "reload failed; still waiting for a site");
+                self.site_wait = SiteWait::of(&cause);
                 self.notifier.ready();
             }
             (LoadFor::Retry, Err(cause)) => {
-                tracing::debug!(cause = %format!("{cause:#}"), "still no usable site");
-                self.site_busy = is_busy(&cause);
+                tracing::debug!(cause = %crate::error_line(cause.as_ref()), "still no usable site");
+                self.site_wait = SiteWait::of(&cause);
             }
         }
         Ok(())
@@ -886,6 +1193,7 @@ impl Daemon {
             place: u.place.clone(),
             text: u.text.clone(),
         });
+        self.last_said = Some(u.clone());
         self.speaker.say(u);
         Ok(())
     }

@@ -60,8 +60,8 @@ pub use language::Language;
 pub use options::{SpeechOptions, SpeechSpec};
 pub use recording::{WavRecorder, read_wav, wav_bytes, write_wav_atomic};
 pub use sink::{
-    BACKENDS, Backend, Delivery, EspeakSink, LogSink, PrintSink, Recording, Rendered, SpeechSink,
-    find_backend, open_sink,
+    BACKENDS, Backend, Delivery, EspeakSink, LogSink, PrintSink, Prosody, Recording, Rendered,
+    SpeechSink, find_backend, open_sink,
 };
 pub use speaker::{Speaker, SpeakerStats, SpeechOutcome, SpeechReport};
 pub use wording::{Template, Templates};
@@ -146,6 +146,8 @@ pub enum UtteranceKind {
     CameraWorking,
     /// Spoken status: how many places are enrolled.
     PlacesCount,
+    /// The whole spoken status (a long press): places, camera, where.
+    Status,
 }
 
 impl UtteranceKind {
@@ -172,6 +174,7 @@ impl UtteranceKind {
             UtteranceKind::Slowest => "slowest",
             UtteranceKind::Paused => "paused",
             UtteranceKind::Resumed => "resumed",
+            UtteranceKind::Status => "status",
             UtteranceKind::NoCamera => "no-camera",
             UtteranceKind::SiteBroken => "site-broken",
             UtteranceKind::CameraWorking => "camera-working",

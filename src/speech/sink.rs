@@ -66,6 +66,21 @@ pub trait SpeechSink: Send {
         utterance: &Utterance,
         rendered: &Rendered,
     ) -> Result<Delivery, SpeechError>;
+
+    /// Speak the next utterances at this rate and volume (the wearer's
+    /// buttons). A backend without a voice ignores it.
+    fn set_prosody(&mut self, _prosody: Prosody) -> Result<(), SpeechError> {
+        Ok(())
+    }
+}
+
+/// How fast and how loud: what the wearer changes at run time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Prosody {
+    /// Words per minute.
+    pub rate: u32,
+    /// espeak-ng amplitude (100 normal).
+    pub volume: u32,
 }
 
 impl<S: SpeechSink + ?Sized> SpeechSink for Box<S> {
@@ -81,6 +96,9 @@ impl<S: SpeechSink + ?Sized> SpeechSink for Box<S> {
         rendered: &Rendered,
     ) -> Result<Delivery, SpeechError> {
         (**self).deliver(utterance, rendered)
+    }
+    fn set_prosody(&mut self, prosody: Prosody) -> Result<(), SpeechError> {
+        (**self).set_prosody(prosody)
     }
 }
 
@@ -205,6 +223,11 @@ impl SpeechSink for EspeakSink {
             Delivery::NoAudioOutput
         })
     }
+
+    fn set_prosody(&mut self, prosody: Prosody) -> Result<(), SpeechError> {
+        self.espeak.set_rate(prosody.rate)?;
+        self.espeak.set_volume(prosody.volume)
+    }
 }
 
 /// Logs the text (`info`, target `roomsense::speech`); no audio.
@@ -292,6 +315,10 @@ impl<S: SpeechSink> SpeechSink for Recording<S> {
         rendered: &Rendered,
     ) -> Result<Delivery, SpeechError> {
         self.inner.deliver(utterance, rendered)
+    }
+
+    fn set_prosody(&mut self, prosody: Prosody) -> Result<(), SpeechError> {
+        self.inner.set_prosody(prosody)
     }
 }
 

@@ -24,7 +24,7 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use super::sink::{Delivery, SpeechSink};
+use super::sink::{Delivery, Prosody, SpeechSink};
 use super::{SpeechError, SpeechSpec, Utterance};
 
 /// What became of one utterance the speech thread took up.
@@ -92,6 +92,8 @@ struct Shared {
     slot: Mutex<Slot>,
     wake: Condvar,
     counters: Counters,
+    /// A new rate and volume, applied before the next utterance.
+    prosody: Mutex<Option<Prosody>>,
 }
 
 impl Shared {
@@ -134,6 +136,7 @@ impl Speaker {
             }),
             wake: Condvar::new(),
             counters: Counters::default(),
+            prosody: Mutex::new(None),
         });
         let max_age = spec.max_age;
         let thread_shared = Arc::clone(&shared);
@@ -165,6 +168,16 @@ impl Speaker {
                 .fetch_add(1, Ordering::Relaxed);
             tracing::trace!(text = %old.text, "superseded before it was said");
         }
+    }
+
+    /// Say the next utterances at `prosody` (a wearer pressed "louder").
+    /// Never blocks; the utterance being spoken finishes as it began.
+    pub fn set_prosody(&self, prosody: Prosody) {
+        *self
+            .shared
+            .prosody
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner) = Some(prosody);
     }
 
     /// Counters so far.
@@ -214,6 +227,16 @@ fn run(
                 None => break, // closed and nothing left
             }
         };
+        let prosody = shared
+            .prosody
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .take();
+        if let Some(p) = prosody
+            && let Err(e) = sink.set_prosody(p)
+        {
+            tracing::warn!(cause = %e, rate = p.rate, volume = p.volume, "cannot change the rate or volume");
+        }
         let outcome = say_one(sink.as_mut(), &utterance, max_age, &shared.counters);
         on_report(SpeechReport { utterance, outcome });
     }
