@@ -604,7 +604,11 @@ async fn every_button_action_is_said_back_and_the_settings_outlive_a_restart() {
         assert_eq!(ask(socket, "faster").await, "Faster");
         assert_eq!(ask(socket, "slower").await, "Slower");
         assert_eq!(ask(socket, "faster").await, "Faster");
-        assert_eq!(ask(socket, "repeat").await, "Faster");
+        // Repeat says the last announcement again, not the feedback.
+        let here = ask(socket, "where").await;
+        assert_eq!(ask(socket, "faster").await, "Faster");
+        assert_eq!(ask(socket, "slower").await, "Slower");
+        assert_eq!(ask(socket, "repeat").await, here);
         assert_eq!(ask(socket, "pause").await, "Announcements paused");
         let status = ask(socket, "say-status").await;
         assert!(
@@ -695,17 +699,29 @@ async fn a_start_without_a_site_says_so_and_the_cue_follows_once_one_is_enrolled
     assert_eq!(kinds[..2], ["no-site", "started"], "{kinds:?}");
 }
 
-/// A camera that is not there: every open fails, as a missing /dev/video0.
+/// A camera that is not there (every open fails, as a missing
+/// /dev/video0) until the test plugs it in.
 #[tokio::test]
-async fn a_start_without_a_camera_says_no_camera_and_keeps_answering() {
+async fn a_start_without_a_camera_says_no_camera_keeps_answering_and_recovers() {
     let dir = tempfile::tempdir().unwrap();
     let mut s = loaded(dir.path(), 2, Notifier::disabled());
-    s.spec.source = FrameInput::Factory(Box::new(|| {
+    let plugged = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let (camera, delivered) = (Arc::clone(&plugged), Arc::clone(&s.delivered));
+    s.spec.source = FrameInput::Factory(Box::new(move || {
+        if camera.load(Ordering::Relaxed) {
+            return Ok(Box::new(Endless {
+                seq: 0,
+                started: Instant::now(),
+                delivered: Arc::clone(&delivered),
+            }) as Box<dyn FrameSource>);
+        }
         Err(CaptureError::DeviceOpen {
             device: "/dev/video0".into(),
             source: std::io::Error::from(std::io::ErrorKind::NotFound),
         })
     }));
+    s.spec.config.capture.backoff.min = Duration::from_millis(20);
+    s.spec.config.capture.backoff.max = Duration::from_millis(50);
     s.spec.start_cue = true;
     let socket = s.socket.as_path();
     let events = s.events.clone();
@@ -717,6 +733,17 @@ async fn a_start_without_a_camera_says_no_camera_and_keeps_answering() {
         let status = ask(socket, "say-status").await;
         assert!(
             status.starts_with("2 places enrolled. Camera lost. "),
+            "{status}"
+        );
+        plugged.store(true, Ordering::Relaxed);
+        until("camera back said", async || {
+            utterance_kinds(&events).iter().any(|k| k == "camera-back")
+        })
+        .await;
+        until_frames("frames from the camera", socket, 2).await;
+        let status = ask(socket, "say-status").await;
+        assert!(
+            status.starts_with("2 places enrolled. Camera working. "),
             "{status}"
         );
     })

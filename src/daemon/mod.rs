@@ -454,7 +454,9 @@ struct Daemon {
     /// Rate, volume and pause as the wearer set them.
     wearer: WearerSettings,
     wearer_file: Option<PathBuf>,
-    /// The last thing said (for "repeat"), and the camera as last heard of.
+    /// The last announcement said, feedback aside (for "repeat": louder,
+    /// then repeat, is the place again, louder), and the camera as last
+    /// heard of.
     last_said: Option<Utterance>,
     camera: CameraState,
     start_cue: bool,
@@ -1140,10 +1142,19 @@ impl Daemon {
     fn handle_status(&mut self) {
         let (fps, p95) = self.window.take();
         let dropped = self.dropped();
+        // What `systemctl status` shows: what is wrong first.
         let place = match (&self.pipeline, &self.last.target) {
             (None, _) => format!("waiting for a site in {}", self.site_dir.display()),
+            (Some(_), _) if self.camera == CameraState::Lost => {
+                "camera lost; waiting for it".into()
+            }
             (Some(_), Some(t)) => self.announcer.utterance(t, None).text,
             (Some(_), None) => "no place yet".into(),
+        };
+        let place = if self.wearer.paused {
+            format!("{place} (announcements paused)")
+        } else {
+            place
         };
         tracing::info!(fps = format!("{fps:.1}"), dropped, p95_ms = format!("{p95:.1}"), place = %place, "status");
         self.notifier.status(&format!(
@@ -1193,7 +1204,9 @@ impl Daemon {
             place: u.place.clone(),
             text: u.text.clone(),
         });
-        self.last_said = Some(u.clone());
+        if !u.kind.is_feedback() {
+            self.last_said = Some(u.clone());
+        }
         self.speaker.say(u);
         Ok(())
     }

@@ -151,6 +151,30 @@ pub enum UtteranceKind {
 }
 
 impl UtteranceKind {
+    /// Whether this only answers a button (feedback such as "Louder", the
+    /// start cue, the spoken status) rather than telling where the wearer
+    /// is or what is wrong: "repeat" says the last sentence that did.
+    pub fn is_feedback(self) -> bool {
+        use UtteranceKind as K;
+        matches!(
+            self,
+            K::Started
+                | K::Louder
+                | K::Quieter
+                | K::Faster
+                | K::Slower
+                | K::Loudest
+                | K::Quietest
+                | K::Fastest
+                | K::Slowest
+                | K::Paused
+                | K::Resumed
+                | K::CameraWorking
+                | K::PlacesCount
+                | K::Status
+        )
+    }
+
     /// Stable lower-case name, used in file names and log fields.
     pub fn as_str(self) -> &'static str {
         match self {
