@@ -181,16 +181,16 @@ fn runs_the_installed_binary_and_reloads_on_sighup() {
 }
 
 #[test]
-fn camera_and_sound_through_groups_and_device_acl() {
+fn camera_sound_and_buttons_through_groups_and_device_acl() {
     let groups = service_values("SupplementaryGroups").join(" ");
     let groups: Vec<&str> = groups.split_whitespace().collect();
     assert!(
-        groups.contains(&"video") && groups.contains(&"audio"),
+        groups.contains(&"video") && groups.contains(&"audio") && groups.contains(&"input"),
         "SupplementaryGroups={groups:?}"
     );
     check("DevicePolicy", "closed");
     let allowed = service_values("DeviceAllow");
-    for device in ["char-video4linux rw", "char-alsa rw"] {
+    for device in ["char-video4linux rw", "char-alsa rw", "char-input r"] {
         assert!(
             allowed.iter().any(|a| a == device),
             "DeviceAllow={device} missing: {allowed:?}"
@@ -220,4 +220,18 @@ fn memory_descriptors_and_tasks_are_capped() {
     check("MemoryMax", "384M");
     check("LimitNOFILE", "128");
     check("TasksMax", "32");
+}
+
+#[test]
+fn runs_as_the_packages_user_whose_group_may_use_the_socket() {
+    check("User", "roomsense");
+    check("Group", "roomsense");
+    let sysusers = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("systemd/roomsense.sysusers"),
+    )
+    .unwrap();
+    assert!(
+        sysusers.lines().any(|l| l.starts_with("u roomsense ")),
+        "systemd/roomsense.sysusers makes no roomsense user: {sysusers}"
+    );
 }

@@ -5,7 +5,8 @@
 
 SHARE holds roomsense-journal.json (`journalctl -o json -u roomsense`),
 rec.raw (the ALSA loopback's capture side: S16_LE, 22050 Hz, mono),
-rec.start (the guest's clock when the recording started) and times.
+rec.start (the guest's clock when the recording started), times and
+presses (vm/feeder/uinput-keys: "pressed CODE SECONDS" per key press).
 
 1. Log priorities reach journald: the daemon's warnings ("no places are
    enrolled", "camera lost") are filed at priority 4, and no message still
@@ -14,6 +15,9 @@ rec.start (the guest's clock when the recording started) and times.
    where the journal puts it (its "spoken" line is written once playback
    ended, audio_ms after it started), about as long as espeak-ng rendered
    it; and the recording holds no speech that no announcement accounts for.
+3. Each key press of the virtual keypad is answered with speech: the time
+   from the press to the start of the next speech in the recording is the
+   wearer's latency (printed; at most PRESS_LATENCY_MAX).
 """
 
 import importlib.util
@@ -40,6 +44,9 @@ PLACE_SLACK = 1.5
 # checked too and the host runs other VMs beside (gaps of up to 0.5 s
 # were measured inside a 2 s sentence).
 LENGTH_SLACK = (drivers.LENGTH_SLACK[0], 1.0)
+# A press unanswered this long (s) is a failure: under TCG synthesis alone
+# takes a second or more, and a long press acts on release.
+PRESS_LATENCY_MAX = 10.0
 
 
 def fail(msg):
@@ -133,6 +140,38 @@ def main():
     unplayed = [s["text"] for s in spoken if s["delivery"] != "played"]
     if unplayed:
         fail(f"heard in the recording but ALSA reported these as not played: {unplayed}")
+
+    # 3. Key press to speech, on the guest's one clock: the press (uinput-keys),
+    # the daemon's "button" line for it, and the start of the playback that
+    # answers it (its "spoken" line's time less audio_ms; the answer waits for
+    # a sentence already playing).
+    presses = []
+    path = os.path.join(share, "presses")
+    if os.path.exists(path):
+        for line in open(path):
+            parts = line.split()
+            if len(parts) == 3 and parts[0] == "pressed":
+                presses.append((int(parts[1]), float(parts[2])))
+    buttons = [int(e["__REALTIME_TIMESTAMP"]) / 1e6 for e in daemon
+               if str(e.get("MESSAGE", "")).split(" device=")[0].strip().endswith("button")]
+    if not presses:
+        fail("no key press of the virtual keypad is recorded (presses)")
+    if len(buttons) != len(presses):
+        fail(f"{len(presses)} key presses but {len(buttons)} 'button' lines in the journal")
+    to_daemon, to_speech = [], []
+    for (code, at), heard_at in zip(presses, buttons):
+        answer = [s for s in spoken if s["end"] + rec_start > heard_at]
+        if not answer or answer[0]["start"] + rec_start - at > PRESS_LATENCY_MAX:
+            fail(f"key {code} pressed: nothing spoken within {PRESS_LATENCY_MAX} s")
+        start = max(answer[0]["start"] + rec_start, heard_at)
+        to_daemon.append(heard_at - at)
+        to_speech.append(start - at)
+        print(f"check-systemd: key {code}: in the daemon after {heard_at - at:.3f} s, "
+              f"{answer[0]['text']!r} playing after {start - at:.2f} s")
+    for name, values in (("key press to the daemon", to_daemon), ("key press to speech", to_speech)):
+        values.sort()
+        print(f"check-systemd: {name} under TCG: median {values[len(values) // 2]:.3f} s, "
+              f"max {values[-1]:.3f} s over {len(values)} presses")
 
     times = dict(line.strip().split("=", 1) for line in open(os.path.join(share, "times")) if "=" in line)
     print("check-systemd: times: " + ", ".join(f"{k} {v} s" for k, v in times.items()))

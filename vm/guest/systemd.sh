@@ -1,7 +1,7 @@
 # Runs inside the systemd VM (bash, as root, from the 9p share at $S, as
 # vmtest.service once the system is up): installs the roomsense package
-# with dpkg and checks the unit under systemd, in the order a helper meets
-# it. Each check says "ok:" or "FAILED:"; a failure does not stop the
+# with dpkg and checks the unit under systemd, in the order a helper (and
+# then the wearer, with a keypad) meets it. Each check says "ok:" or "FAILED:"; a failure does not stop the
 # checks after it. The exit status is the number of failures. Times go to
 # $S/times (name=seconds) for the host; the host also checks the speech in
 # the loopback recording against the journal (vm/check-systemd.py).
@@ -156,8 +156,10 @@ uid=$(awk '/^Uid:/ { print $2 }' /proc/"$pid"/status)
 groups=$(awk '/^Groups:/ { $1 = ""; print }' /proc/"$pid"/status)
 video=$(getent group video | cut -d: -f3)
 audio=$(getent group audio | cut -d: -f3)
-check "runs as a dynamic user (uid $uid) with groups video ($video) and audio ($audio): $groups" \
-    eval '[ "$uid" -ge 61184 ] && case " $groups " in *" $video "*) true ;; *) false ;; esac && case " $groups " in *" $audio "*) true ;; *) false ;; esac'
+input=$(getent group input | cut -d: -f3)
+has_group() { case " $groups " in *" $1 "*) true ;; *) false ;; esac; }
+check "runs as the package's user roomsense (uid $uid: $(getent passwd "$uid" | cut -d: -f1)) with groups video ($video), audio ($audio) and input ($input): $groups" \
+    eval '[ "$(getent passwd "$uid" | cut -d: -f1)" = roomsense ] && has_group "$video" && has_group "$audio" && has_group "$input"'
 wait_for "[ \$(spoken 'No places are enrolled') -ge 1 ]" 60 || bad "'No places are enrolled' was not spoken"
 # Longer than 5 restarts of RestartSec=2s would take, and than two site retries.
 sleep 15
@@ -176,7 +178,8 @@ check "no site: the warning is in journalctl -p warning" \
 printf '[Service]\nWatchdogSec=30s\n' >/etc/systemd/system/roomsense.service.d/vm-watchdog.conf
 systemctl daemon-reload
 sed -i -e 's/^width = .*/width = 1280/' -e 's/^height = .*/height = 720/' -e 's/^fps = .*/fps = 24/' \
-    -e 's|^audio_device = .*|audio_device = "hw:Loopback,0"|' $CONFIG
+    -e 's|^audio_device = .*|audio_device = "hw:Loopback,0"|' \
+    -e 's|^devices = \[\]|devices = ["roomsense-test-keypad"]|' $CONFIG
 cp $CONFIG $S/roomsense.toml
 roomsense check-config $CONFIG >/dev/null || bad "the edited config does not check"
 systemctl restart roomsense.service || bad "restart after the config change failed"
@@ -237,7 +240,87 @@ fi
 check "still active after the reload, no restart (NRestarts $restarts -> $(prop NRestarts))" \
     test "$(prop ActiveState)/$(prop NRestarts)" = "active/$restarts"
 
-# --- 5. The camera goes away: a warning in the journal ---------------------
+# --- 5. The wearer's buttons: a keypad plugged in, pressed, unplugged -----
+# uinput-keys makes a virtual keypad (an evdev device, as a USB keypad or a
+# board's gpio-keys is); the config names it since step 2, so the daemon
+# has been waiting for it.
+modprobe evdev
+modprobe uinput
+keypad=
+start_keypad() {
+    rm -f /run/keys.in
+    mkfifo /run/keys.in
+    uinput-keys roomsense-test-keypad </run/keys.in >>$S/presses 2>>$S/keypad.log &
+    keypad=$!
+    exec 7>/run/keys.in
+}
+stop_keypad() {
+    exec 7>&-
+    wait "$keypad" 2>/dev/null
+    keypad=
+}
+press() { echo "$1 ${2:-60}" >&7; }
+# Presses KEY $1 (held $3 ms) and waits for its answer $2 to be spoken.
+press_and_hear() {
+    local before
+    before=$(spoken "$2")
+    press "$1" "${3:-60}"
+    if wait_for "[ \$(spoken '$2') -gt $before ]" 60; then
+        ok "key $1 (${3:-60} ms): '$2' spoken"
+    else
+        bad "key $1: '$2' was not spoken within 60 s ($(journal | grep -E ' button | spoken ' | tail -n 2 | tr '\n' ' '))"
+    fi
+}
+check "the configured keypad is missing: said in the journal" eval "journal -p warning | grep -q 'input device missing'"
+start_keypad
+wait_for "[ \$(count 'input device open') -ge 1 ]" 30 && ok "plugged in: $(journal | grep 'input device open' | tail -n 1)" ||
+    bad "the daemon did not open the keypad within 30 s ($(cat $S/keypad.log))"
+press_and_hear 115 Louder
+press_and_hear 115 Louder
+check "the volume is kept for the next start: $(tr '\n' ' ' </var/lib/private/roomsense/wearer.toml)" \
+    grep -q '^volume = 140' /var/lib/private/roomsense/wearer.toml
+press_and_hear 163 Faster
+press_and_hear 165 Slower
+press_and_hear 164 'Announcements paused'
+press_and_hear 164 'Announcements on'
+# Where (a short press of Enter) and the status (a long one): what they say
+# depends on the walk, so their kind of utterance is checked.
+kind_said() { journal | grep ' spoken ' | grep -cE "kind=\"?$1\"? "; }
+press_for_kind() {
+    local before
+    before=$(kind_said "$2")
+    press 28 "$1"
+    if wait_for "[ \$(kind_said '$2') -gt $before ]" 60; then
+        ok "Enter held $1 ms: $(journal | grep ' spoken ' | grep -E "kind=\"?$2" | tail -n 1 | sed 's/.*text=//')"
+    else
+        bad "Enter held $1 ms spoke no $2 ($(journal | grep -E ' button | spoken ' | tail -n 2 | tr '\n' ' '))"
+    fi
+}
+press_for_kind 60 '(repeat|floor|area|unsure)'
+press_for_kind 1200 status
+# Backspace: the last announcement again (not "Louder" and the like).
+before=$(kind_said repeat)
+press 14
+wait_for "[ \$(kind_said repeat) -gt $before ]" 60 &&
+    ok "Backspace repeated: $(journal | grep ' spoken ' | grep -E 'kind="?repeat' | tail -n 1 | sed 's/.*text=//')" ||
+    bad "Backspace repeated nothing"
+stop_keypad
+wait_for "[ \$(count 'input device lost') -ge 1 ]" 30 && ok "unplugged: $(journal | grep 'input device lost' | tail -n 1)" ||
+    bad "the daemon did not notice the keypad going away"
+start_keypad
+wait_for "[ \$(count 'input device back') -ge 1 ]" 30 && ok "plugged in again: $(journal | grep 'input device back' | tail -n 1)" ||
+    bad "the daemon did not reopen the keypad within 30 s"
+press_and_hear 114 Quieter
+stop_keypad
+
+# The control socket is the roomsense group's: a helper program in it may ask.
+useradd -M -N -G roomsense helper && useradd -M -N stranger
+check "a user in group roomsense asks: $(runuser -u helper -- roomsense ask status 2>&1)" \
+    eval "runuser -u helper -- roomsense ask status | grep -q '\"places\"'"
+check "a user outside it is refused: $(runuser -u stranger -- roomsense ask status 2>&1)" \
+    eval "! runuser -u stranger -- roomsense ask status 2>&1 | grep -q '\"places\"'"
+
+# --- 6. The camera goes away: a warning in the journal ---------------------
 v4l2-ctl -d /dev/video0 -c disconnect=1 >/dev/null 2>&1
 stop_feed
 if wait_for "journal -p warning | grep -q 'camera lost'" 60; then
@@ -259,7 +342,7 @@ feed 0 0
 # again) cuts it before its "spoken" line is written, and the recording would
 # hold speech that no line accounts for: stop the daemon between sentences.
 
-# --- 6. A hung daemon: SIGSTOP, the watchdog kills, systemd restarts ------
+# --- 7. A hung daemon: SIGSTOP, the watchdog kills, systemd restarts ------
 pid=$(prop MainPID)
 restarts=$(prop NRestarts)
 stop_between_sentences "$pid" 60 || bad "the daemon never fell silent within 60 s to be stopped"
@@ -268,6 +351,9 @@ if wait_for "[ \"\$(prop NRestarts)\" -gt $restarts ] && [ \"\$(prop SubState)\"
     record_time sigstop_to_restarted "$(since "$t")"
     ok "the watchdog killed the stopped daemon and systemd restarted it (NRestarts $restarts -> $(prop NRestarts), pid $pid -> $(prop MainPID))"
     check "systemd says why: watchdog timeout" eval "journalctl -u roomsense.service -o cat --no-pager | grep -q 'Watchdog timeout'"
+    wait_for "journal | grep \"the wearer's settings\" | grep -q 'volume=120'" 60 &&
+        ok "the restarted daemon kept the wearer's volume: $(journal | grep "the wearer's settings" | tail -n 1)" ||
+        bad "the restarted daemon did not read the wearer's volume 120 ($(journal | grep "wearer" | tail -n 2 | tr '\n' ' '))"
 else
     bad "the stopped daemon was not restarted within 180 s (NRestarts $(prop NRestarts), $(prop ActiveState)/$(prop SubState), result $(prop Result))"
 fi
