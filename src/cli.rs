@@ -258,7 +258,7 @@ pub enum LandmarksAction {
         #[arg(long)]
         source: Option<String>,
     },
-    /// Change the name spoken for a place.
+    /// Change the name spoken for a place (in one language with --language).
     Rename {
         #[arg(long)]
         site: PathBuf,
@@ -266,6 +266,11 @@ pub enum LandmarksAction {
         place: String,
         #[arg(long, value_parser = parse_name)]
         name: String,
+        /// The name in this language only (en, es, de, fr: what `[speech]
+        /// language` says), kept in the site's names.toml; without it the
+        /// name is the place's own, said in every language.
+        #[arg(long)]
+        language: Option<String>,
     },
 }
 

@@ -269,3 +269,42 @@ fn remove_matches_a_source_whole_not_a_part_of_it() {
     let out = remove("fullgal.csv");
     assert!(String::from_utf8_lossy(&out.stdout).contains("removed 3 landmarks"));
 }
+
+#[test]
+fn a_place_is_renamed_in_one_language_and_a_wrong_language_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let site = dir.path().join("site");
+    common::tiny_site(&site);
+    let rename = |language: &str| {
+        Command::new(env!("CARGO_BIN_EXE_roomsense"))
+            .args(["landmarks", "rename", "--site"])
+            .arg(&site)
+            .args([
+                "--place",
+                "a",
+                "--name",
+                "la sala A",
+                "--language",
+                language,
+            ])
+            .output()
+            .unwrap()
+    };
+    let out = rename("es");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let loaded = roomsense::recognizer::landmarks::Site::load(&site).unwrap();
+    assert_eq!(loaded.names.get("es", "a"), Some("la sala A"));
+    // The place's own name is untouched: other languages keep it.
+    assert_eq!(loaded.places[0].spoken, "a");
+    let out = rename("klingon");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("not a shipped language (en, es, de, fr)"),
+        "{err}"
+    );
+}

@@ -110,6 +110,8 @@ fn a_camera_lost_mid_walk_is_said_once_each_way_and_dark_frames_name_no_room() {
     let mut config = Config::defaults().unwrap();
     // No control socket: the shipped default is the service's path.
     config.daemon.control_socket = None;
+    // Nor the wearer's settings of a machine the package is installed on.
+    config.daemon.wearer_settings = None;
     config.capture.backoff = BackoffSpec {
         min: Duration::from_millis(1),
         max: Duration::from_millis(4),
@@ -201,4 +203,64 @@ fn a_camera_lost_mid_walk_is_said_once_each_way_and_dark_frames_name_no_room() {
             truth[*i]
         );
     }
+}
+
+#[test]
+fn paused_announcements_name_no_room_but_the_camera_is_still_said() {
+    let dir = tempfile::tempdir().unwrap();
+    let (building, site) = common::demo_site(dir.path());
+    let frames: Vec<Frame> = building
+        .walk
+        .iter()
+        .enumerate()
+        .map(|(i, w)| frame(i, w, resize_to_width(&w.image, DEFAULT_PROCESSING_WIDTH)))
+        .collect();
+    // The wearer paused announcements before this start (a meeting).
+    let wearer = dir.path().join("wearer.toml");
+    std::fs::write(&wearer, "rate = 160\nvolume = 100\npaused = true\n").unwrap();
+    let mut parts = VecDeque::from([
+        frames[..BEFORE_UNPLUG].to_vec(),
+        frames[BEFORE_UNPLUG..].to_vec(),
+    ]);
+    let factory = Box::new(move || {
+        let frames = parts.pop_front().unwrap_or_default();
+        let unplug_at_end = !parts.is_empty();
+        Ok(Box::new(Camera {
+            frames: frames.into(),
+            unplug_at_end,
+        }) as Box<dyn FrameSource>)
+    });
+    let mut config = Config::defaults().unwrap();
+    config.daemon.control_socket = None;
+    config.daemon.wearer_settings = Some(wearer);
+    config.capture.backoff = BackoffSpec {
+        min: Duration::from_millis(1),
+        max: Duration::from_millis(4),
+    };
+    let events_path = dir.path().join("events.jsonl");
+    let summary = daemon::run_blocking(RunSpec {
+        config,
+        site: roomsense::daemon::SiteInput::Loaded(Box::new(site)),
+        source: FrameInput::Factory(factory),
+        speed: Speed::Max,
+        events: Some(events_path.clone()),
+        wav_dir: None,
+        echo: false,
+        speech_fallback: true,
+        pressure: daemon::PressureFeed::None,
+        notifier: roomsense::daemon::notify::Notifier::disabled(),
+        start_cue: true,
+        terminal_keys: false,
+    })
+    .unwrap();
+    assert_eq!(summary.frames, frames.len() as u64);
+    let kinds: Vec<String> = std::fs::read_to_string(&events_path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|e| e["type"] == "utterance")
+        .map(|e| e["kind"].as_str().unwrap().to_owned())
+        .collect();
+    // The same walk unpaused names at least four rooms (the test above).
+    assert_eq!(kinds, ["paused", "camera-lost", "camera-back"], "{kinds:?}");
 }

@@ -169,6 +169,7 @@ fn soak(frames: u64, width: u32, max_growth_kb: u64) {
     let mut config = Config::defaults().unwrap();
     config.daemon.status_interval = Duration::from_secs(1);
     config.daemon.control_socket = Some(socket);
+    config.daemon.wearer_settings = None;
     let started = std::time::Instant::now();
     let summary = daemon::run_blocking(RunSpec {
         config,

@@ -107,6 +107,8 @@ fn run(pressure: PressureFeed, given: Arc<AtomicUsize>) -> Vec<serde_json::Value
     let mut config = Config::defaults().unwrap();
     // No control socket: the shipped default is the service's path.
     config.daemon.control_socket = None;
+    // Nor the wearer's settings of a machine the package is installed on.
+    config.daemon.wearer_settings = None;
     config.capture.backoff = BackoffSpec {
         min: Duration::from_millis(1),
         max: Duration::from_millis(4),

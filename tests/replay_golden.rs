@@ -169,6 +169,8 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
     let mut config = Config::defaults().unwrap();
     // No control socket: the shipped default is the service's path.
     config.daemon.control_socket = None;
+    // Nor the wearer's settings of a machine the package is installed on.
+    config.daemon.wearer_settings = None;
     // Real espeak-ng synthesis into WAV files; no sound card needed.
     config.speech.audio_device = "null".into();
     let events = tmp.path().join("events.jsonl");

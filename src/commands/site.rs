@@ -362,15 +362,42 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 site.landmarks.len()
             );
         }
-        LandmarksAction::Rename { site, place, name } => {
+        LandmarksAction::Rename {
+            site,
+            place,
+            name,
+            language,
+        } => {
+            let language = match language.as_deref() {
+                Some(code) => Some(
+                    roomsense::speech::language::Language::from_code(code).ok_or_else(|| {
+                        anyhow::anyhow!(
+                            "--language {code:?} is not a shipped language (en, es, de, fr)"
+                        )
+                    })?,
+                ),
+                None => None,
+            };
             Site::update(site, |site| {
                 if !site.places.iter().any(|p| &p.label == place) {
                     bail!("{}", missing_place(site, place));
                 }
-                site.place_index(place, Some(name));
+                match language {
+                    // Under the site's lock, like the landmarks.
+                    Some(l) => {
+                        site.names.set(l.code(), place, name);
+                        site.names.save(&site.dir)?;
+                    }
+                    None => {
+                        site.place_index(place, Some(name));
+                    }
+                }
                 Ok(())
             })?;
-            outln!("{place} is now spoken as \"{name}\"");
+            match language {
+                Some(l) => outln!("{place} is now spoken as \"{name}\" in {}", l.code()),
+                None => outln!("{place} is now spoken as \"{name}\""),
+            }
         }
     }
     Ok(())

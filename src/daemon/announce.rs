@@ -3,8 +3,10 @@
 //! ([`crate::speech::language`]: the floor and area phrases derived from the
 //! labels) and put into its sentences.
 //!
-//! A place's name is the one the site stores, except that a name the site
-//! derived from the label at enrolment (the language-neutral
+//! A place's name is the site's name for it in the templates' language
+//! (`names.toml`, [`crate::recognizer::names`]) if it gives one, else the
+//! one the site stores, except that a name the site derived from the label
+//! at enrolment (the language-neutral
 //! [`spoken_name`], "floor 10, hallway") is derived again in the
 //! templates' language ("planta 10, pasillo"): a name a helper gave
 //! (`--name "la cocina"`) is said as given.
@@ -32,7 +34,9 @@ impl Announcer {
             .places
             .iter()
             .map(|p| {
-                if p.spoken == spoken_name(&p.label) {
+                if let Some(name) = site.names.get(language.code(), &p.label) {
+                    name.to_owned()
+                } else if p.spoken == spoken_name(&p.label) {
                     language.spoken_name(&p.label)
                 } else {
                     p.spoken.clone()
@@ -238,6 +242,41 @@ mod tests {
         assert_eq!(
             a.utterance(&Target::Area(1), None).text,
             "Estás en una cocina"
+        );
+    }
+
+    #[test]
+    fn a_name_the_site_gives_in_the_language_wins() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut site = Site::create(dir.path(), tiny_model(), false).unwrap();
+        site.add(
+            "floor1__kitchen",
+            Some("the kitchen"),
+            "x".into(),
+            vec![0.0, 1.0, 2.0, 3.0],
+        )
+        .unwrap();
+        site.names.set("de", "floor1__kitchen", "der Küche");
+        let templates = |language: &str| {
+            crate::speech::SpeechOptions {
+                language: language.into(),
+                ..Default::default()
+            }
+            .validate()
+            .unwrap()
+            .templates
+        };
+        let de = Announcer::new(&site, templates("de"));
+        assert_eq!(
+            de.utterance(&Target::Place(0), None).text,
+            "Sie sind hier: der Küche"
+        );
+        // No German name in another language: the place's own.
+        let fr = Announcer::new(&site, templates("fr"));
+        assert!(
+            fr.utterance(&Target::Place(0), None)
+                .text
+                .ends_with("the kitchen")
         );
     }
 }

@@ -427,6 +427,7 @@ mod tests {
             places: Vec::new(),
             landmarks: Vec::new(),
             floor_heights: Default::default(),
+            names: Default::default(),
         }
     }
 

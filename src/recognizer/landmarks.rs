@@ -93,6 +93,8 @@ pub enum LandmarkError {
     Invalid { path: PathBuf, reason: String },
     #[error(transparent)]
     Floors(#[from] super::floors::FloorsError),
+    #[error(transparent)]
+    Names(#[from] super::names::NamesError),
     #[error("cannot lock site {path}: {source}")]
     Lock {
         path: PathBuf,
@@ -410,6 +412,8 @@ pub struct Site {
     /// `floors.json`, see [`super::floors`]); empty when no enrolment
     /// recorded pressure.
     pub floor_heights: BTreeMap<String, f64>,
+    /// The places' names per language (`names.toml`, see [`super::names`]).
+    pub names: super::names::SpokenNames,
 }
 
 /// The longest spoken name or place label: a sentence, not a document.
@@ -462,8 +466,9 @@ impl Site {
             model,
             places: Vec::new(),
             landmarks: Vec::new(),
-            // Heights are physical: a new model keeps them.
+            // Heights are physical and names are words: a new model keeps them.
             floor_heights: super::floors::FloorHeights::load(dir)?.heights(),
+            names: super::names::SpokenNames::load(dir)?,
         };
         let model_path = model_file(dir, site.model.fingerprint());
         binfile::write_atomic(
@@ -572,6 +577,7 @@ impl Site {
             places,
             landmarks,
             floor_heights: super::floors::FloorHeights::load(dir)?.heights(),
+            names: super::names::SpokenNames::load(dir)?,
         })
     }
 

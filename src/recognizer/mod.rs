@@ -8,6 +8,7 @@ pub mod filter;
 pub mod floors;
 pub mod landmarks;
 pub mod matcher;
+pub mod names;
 pub mod quality;
 pub mod recognize;
 pub mod svm;
