@@ -186,6 +186,9 @@ pub struct EnrollArgs {
     /// Site folder (made by train-codebook).
     #[arg(long)]
     pub site: PathBuf,
+    /// Describe the frames and say what would be enrolled; change nothing.
+    #[arg(long)]
+    pub dry_run: bool,
     /// Batch: labels CSV(s); every row becomes a landmark of its label.
     #[arg(long, num_args = 1.., conflicts_with_all = ["place", "images", "video", "camera"])]
     pub labels: Vec<PathBuf>,
@@ -257,6 +260,9 @@ pub enum LandmarksAction {
         /// `gallery.csv:10`).
         #[arg(long)]
         source: Option<String>,
+        /// Say what would be removed; change nothing.
+        #[arg(long)]
+        dry_run: bool,
     },
     /// Change the name spoken for a place (in one language with --language).
     Rename {
@@ -271,6 +277,23 @@ pub enum LandmarksAction {
         /// name is the place's own, said in every language.
         #[arg(long)]
         language: Option<String>,
+        /// Say what would change; change nothing.
+        #[arg(long)]
+        dry_run: bool,
+    },
+    /// Undo the last edit (enroll, remove, rename): the site as it was
+    /// before it. The last 10 edits are kept (in the site's history/).
+    Undo {
+        #[arg(long)]
+        site: PathBuf,
+        /// Say what would be undone; change nothing.
+        #[arg(long)]
+        dry_run: bool,
+    },
+    /// The kept edits, newest first (what `undo` would undo, in turn).
+    History {
+        #[arg(long)]
+        site: PathBuf,
     },
 }
 

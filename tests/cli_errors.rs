@@ -308,3 +308,79 @@ fn a_place_is_renamed_in_one_language_and_a_wrong_language_is_refused() {
         "{err}"
     );
 }
+
+#[test]
+fn a_dry_run_changes_nothing_and_undo_restores_each_edit_in_turn() {
+    let dir = tempfile::tempdir().unwrap();
+    let site = dir.path().join("site");
+    common::tiny_site(&site);
+    let roomsense = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_roomsense"))
+            .args(args)
+            .arg("--site")
+            .arg(&site)
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).into_owned()
+            + &String::from_utf8_lossy(&out.stderr);
+        (out.status.success(), text)
+    };
+    let state = || {
+        let s = roomsense::recognizer::landmarks::Site::load(&site).unwrap();
+        (
+            s.places
+                .iter()
+                .map(|p| p.spoken.clone())
+                .collect::<Vec<_>>(),
+            s.landmarks.len(),
+            s.names,
+        )
+    };
+    let start = state();
+    let bytes = std::fs::read(site.join("landmarks.bin")).unwrap();
+    for dry in [
+        &["landmarks", "remove", "--place", "a", "--dry-run"][..],
+        &[
+            "landmarks",
+            "rename",
+            "--place",
+            "a",
+            "--name",
+            "A",
+            "--dry-run",
+        ],
+        &[
+            "landmarks",
+            "rename",
+            "--place",
+            "a",
+            "--name",
+            "A",
+            "--language",
+            "de",
+            "--dry-run",
+        ],
+    ] {
+        let (ok, text) = roomsense(dry);
+        assert!(ok && text.starts_with("dry run: "), "{text}");
+    }
+    assert_eq!(std::fs::read(site.join("landmarks.bin")).unwrap(), bytes);
+    assert!(!site.join("names.toml").exists() && !site.join("history").exists());
+
+    assert!(roomsense(&["landmarks", "rename", "--place", "a", "--name", "A"]).0);
+    let renamed = state();
+    assert!(roomsense(&["landmarks", "remove", "--place", "b"]).0);
+    assert_eq!(state().1, 2);
+    let (ok, text) = roomsense(&["landmarks", "history"]);
+    assert!(
+        ok && text.contains("1.") && text.contains("landmarks remove"),
+        "{text}"
+    );
+    let (ok, text) = roomsense(&["landmarks", "undo"]);
+    assert!(ok && text.starts_with("undid `landmarks remove"), "{text}");
+    assert_eq!(state(), renamed);
+    assert!(roomsense(&["landmarks", "undo"]).0);
+    assert_eq!(state(), start);
+    let (ok, text) = roomsense(&["landmarks", "undo"]);
+    assert!(!ok && text.contains("nothing to undo"), "{text}");
+}

@@ -30,6 +30,7 @@ const TOUCH_FILES: &[&str] = &[
     "src/pressure/track.rs",
     "src/recognizer/binfile.rs",
     "src/recognizer/floors.rs",
+    "src/recognizer/history.rs",
     "src/recognizer/landmarks.rs",
     "src/recognizer/names.rs",
     "src/speech/",

@@ -81,8 +81,9 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
         .as_deref()
         .map(pressure::read_track)
         .transpose()?;
+    let what = command_line();
     let commit = |scratch: &Site, rename: Option<(&str, &str)>| {
-        Site::update(&args.site, |site| {
+        Site::edit(&args.site, &what, args.dry_run, |site| {
             site.append_from(scratch, before)?;
             if let Some((place, name)) = rename {
                 site.place_index(place, Some(name));
@@ -101,6 +102,18 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
             );
         }
         site = commit(&site, None)?;
+        if args.dry_run {
+            outln!(
+                "dry run: would enroll {} frames from {} file(s) into {} ({} dark, covered or blurred skipped): {} places, {} landmarks; nothing written",
+                report.enrolled,
+                args.labels.len(),
+                site.dir.display(),
+                report.unusable,
+                site.places.len(),
+                site.landmarks.len()
+            );
+            return Ok(());
+        }
         if let Some(samples) = &track {
             let spans = labels_floor_spans(&dataset, &args.label, config.capture.image_interval);
             let session = session_floor_heights(samples, &spans);
@@ -158,6 +171,19 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
             &cspec.quality,
         )?;
         site = commit(&site, args.name.as_deref().map(|n| (place, n)))?;
+        if args.dry_run {
+            outln!(
+                "dry run: would enroll {} frames of {place} into {} ({} unusable, {} undecodable, {} thinned out by --every): {} places, {} landmarks; nothing written",
+                report.enrolled,
+                site.dir.display(),
+                report.unusable,
+                report.undecodable,
+                report.thinned,
+                site.places.len(),
+                site.landmarks.len()
+            );
+            return Ok(());
+        }
         let floor = floor_of_label(place);
         if let Some(samples) = &track {
             // One place, one floor: the whole track is on it.
@@ -340,8 +366,9 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
             site,
             place,
             source,
+            dry_run,
         } => {
-            let (site, n) = Site::update(site, |site| {
+            let (site, n) = Site::edit(site, &command_line(), *dry_run, |site| {
                 let n = site.remove(place, source.as_deref());
                 if n == 0 {
                     // Nothing was removed: the place's recordings are as they were.
@@ -357,16 +384,24 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 }
                 Ok(n)
             })?;
-            outln!(
-                "removed {n} landmarks of {place}; {} left",
-                site.landmarks.len()
-            );
+            if *dry_run {
+                outln!(
+                    "dry run: would remove {n} landmarks of {place}, leaving {}; nothing written",
+                    site.landmarks.len()
+                );
+            } else {
+                outln!(
+                    "removed {n} landmarks of {place}; {} left (`roomsense landmarks undo` restores them)",
+                    site.landmarks.len()
+                );
+            }
         }
         LandmarksAction::Rename {
             site,
             place,
             name,
             language,
+            dry_run,
         } => {
             let language = match language.as_deref() {
                 Some(code) => Some(
@@ -378,27 +413,65 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 ),
                 None => None,
             };
-            Site::update(site, |site| {
+            Site::edit(site, &command_line(), *dry_run, |site| {
                 if !site.places.iter().any(|p| &p.label == place) {
                     bail!("{}", missing_place(site, place));
                 }
+                // Saved with the landmarks, under the site's lock.
                 match language {
-                    // Under the site's lock, like the landmarks.
-                    Some(l) => {
-                        site.names.set(l.code(), place, name);
-                        site.names.save(&site.dir)?;
-                    }
+                    Some(l) => site.names.set(l.code(), place, name),
                     None => {
                         site.place_index(place, Some(name));
                     }
                 }
                 Ok(())
             })?;
-            match language {
-                Some(l) => outln!("{place} is now spoken as \"{name}\" in {}", l.code()),
-                None => outln!("{place} is now spoken as \"{name}\""),
+            let how = match language {
+                Some(l) => format!("\"{name}\" in {}", l.code()),
+                None => format!("\"{name}\""),
+            };
+            if *dry_run {
+                outln!("dry run: {place} would be spoken as {how}; nothing written");
+            } else {
+                outln!("{place} is now spoken as {how}");
+            }
+        }
+        LandmarksAction::Undo { site, dry_run } => {
+            if *dry_run {
+                let entry = roomsense::recognizer::history::newest(site)?;
+                outln!("dry run: would undo `{}`; nothing written", entry.what);
+            } else {
+                let entry = Site::undo(site)?;
+                let now = Site::load(site)?;
+                outln!(
+                    "undid `{}`: {} places, {} landmarks (`systemctl reload roomsense` makes a running daemon use them)",
+                    entry.what,
+                    now.places.len(),
+                    now.landmarks.len()
+                );
+            }
+        }
+        LandmarksAction::History { site } => {
+            let entries = roomsense::recognizer::history::entries(site);
+            if entries.is_empty() {
+                outln!("no edit of {} is kept", site.display());
+            }
+            for (i, e) in entries.iter().enumerate() {
+                outln!("{:>2}. {}  {}", i + 1, format_time(e.at), e.what);
             }
         }
     }
     Ok(())
+}
+
+/// The command line as typed (without the program), naming an edit in the
+/// site's history.
+fn command_line() -> String {
+    std::env::args().skip(1).collect::<Vec<_>>().join(" ")
+}
+
+/// Seconds since the epoch as UTC, "2026-12-17T16:20:00Z".
+fn format_time(secs: u64) -> String {
+    let at = std::time::UNIX_EPOCH + std::time::Duration::from_secs(secs);
+    humantime::format_rfc3339_seconds(at).to_string()
 }

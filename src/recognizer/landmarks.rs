@@ -95,6 +95,8 @@ pub enum LandmarkError {
     Floors(#[from] super::floors::FloorsError),
     #[error(transparent)]
     Names(#[from] super::names::NamesError),
+    #[error(transparent)]
+    History(#[from] super::history::HistoryError),
     #[error("cannot lock site {path}: {source}")]
     Lock {
         path: PathBuf,
@@ -507,12 +509,64 @@ impl Site {
     where
         E: From<LandmarkError>,
     {
+        Site::edit(dir, "edit", false, change)
+    }
+
+    /// [`Site::update`] as one edit of the site's history: the files as
+    /// they were are kept first (`landmarks undo` restores them; see
+    /// [`super::history`]) under the description `what`, and the places'
+    /// names per language are saved with the landmarks. With `dry_run` the
+    /// change is made on a copy and nothing is written: the returned site
+    /// shows what the edit would make.
+    pub fn edit<T, E>(
+        dir: &Path,
+        what: &str,
+        dry_run: bool,
+        change: impl FnOnce(&mut Site) -> Result<T, E>,
+    ) -> Result<(Site, T), E>
+    where
+        E: From<LandmarkError>,
+    {
         Site::require_site(dir)?;
+        if dry_run {
+            let mut site = Site::load(dir)?;
+            let out = change(&mut site)?;
+            return Ok((site, out));
+        }
         let _lock = SiteLock::exclusive(dir)?;
         let mut site = Site::load_unlocked(dir)?;
+        let names_before = site.names.clone();
         let out = change(&mut site)?;
-        site.save_landmarks()?;
+        let kept = super::history::keep(dir, what).map_err(LandmarkError::from)?;
+        if let Err(e) = site.save_landmarks() {
+            super::history::discard(&kept);
+            return Err(e.into());
+        }
+        if site.names != names_before {
+            site.names.save(dir).map_err(LandmarkError::from)?;
+        }
         Ok((site, out))
+    }
+
+    /// Undo the newest kept edit (`landmarks undo`): the site's files as
+    /// they were before it. Returns what the edit was. Refused, changing
+    /// nothing, when those landmarks belong to a model the site no longer
+    /// has (it was retrained since).
+    pub fn undo(dir: &Path) -> Result<super::history::Entry, LandmarkError> {
+        Site::require_site(dir)?;
+        let _lock = SiteLock::exclusive(dir)?;
+        let entry = super::history::newest(dir)?;
+        if let Some(kept) = entry.landmarks() {
+            let (header, _) = binfile::read(&kept, LANDMARKS_MAGIC, LANDMARKS_VERSION)?;
+            if !model_file(dir, header.fingerprint).exists() {
+                return Err(LandmarkError::Invalid {
+                    path: kept,
+                    reason: "these landmarks belong to a model the site no longer has (it was retrained since); undo cannot restore them".into(),
+                });
+            }
+        }
+        super::history::restore(dir, &entry)?;
+        Ok(entry)
     }
 
     /// Add to `self` (the site as it is now, under the writer's lock) the

@@ -6,6 +6,7 @@ pub mod binfile;
 pub mod describe;
 pub mod filter;
 pub mod floors;
+pub mod history;
 pub mod landmarks;
 pub mod matcher;
 pub mod names;

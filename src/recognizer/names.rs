@@ -99,8 +99,12 @@ fn toml_string(s: &str) -> String {
     toml::Value::String(s.to_owned()).to_string()
 }
 
+/// A bare key where TOML allows one (`[es]`), else quoted.
 fn toml_key(s: &str) -> String {
-    toml_string(s)
+    let bare = !s.is_empty()
+        && s.bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    if bare { s.to_owned() } else { toml_string(s) }
 }
 
 #[cfg(test)]
