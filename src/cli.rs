@@ -57,6 +57,15 @@ pub enum Command {
 /// Debian package's conffile, the path the systemd unit names too.
 pub const DEFAULT_CONFIG: &str = "/etc/roomsense/roomsense.toml";
 
+/// A level of a place label.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum LevelArg {
+    /// The first part: `floor10` of `floor10__hallway`.
+    Floor,
+    /// The last part, the kind of area: `hallway`.
+    Area,
+}
+
 #[derive(Debug, Args)]
 pub struct AskArgs {
     /// What to ask: where, repeat, louder, quieter, faster, slower, pause,
@@ -281,7 +290,23 @@ pub enum LandmarksAction {
         #[arg(long)]
         dry_run: bool,
     },
-    /// Undo the last edit (enroll, remove, rename): the site as it was
+    /// Rename a floor or a kind of area in every place label
+    /// (`--level floor --from floor10 --to floor11`: floor10__hallway becomes
+    /// floor11__hallway), with the floor's stored height and the names.
+    Relabel {
+        #[arg(long)]
+        site: PathBuf,
+        #[arg(long, value_enum)]
+        level: LevelArg,
+        #[arg(long)]
+        from: String,
+        #[arg(long)]
+        to: String,
+        /// Say what would change; change nothing.
+        #[arg(long)]
+        dry_run: bool,
+    },
+    /// Undo the last edit (enroll, remove, rename, relabel): the site as it was
     /// before it. The last 10 edits are kept (in the site's history/).
     Undo {
         #[arg(long)]

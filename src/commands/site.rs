@@ -19,7 +19,7 @@ use roomsense::pressure::{
     PressureThreadSpec, session_floor_heights,
 };
 use roomsense::recognizer::floors::Merged;
-use roomsense::recognizer::landmarks::Site;
+use roomsense::recognizer::landmarks::{Level, Site};
 
 use crate::cli::{EnrollArgs, LandmarksAction, LandmarksArgs, TrainCodebookArgs};
 
@@ -434,6 +434,53 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 outln!("dry run: {place} would be spoken as {how}; nothing written");
             } else {
                 outln!("{place} is now spoken as {how}");
+            }
+        }
+        LandmarksAction::Relabel {
+            site,
+            level,
+            from,
+            to,
+            dry_run,
+        } => {
+            for (flag, v) in [("--from", from), ("--to", to)] {
+                if v.is_empty() || v.contains("__") || v.contains(char::is_whitespace) {
+                    bail!(
+                        "{flag} {v:?} must be one level of a label: no \"__\", no spaces (e.g. floor10, hallway)"
+                    );
+                }
+            }
+            let (lvl, what) = match level {
+                crate::cli::LevelArg::Floor => (Level::Floor, "floor"),
+                crate::cli::LevelArg::Area => (Level::Area, "kind of area"),
+            };
+            let (edited, n) = Site::edit(site, &command_line(), *dry_run, |site| {
+                let n = site.relabel(lvl, from, to)?;
+                if n == 0 {
+                    bail!(
+                        "no place of {} has the {what} {from:?} (see `roomsense landmarks list`)",
+                        site.dir.display()
+                    );
+                }
+                anyhow::Ok(n)
+            })?;
+            let verb = if *dry_run {
+                "dry run: would relabel"
+            } else {
+                "relabelled"
+            };
+            outln!("{verb} {n} places: the {what} {from:?} is {to:?} now");
+            for p in edited.places.iter().filter(|p| {
+                let parts: Vec<&str> = p.label.split("__").collect();
+                match lvl {
+                    Level::Floor => parts.first() == Some(&to.as_str()) && parts.len() > 1,
+                    Level::Area => parts.len() > 1 && parts.last() == Some(&to.as_str()),
+                }
+            }) {
+                outln!("  {}  \"{}\"", p.label, p.spoken);
+            }
+            if *dry_run {
+                outln!("nothing written");
             }
         }
         LandmarksAction::Undo { site, dry_run } => {

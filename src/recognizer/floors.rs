@@ -133,6 +133,24 @@ impl FloorHeights {
         Ok(floors)
     }
 
+    /// Call floor `from` `to` (the helper renamed it); false if unknown.
+    pub fn rename_floor(&mut self, from: &str, to: &str) -> bool {
+        let mut renamed = false;
+        for group in &mut self.groups {
+            if let Some(h) = group.remove(from) {
+                group.insert(to.to_owned(), h);
+                renamed = true;
+            }
+        }
+        if let Some(r) = &mut self.last_reading
+            && r.floor == from
+        {
+            r.floor = to.to_owned();
+            renamed = true;
+        }
+        renamed
+    }
+
     /// Write `<site>/floors.json` atomically.
     pub fn save(&self, dir: &Path) -> Result<(), FloorsError> {
         let path = dir.join(FLOORS_FILE);

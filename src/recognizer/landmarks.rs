@@ -418,6 +418,13 @@ pub struct Site {
     pub names: super::names::SpokenNames,
 }
 
+/// A level of a place label (`floor10__hallway`): its floor or its kind of area.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Level {
+    Floor,
+    Area,
+}
+
 /// The longest spoken name or place label: a sentence, not a document.
 pub const MAX_NAME_LEN: usize = 200;
 
@@ -536,8 +543,16 @@ impl Site {
         let _lock = SiteLock::exclusive(dir)?;
         let mut site = Site::load_unlocked(dir)?;
         let names_before = site.names.clone();
-        let out = change(&mut site)?;
+        // Kept before the change, which may write a file of its own
+        // (floors.json when a floor is renamed) as its last step.
         let kept = super::history::keep(dir, what).map_err(LandmarkError::from)?;
+        let out = match change(&mut site) {
+            Ok(out) => out,
+            Err(e) => {
+                super::history::discard(&kept);
+                return Err(e);
+            }
+        };
         if let Err(e) = site.save_landmarks() {
             super::history::discard(&kept);
             return Err(e.into());
@@ -678,6 +693,70 @@ impl Site {
             &binfile::encode(&header, &w.buf),
         )?;
         Ok(())
+    }
+
+    /// Rename a level of every place label: the floor (the first part,
+    /// `floor10__hallway` -> `floor11__hallway`) or the kind of area (the
+    /// last). A name derived from the old label is derived again; a name a
+    /// helper gave stays. The places' names per language follow, and with
+    /// `Level::Floor` the floor's stored height (written here, atomically:
+    /// the caller keeps the history first). Returns the places relabelled;
+    /// a label that would then exist twice is refused, changing nothing.
+    pub fn relabel(&mut self, level: Level, from: &str, to: &str) -> Result<usize, LandmarkError> {
+        let relabelled = |label: &str| -> Option<String> {
+            let mut parts: Vec<&str> = label.split("__").collect();
+            if parts.len() < 2 {
+                return None;
+            }
+            let i = match level {
+                Level::Floor => 0,
+                Level::Area => parts.len() - 1,
+            };
+            (parts[i] == from).then(|| {
+                parts[i] = to;
+                parts.join("__")
+            })
+        };
+        let changes: Vec<(usize, String)> = self
+            .places
+            .iter()
+            .enumerate()
+            .filter_map(|(i, p)| relabelled(&p.label).map(|l| (i, l)))
+            .collect();
+        for (_, new) in &changes {
+            check_text(new, &spoken_name(new)).map_err(|reason| LandmarkError::Invalid {
+                path: self.dir.clone(),
+                reason: format!("label {new:?} {reason}"),
+            })?;
+            if self.places.iter().any(|p| &p.label == new) {
+                return Err(LandmarkError::Invalid {
+                    path: self.dir.clone(),
+                    reason: format!(
+                        "{new:?} is a place already: renaming {from:?} to {to:?} would make two of it"
+                    ),
+                });
+            }
+        }
+        for (i, new) in &changes {
+            let place = &mut self.places[*i];
+            let old = std::mem::replace(&mut place.label, new.clone());
+            if place.spoken == spoken_name(&old) {
+                place.spoken = spoken_name(new);
+            }
+            for names in self.names.0.values_mut() {
+                if let Some(name) = names.remove(&old) {
+                    names.insert(new.clone(), name);
+                }
+            }
+        }
+        if level == Level::Floor && !changes.is_empty() {
+            let mut floors = super::floors::FloorHeights::load(&self.dir)?;
+            if floors.rename_floor(from, to) {
+                floors.save(&self.dir)?;
+                self.floor_heights = floors.heights();
+            }
+        }
+        Ok(changes.len())
     }
 
     /// Index of the place `label`, adding it (with `spoken`, or the derived
@@ -1202,6 +1281,67 @@ pub(crate) mod tests {
         site.save_landmarks().unwrap();
         let err = Site::load(dir.path()).unwrap_err().to_string();
         assert!(err.contains("nothing to say"), "{err}");
+    }
+
+    #[test]
+    fn relabelling_a_floor_moves_its_places_names_and_height_and_undo_brings_them_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut site = Site::create(dir.path(), tiny_model(), false).unwrap();
+        for (label, name) in [
+            ("floor10__hallway", None),
+            ("floor10__lift", Some("the lifts")),
+            ("floor12__hallway", None),
+        ] {
+            site.add(label, name, "x".into(), vec![0.0; 4]).unwrap();
+        }
+        site.names.set("es", "floor10__lift", "los ascensores");
+        site.save_landmarks().unwrap();
+        site.names.save(dir.path()).unwrap();
+        let mut floors = super::super::floors::FloorHeights::default();
+        floors.merge_session(&[("floor10".to_owned(), 0.0), ("floor12".to_owned(), 7.0)].into());
+        floors.save(dir.path()).unwrap();
+
+        let (site, n) = Site::edit(dir.path(), "relabel", false, |s| {
+            s.relabel(Level::Floor, "floor10", "floor11")
+        })
+        .unwrap();
+        assert_eq!(n, 2);
+        let labels: Vec<(&str, &str)> = site
+            .places
+            .iter()
+            .map(|p| (p.label.as_str(), p.spoken.as_str()))
+            .collect();
+        assert_eq!(
+            labels,
+            [
+                ("floor11__hallway", "floor 11, hallway"),
+                ("floor11__lift", "the lifts"),
+                ("floor12__hallway", "floor 12, hallway")
+            ]
+        );
+        let loaded = Site::load(dir.path()).unwrap();
+        assert_eq!(
+            loaded.names.get("es", "floor11__lift"),
+            Some("los ascensores")
+        );
+        assert_eq!(loaded.floor_heights.get("floor11"), Some(&0.0));
+        assert!(!loaded.floor_heights.contains_key("floor10"));
+        // A rename that would make two places of one is refused whole.
+        let err = Site::edit(dir.path(), "relabel", false, |s| {
+            s.relabel(Level::Floor, "floor12", "floor11")
+        })
+        .unwrap_err();
+        assert!(err.to_string().contains("would make two"), "{err}");
+        assert_eq!(Site::load(dir.path()).unwrap().places, loaded.places);
+
+        Site::undo(dir.path()).unwrap();
+        let back = Site::load(dir.path()).unwrap();
+        assert_eq!(back.places[0].label, "floor10__hallway");
+        assert_eq!(
+            back.names.get("es", "floor10__lift"),
+            Some("los ascensores")
+        );
+        assert_eq!(back.floor_heights.get("floor10"), Some(&0.0));
     }
 
     #[test]
