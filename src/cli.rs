@@ -306,6 +306,17 @@ pub enum LandmarksAction {
         #[arg(long)]
         dry_run: bool,
     },
+    /// What the daemon will confuse, from the enrolment alone: each walk of
+    /// each place held out in turn and matched against the rest, per place
+    /// how often it is named right, what it is taken for, which floors look
+    /// alike, and what to enrol next.
+    Check {
+        #[arg(long)]
+        site: PathBuf,
+        /// How many of the weakest places to list.
+        #[arg(long, default_value_t = 15)]
+        top: usize,
+    },
     /// Undo the last edit (enroll, remove, rename, relabel): the site as it was
     /// before it. The last 10 edits are kept (in the site's history/).
     Undo {

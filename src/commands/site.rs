@@ -483,6 +483,7 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 outln!("nothing written");
             }
         }
+        LandmarksAction::Check { site, top } => check(site, *top)?,
         LandmarksAction::Undo { site, dry_run } => {
             if *dry_run {
                 let entry = roomsense::recognizer::history::newest(site)?;
@@ -521,4 +522,119 @@ fn command_line() -> String {
 fn format_time(secs: u64) -> String {
     let at = std::time::UNIX_EPOCH + std::time::Duration::from_secs(secs);
     humantime::format_rfc3339_seconds(at).to_string()
+}
+
+/// `landmarks check`: the site report, printed.
+fn check(dir: &std::path::Path, top: usize) -> anyhow::Result<()> {
+    let site = Site::load(dir)?;
+    let clips = landmark_clips(&site);
+    let r = roomsense::recognizer::report::report(&site, &clips);
+    let walked = r.places.iter().filter(|p| p.tested > 0).count();
+    outln!(
+        "site {}: {} places, {} landmarks; {} frames of the {walked} places walked more than once held out",
+        site.dir.display(),
+        site.places.len(),
+        site.landmarks.len(),
+        r.tested
+    );
+    if r.tested == 0 {
+        outln!(
+            "no place has two walks: enrol each place twice (the other way round) for the report to tell anything"
+        );
+    } else {
+        outln!(
+            "a held-out frame names its place {:.1} % of the time, its floor {:.1} % (one frame at a time; the daemon decides over seconds)",
+            100.0 * r.place_right,
+            100.0 * r.floor_right
+        );
+    }
+    if !r.alike_floors.is_empty() {
+        outln!("alike floors (frames taken for the same kind of area on the other floor):");
+        for ((a, b), n) in r.alike_floors.iter().take(top) {
+            outln!("  {a} ~ {b}: {n} frames");
+        }
+    }
+    let mut weak: Vec<&roomsense::recognizer::report::PlaceReport> =
+        r.places.iter().filter(|p| p.tested > 0).collect();
+    weak.sort_by(|a, b| {
+        a.place_right
+            .total_cmp(&b.place_right)
+            .then(a.label.cmp(&b.label))
+    });
+    if !weak.is_empty() {
+        outln!("weakest places (named right / floor right, of the held-out frames):");
+        let w = weak.iter().map(|p| p.label.len()).max().unwrap_or(5);
+        for p in weak.iter().take(top) {
+            let taken: Vec<String> = p
+                .confused_with
+                .iter()
+                .take(3)
+                .map(|(l, n)| format!("{l} ({n})"))
+                .collect();
+            outln!(
+                "  {:<w$}  {:>5.1} % / {:>5.1} % of {:>4}{}",
+                p.label,
+                100.0 * p.place_right,
+                100.0 * p.floor_right,
+                p.tested,
+                if taken.is_empty() {
+                    String::new()
+                } else {
+                    format!("; taken for {}", taken.join(", "))
+                }
+            );
+        }
+    }
+    // Confusions first: they cost the wearer wrong answers; a single walk
+    // only leaves a place untested.
+    let mut advice: Vec<&String> = r.places.iter().flat_map(|p| &p.advice).collect();
+    advice.sort_by_key(|a| !a.contains(" is taken for "));
+    if !advice.is_empty() {
+        outln!("what to do ({} suggestions):", advice.len());
+        for a in advice.iter().take(top) {
+            outln!("  - {a}");
+        }
+        if advice.len() > top {
+            outln!(
+                "  ... and {} more (--top {})",
+                advice.len() - top,
+                advice.len()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The walk each landmark came from: its recording, or for a labels CSV
+/// with a `clip` column, that row's clip (read back from the CSV; a CSV
+/// that is gone makes the whole file one walk).
+fn landmark_clips(site: &Site) -> Vec<String> {
+    use std::collections::HashMap;
+    let mut csv_clips: HashMap<String, Option<HashMap<u64, String>>> = HashMap::new();
+    site.landmarks
+        .iter()
+        .map(|l| {
+            let rec = roomsense::recognizer::landmarks::recording(&l.source);
+            let line = l.source[rec.len()..]
+                .trim_start_matches(':')
+                .parse::<u64>()
+                .ok();
+            let (Some(line), true) = (line, rec.ends_with(".csv")) else {
+                return rec.to_owned();
+            };
+            let clips = csv_clips.entry(rec.to_owned()).or_insert_with(|| {
+                let data = Dataset::load(std::path::Path::new(rec)).ok()?;
+                Some(
+                    data.frames
+                        .iter()
+                        .filter_map(|f| f.get("clip").map(|c| (f.line, c.to_owned())))
+                        .collect(),
+                )
+            });
+            match clips.as_ref().and_then(|c| c.get(&line)) {
+                Some(clip) => format!("{rec}:{clip}"),
+                None => rec.to_owned(),
+            }
+        })
+        .collect()
 }

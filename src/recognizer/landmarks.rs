@@ -941,7 +941,7 @@ fn parse_landmarks(
 
 /// A landmark's recording: its source without the row (`labels.csv:12`) or
 /// frame (`video walk.mp4 (...)#12`) it came from.
-fn recording(source: &str) -> &str {
+pub fn recording(source: &str) -> &str {
     match source.rfind(['#', ':']) {
         Some(i) if i + 1 < source.len() && source[i + 1..].bytes().all(|b| b.is_ascii_digit()) => {
             &source[..i]

@@ -12,4 +12,5 @@ pub mod matcher;
 pub mod names;
 pub mod quality;
 pub mod recognize;
+pub mod report;
 pub mod svm;
