@@ -200,7 +200,9 @@ def speech_settings(config):
 
     with open(config, "rb") as f:
         s = tomllib.load(f)["speech"]
-    return s["voice"], s["rate"], s["volume"], s["pitch"]
+    # An unset voice is the language's own (src/speech/language.rs).
+    voice = s.get("voice", s.get("language", "en"))
+    return voice, s["rate"], s["volume"], s["pitch"]
 
 
 if __name__ == "__main__":
