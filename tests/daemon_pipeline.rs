@@ -47,6 +47,40 @@ impl FrameSource for Camera {
     }
 }
 
+/// Run the daemon on the scripted camera at full speed, with no control
+/// socket. With `wearer` (a wearer's settings file) the start cue is said,
+/// as the service says it; without, no machine's own settings are read.
+fn run_walk(
+    site: roomsense::recognizer::landmarks::Site,
+    factory: roomsense::capture::SourceFactory,
+    events: &std::path::Path,
+    wearer: Option<std::path::PathBuf>,
+) -> daemon::RunSummary {
+    let mut config = Config::defaults().unwrap();
+    config.daemon.control_socket = None;
+    let start_cue = wearer.is_some();
+    config.daemon.wearer_settings = wearer;
+    config.capture.backoff = BackoffSpec {
+        min: Duration::from_millis(1),
+        max: Duration::from_millis(4),
+    };
+    daemon::run_blocking(RunSpec {
+        config,
+        site: roomsense::daemon::SiteInput::Loaded(Box::new(site)),
+        source: FrameInput::Factory(factory),
+        speed: Speed::Max,
+        events: Some(events.to_owned()),
+        wav_dir: None,
+        echo: false,
+        speech_fallback: true,
+        pressure: daemon::PressureFeed::None,
+        notifier: roomsense::daemon::notify::Notifier::disabled(),
+        start_cue,
+        terminal_keys: false,
+    })
+    .unwrap()
+}
+
 fn frame(seq: usize, w: &WalkFrame, gray: GrayImage) -> Frame {
     Frame {
         seq: seq as u64,
@@ -107,31 +141,8 @@ fn a_camera_lost_mid_walk_is_said_once_each_way_and_dark_frames_name_no_room() {
         }) as Box<dyn FrameSource>)
     });
 
-    let mut config = Config::defaults().unwrap();
-    // No control socket: the shipped default is the service's path.
-    config.daemon.control_socket = None;
-    // Nor the wearer's settings of a machine the package is installed on.
-    config.daemon.wearer_settings = None;
-    config.capture.backoff = BackoffSpec {
-        min: Duration::from_millis(1),
-        max: Duration::from_millis(4),
-    };
     let events_path = dir.path().join("events.jsonl");
-    let summary = daemon::run_blocking(RunSpec {
-        config,
-        site: roomsense::daemon::SiteInput::Loaded(Box::new(site)),
-        source: FrameInput::Factory(factory),
-        speed: Speed::Max,
-        events: Some(events_path.clone()),
-        wav_dir: None,
-        echo: false,
-        speech_fallback: true,
-        pressure: daemon::PressureFeed::None,
-        notifier: roomsense::daemon::notify::Notifier::disabled(),
-        start_cue: false,
-        terminal_keys: false,
-    })
-    .unwrap();
+    let summary = run_walk(site, factory, &events_path, None);
     assert_eq!(*openings.lock().unwrap(), 3);
     assert_eq!(summary.frames, frames.len() as u64);
 
@@ -230,29 +241,8 @@ fn paused_announcements_name_no_room_but_the_camera_is_still_said() {
             unplug_at_end,
         }) as Box<dyn FrameSource>)
     });
-    let mut config = Config::defaults().unwrap();
-    config.daemon.control_socket = None;
-    config.daemon.wearer_settings = Some(wearer);
-    config.capture.backoff = BackoffSpec {
-        min: Duration::from_millis(1),
-        max: Duration::from_millis(4),
-    };
     let events_path = dir.path().join("events.jsonl");
-    let summary = daemon::run_blocking(RunSpec {
-        config,
-        site: roomsense::daemon::SiteInput::Loaded(Box::new(site)),
-        source: FrameInput::Factory(factory),
-        speed: Speed::Max,
-        events: Some(events_path.clone()),
-        wav_dir: None,
-        echo: false,
-        speech_fallback: true,
-        pressure: daemon::PressureFeed::None,
-        notifier: roomsense::daemon::notify::Notifier::disabled(),
-        start_cue: true,
-        terminal_keys: false,
-    })
-    .unwrap();
+    let summary = run_walk(site, factory, &events_path, Some(wearer));
     assert_eq!(summary.frames, frames.len() as u64);
     let kinds: Vec<String> = std::fs::read_to_string(&events_path)
         .unwrap()
