@@ -27,7 +27,7 @@ pub mod speech;
 /// x.toml: No such file or directory (os error 2)". A message that already
 /// quotes its cause (thiserror's `"...: {source}"` beside `#[source]`) is
 /// not followed by the cause again, as anyhow's `{:#}` would.
-pub fn error_line(err: &(dyn std::error::Error + 'static)) -> String {
+pub fn error_line(err: &dyn std::error::Error) -> String {
     let mut line = err.to_string();
     let mut cause = err.source();
     while let Some(c) = cause {

@@ -83,7 +83,7 @@ unsafe fn symbol<T: Copy>(lib: &Library, name: &'static str) -> Result<T, Speech
     let sym = unsafe { lib.get::<T>(name) }.map_err(|e| SpeechError::MissingSymbol {
         library: LIBRARY,
         symbol: name,
-        cause: SpeechError::chain(&e),
+        cause: crate::error_line(&e),
     })?;
     Ok(*sym)
 }
@@ -94,7 +94,7 @@ fn load() -> Result<AlsaLib, SpeechError> {
         library: LIBRARY,
         package: "libasound2",
         install: "libasound2",
-        cause: SpeechError::chain(&e),
+        cause: crate::error_line(&e),
     })?;
     // SAFETY: each type is transcribed from alsa/pcm.h and alsa/error.h
     // (snd_pcm_uframes_t = unsigned long, snd_pcm_sframes_t = long).

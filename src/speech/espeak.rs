@@ -142,7 +142,7 @@ unsafe fn symbol<T: Copy>(lib: &Library, name: &'static str) -> Result<T, Speech
     let sym = unsafe { lib.get::<T>(name) }.map_err(|e| SpeechError::MissingSymbol {
         library: LIBRARY,
         symbol: name,
-        cause: SpeechError::chain(&e),
+        cause: crate::error_line(&e),
     })?;
     Ok(*sym)
 }
@@ -156,7 +156,7 @@ fn load_library(library: &str) -> Result<EspeakLib, SpeechError> {
         library: LIBRARY,
         package: PACKAGE,
         install: INSTALL,
-        cause: SpeechError::chain(&e),
+        cause: crate::error_line(&e),
     })?;
     // SAFETY: each type below is transcribed from speak_lib.h.
     unsafe {

@@ -382,19 +382,6 @@ impl SpeechError {
         }
     }
 
-    /// `err` and its sources, joined by ": " (libloading puts dlerror's
-    /// text, the useful part, in the source).
-    pub(crate) fn chain(err: &dyn std::error::Error) -> String {
-        let mut out = err.to_string();
-        let mut next = err.source();
-        while let Some(e) = next {
-            out.push_str(": ");
-            out.push_str(&e.to_string());
-            next = e.source();
-        }
-        out
-    }
-
     pub(crate) fn io(
         action: &'static str,
         path: impl Into<PathBuf>,
