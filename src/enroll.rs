@@ -30,7 +30,7 @@ use crate::recognizer::describe::{
     Describer, ExtractError, FrameFeatures, extract_all, load_frame,
 };
 use crate::recognizer::floors::{FloorHeights, Merged, Reading};
-use crate::recognizer::landmarks::{LandmarkError, Site, SiteModel};
+use crate::recognizer::landmarks::{LandmarkError, Level, Site, SiteModel};
 use crate::recognizer::quality::QualitySpec;
 
 #[derive(Debug, thiserror::Error)]
@@ -211,7 +211,7 @@ pub fn enroll_walk(
 /// The floor of a place label: its first `__` level (`floor10__hallway` ->
 /// `floor10`), as the decision filter groups places.
 pub fn floor_of_label(label: &str) -> &str {
-    label.split("__").next().unwrap_or(label)
+    Level::Floor.of(label)
 }
 
 /// When each floor is on screen in a labels enrolment replayed as a walk

@@ -403,14 +403,12 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
             language,
             dry_run,
         } => {
+            use roomsense::speech::Language;
             let language = match language.as_deref() {
-                Some(code) => Some(
-                    roomsense::speech::language::Language::from_code(code).ok_or_else(|| {
-                        anyhow::anyhow!(
-                            "--language {code:?} is not a shipped language (en, es, de, fr)"
-                        )
-                    })?,
-                ),
+                Some(code) => Some(Language::from_code(code).ok_or_else(|| {
+                    let shipped = Language::ALL.map(Language::code).join(", ");
+                    anyhow::anyhow!("--language {code:?} is not a shipped language ({shipped})")
+                })?),
                 None => None,
             };
             Site::edit(site, &command_line(), *dry_run, |site| {
@@ -454,29 +452,26 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 crate::cli::LevelArg::Floor => (Level::Floor, "floor"),
                 crate::cli::LevelArg::Area => (Level::Area, "kind of area"),
             };
-            let (edited, n) = Site::edit(site, &command_line(), *dry_run, |site| {
-                let n = site.relabel(lvl, from, to)?;
-                if n == 0 {
+            let (edited, relabelled) = Site::edit(site, &command_line(), *dry_run, |site| {
+                let relabelled = site.relabel(lvl, from, to)?;
+                if relabelled.is_empty() {
                     bail!(
                         "no place of {} has the {what} {from:?} (see `roomsense landmarks list`)",
                         site.dir.display()
                     );
                 }
-                anyhow::Ok(n)
+                anyhow::Ok(relabelled)
             })?;
             let verb = if *dry_run {
                 "dry run: would relabel"
             } else {
                 "relabelled"
             };
-            outln!("{verb} {n} places: the {what} {from:?} is {to:?} now");
-            for p in edited.places.iter().filter(|p| {
-                let parts: Vec<&str> = p.label.split("__").collect();
-                match lvl {
-                    Level::Floor => parts.first() == Some(&to.as_str()) && parts.len() > 1,
-                    Level::Area => parts.len() > 1 && parts.last() == Some(&to.as_str()),
-                }
-            }) {
+            outln!(
+                "{verb} {} places: the {what} {from:?} is {to:?} now",
+                relabelled.len()
+            );
+            for p in relabelled.iter().map(|&i| &edited.places[i]) {
                 outln!("  {}  \"{}\"", p.label, p.spoken);
             }
             if *dry_run {

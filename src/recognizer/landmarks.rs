@@ -18,7 +18,7 @@
 //!
 //! One writer at a time: every writer holds an exclusive `flock` on
 //! `<site>/.lock` while it changes the site ([`Site::create`],
-//! [`Site::update`]), and [`Site::load`] holds a shared one while it reads
+//! [`Site::edit`]), and [`Site::load`] holds a shared one while it reads
 //! both files, so a reader never sees landmarks whose model a concurrent
 //! `train-codebook --force` just deleted, and two enrolments cannot both
 //! read the old landmarks and each write their own (one place lost). A
@@ -425,6 +425,18 @@ pub enum Level {
     Area,
 }
 
+impl Level {
+    /// This level of `label`: its first `__` part (the floor, as the
+    /// decision filter groups places) or its last (the kind of area); a
+    /// label of one part is both.
+    pub fn of(self, label: &str) -> &str {
+        match self {
+            Level::Floor => label.split("__").next().unwrap_or(label),
+            Level::Area => label.rsplit("__").next().unwrap_or(label),
+        }
+    }
+}
+
 /// The longest spoken name or place label: a sentence, not a document.
 pub const MAX_NAME_LEN: usize = 200;
 
@@ -508,23 +520,13 @@ impl Site {
     }
 
     /// Load the site, change it with `change` and save it, holding the
-    /// writer's lock throughout: no other writer's change can be lost.
-    pub fn update<T, E>(
-        dir: &Path,
-        change: impl FnOnce(&mut Site) -> Result<T, E>,
-    ) -> Result<(Site, T), E>
-    where
-        E: From<LandmarkError>,
-    {
-        Site::edit(dir, "edit", false, change)
-    }
-
-    /// [`Site::update`] as one edit of the site's history: the files as
-    /// they were are kept first (`landmarks undo` restores them; see
-    /// [`super::history`]) under the description `what`, and the places'
-    /// names per language are saved with the landmarks. With `dry_run` the
-    /// change is made on a copy and nothing is written: the returned site
-    /// shows what the edit would make.
+    /// writer's lock throughout: no other writer's change can be lost. The
+    /// edit is one step of the site's history: the files as they were are
+    /// kept first (`landmarks undo` restores them; see [`super::history`])
+    /// under the description `what`, and the places' names per language
+    /// are saved with the landmarks. With `dry_run` the change is made on a
+    /// copy and nothing is written: the returned site shows what the edit
+    /// would make.
     pub fn edit<T, E>(
         dir: &Path,
         what: &str,
@@ -700,9 +702,15 @@ impl Site {
     /// last). A name derived from the old label is derived again; a name a
     /// helper gave stays. The places' names per language follow, and with
     /// `Level::Floor` the floor's stored height (written here, atomically:
-    /// the caller keeps the history first). Returns the places relabelled;
-    /// a label that would then exist twice is refused, changing nothing.
-    pub fn relabel(&mut self, level: Level, from: &str, to: &str) -> Result<usize, LandmarkError> {
+    /// the caller keeps the history first). Returns the indices of the
+    /// places relabelled; a label that would then exist twice is refused,
+    /// changing nothing.
+    pub fn relabel(
+        &mut self,
+        level: Level,
+        from: &str,
+        to: &str,
+    ) -> Result<Vec<usize>, LandmarkError> {
         let relabelled = |label: &str| -> Option<String> {
             let mut parts: Vec<&str> = label.split("__").collect();
             if parts.len() < 2 {
@@ -756,7 +764,7 @@ impl Site {
                 self.floor_heights = floors.heights();
             }
         }
-        Ok(changes.len())
+        Ok(changes.into_iter().map(|(i, _)| i).collect())
     }
 
     /// Index of the place `label`, adding it (with `spoken`, or the derived
@@ -1166,7 +1174,10 @@ pub(crate) mod tests {
                             vec![0.0, 1.0, 2.0, 3.0],
                         )
                         .unwrap();
-                    Site::update(&dir, |site| site.append_from(&scratch, before)).unwrap();
+                    Site::edit(&dir, "test edit", false, |site| {
+                        site.append_from(&scratch, before)
+                    })
+                    .unwrap();
                 })
             })
             .collect();
@@ -1191,7 +1202,10 @@ pub(crate) mod tests {
         assert!(started.elapsed() >= READ_WAIT);
         let d = dir.path().to_owned();
         let writer = std::thread::spawn(move || {
-            Site::update(&d, |site| site.add("b", None, "y".into(), vec![0.0; 4])).unwrap();
+            Site::edit(&d, "test edit", false, |site| {
+                site.add("b", None, "y".into(), vec![0.0; 4])
+            })
+            .unwrap();
         });
         std::thread::sleep(Duration::from_millis(200));
         assert!(!writer.is_finished(), "a second writer waits");
@@ -1208,7 +1222,10 @@ pub(crate) mod tests {
         let mut other = tiny_model();
         other.processing_width = 640;
         Site::create(dir.path(), other, true).unwrap();
-        let err = Site::update(dir.path(), |site| site.append_from(&scratch, 0)).unwrap_err();
+        let err = Site::edit(dir.path(), "test edit", false, |site| {
+            site.append_from(&scratch, 0)
+        })
+        .unwrap_err();
         assert!(matches!(err, LandmarkError::ModelChanged { .. }), "{err}");
         let site = Site::load(dir.path()).unwrap();
         assert_eq!(site.model.processing_width, 640);
@@ -1223,7 +1240,10 @@ pub(crate) mod tests {
         std::fs::write(&stale, b"half a file").unwrap();
         Site::load(dir.path()).unwrap();
         assert!(stale.exists(), "readers leave it (a writer may be running)");
-        Site::update(dir.path(), |_| Ok::<_, LandmarkError>(())).unwrap();
+        Site::edit(dir.path(), "test edit", false, |_| {
+            Ok::<_, LandmarkError>(())
+        })
+        .unwrap();
         assert!(!stale.exists());
         assert_eq!(
             Site::load(dir.path()).unwrap().model.fingerprint(),
@@ -1301,11 +1321,11 @@ pub(crate) mod tests {
         floors.merge_session(&[("floor10".to_owned(), 0.0), ("floor12".to_owned(), 7.0)].into());
         floors.save(dir.path()).unwrap();
 
-        let (site, n) = Site::edit(dir.path(), "relabel", false, |s| {
+        let (site, relabelled) = Site::edit(dir.path(), "relabel", false, |s| {
             s.relabel(Level::Floor, "floor10", "floor11")
         })
         .unwrap();
-        assert_eq!(n, 2);
+        assert_eq!(relabelled, [0, 1]);
         let labels: Vec<(&str, &str)> = site
             .places
             .iter()

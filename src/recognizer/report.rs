@@ -10,7 +10,7 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use super::landmarks::Site;
+use super::landmarks::{Level, Site};
 use super::matcher::class_scores;
 
 /// Below this share of held-out frames named right, a place is weak.
@@ -44,14 +44,6 @@ pub struct SiteReport {
     pub tested: usize,
     pub place_right: f64,
     pub floor_right: f64,
-}
-
-fn floor_of(label: &str) -> &str {
-    label.split("__").next().unwrap_or(label)
-}
-
-fn kind_of(label: &str) -> &str {
-    label.rsplit("__").next().unwrap_or(label)
 }
 
 fn share(a: usize, b: usize) -> f64 {
@@ -101,10 +93,13 @@ pub fn report(site: &Site, clips: &[String]) -> SiteReport {
         } else {
             *t.confused.entry(best).or_default() += 1;
         }
-        if floor_of(truth) == floor_of(named) {
+        if Level::Floor.of(truth) == Level::Floor.of(named) {
             t.floor_right += 1;
-        } else if kind_of(truth) == kind_of(named) {
-            let (a, b) = (floor_of(truth).to_owned(), floor_of(named).to_owned());
+        } else if Level::Area.of(truth) == Level::Area.of(named) {
+            let (a, b) = (
+                Level::Floor.of(truth).to_owned(),
+                Level::Floor.of(named).to_owned(),
+            );
             *crossings
                 .entry(if a < b { (a, b) } else { (b, a) })
                 .or_default() += 1;
@@ -150,7 +145,9 @@ fn place_report(site: &Site, p: usize, landmarks: usize, clips: usize, t: &Tally
         && place_right < WEAK
         && let Some((other, _)) = confused_with.first()
     {
-        if kind_of(other) == kind_of(&label) && floor_of(other) != floor_of(&label) {
+        if Level::Area.of(other) == Level::Area.of(&label)
+            && Level::Floor.of(other) != Level::Floor.of(&label)
+        {
             advice.push(format!(
                 "{label} is taken for {other} (alike floors): enrol what tells them apart (signs, notices, the lift lobby)"
             ));
