@@ -759,11 +759,11 @@ impl Daemon {
                 self.last.target = None;
                 let never_seen = self.camera == CameraState::Starting;
                 self.camera = CameraState::Lost;
-                let t_ = &self.speech.templates;
+                let templates = &self.speech.templates;
                 let u = if never_seen {
-                    t_.no_camera()
+                    templates.no_camera()
                 } else {
-                    t_.camera_lost()
+                    templates.camera_lost()
                 };
                 self.say(u, t)?;
             }
@@ -900,11 +900,8 @@ impl Daemon {
                 cause,
                 was_open,
             } => {
-                if was_open {
-                    tracing::warn!(device = %device, cause = %cause, "input device lost; waiting for it");
-                } else {
-                    tracing::warn!(device = %device, cause = %cause, "input device missing; waiting for it");
-                }
+                let how = if was_open { "lost" } else { "missing" };
+                tracing::warn!(device = %device, cause = %cause, "input device {how}; waiting for it");
             }
         }
         Ok(())
@@ -912,6 +909,7 @@ impl Daemon {
 
     /// Do what a button or the control socket asks; returns what was said.
     fn act(&mut self, action: Action) -> anyhow::Result<String> {
+        let before = self.wearer;
         let t = &self.speech.templates;
         let u = match action {
             Action::Where => return self.say_where(),
@@ -954,16 +952,7 @@ impl Daemon {
             }
             Action::Status => self.status_utterance(),
         };
-        if matches!(
-            action,
-            Action::Louder
-                | Action::Quieter
-                | Action::Faster
-                | Action::Slower
-                | Action::Pause
-                | Action::Resume
-                | Action::PauseResume
-        ) {
+        if self.wearer != before {
             self.speaker.set_prosody(self.wearer.prosody());
             self.save_wearer();
         }
