@@ -13,7 +13,6 @@ use std::time::Duration;
 
 use image::GrayImage;
 use roomsense::capture::{BackoffSpec, CaptureError, FrameSource, Speed};
-use roomsense::config::Config;
 use roomsense::daemon::{self, FrameInput, RunSpec};
 use roomsense::demo::WalkFrame;
 use roomsense::features::DEFAULT_PROCESSING_WIDTH;
@@ -56,8 +55,7 @@ fn run_walk(
     events: &std::path::Path,
     wearer: Option<std::path::PathBuf>,
 ) -> daemon::RunSummary {
-    let mut config = Config::defaults().unwrap();
-    config.daemon.control_socket = None;
+    let mut config = common::replay_config();
     let start_cue = wearer.is_some();
     config.daemon.wearer_settings = wearer;
     config.capture.backoff = BackoffSpec {

@@ -193,12 +193,9 @@ async fn run_while<F: Future<Output = ()>>(
 }
 
 fn utterance_kinds(events: &Path) -> Vec<String> {
-    std::fs::read_to_string(events)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
-        .filter(|e| e["type"] == "utterance")
-        .map(|e| e["kind"].as_str().unwrap().to_owned())
+    utterance_texts(events)
+        .into_iter()
+        .map(|(kind, _)| kind)
         .collect()
 }
 

@@ -12,7 +12,6 @@ use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use roomsense::capture::{BackoffSpec, CaptureError, FrameSource, Speed};
-use roomsense::config::Config;
 use roomsense::daemon::{self, FrameInput, PressureFeed, RunSpec};
 use roomsense::dataset::Dataset;
 use roomsense::demo::Building;
@@ -104,11 +103,7 @@ fn run(pressure: PressureFeed, given: Arc<AtomicUsize>) -> Vec<serde_json::Value
             given: Arc::clone(&given),
         }) as Box<dyn FrameSource>)
     });
-    let mut config = Config::defaults().unwrap();
-    // No control socket: the shipped default is the service's path.
-    config.daemon.control_socket = None;
-    // Nor the wearer's settings of a machine the package is installed on.
-    config.daemon.wearer_settings = None;
+    let mut config = common::replay_config();
     config.capture.backoff = BackoffSpec {
         min: Duration::from_millis(1),
         max: Duration::from_millis(4),

@@ -21,7 +21,6 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use roomsense::capture::{SourceKind, Speed};
-use roomsense::config::Config;
 use roomsense::daemon::{FrameInput, RunSpec, run_blocking};
 use roomsense::dataset::{Dataset, LabelledFrame};
 use roomsense::enroll::{TrainSpec, enroll_labels, train_model};
@@ -166,11 +165,7 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
     let site = Site::load(&tmp.path().join("site")).unwrap();
 
     let video = encode_mp4(&walk, tmp.path());
-    let mut config = Config::defaults().unwrap();
-    // No control socket: the shipped default is the service's path.
-    config.daemon.control_socket = None;
-    // Nor the wearer's settings of a machine the package is installed on.
-    config.daemon.wearer_settings = None;
+    let mut config = common::replay_config();
     // Real espeak-ng synthesis into WAV files; no sound card needed.
     config.speech.audio_device = "null".into();
     let events = tmp.path().join("events.jsonl");

@@ -17,6 +17,16 @@ use roomsense::recognizer::quality::QualitySpec;
 
 pub mod vlfeat;
 
+/// The shipped defaults without what belongs to an installed service: no
+/// control socket (the service's path) and no wearer's settings (a machine
+/// with the package installed has its own in /var/lib/roomsense).
+pub fn replay_config() -> roomsense::config::Config {
+    let mut config = roomsense::config::Config::defaults().unwrap();
+    config.daemon.control_socket = None;
+    config.daemon.wearer_settings = None;
+    config
+}
+
 /// A small untrained MDT model: for tests of the store and the commands,
 /// not of recognition.
 pub fn tiny_model() -> SiteModel {
