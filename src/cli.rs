@@ -161,10 +161,17 @@ pub struct DemoArgs {
 }
 
 #[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("frames").required(true).multiple(true).args(["labels", "images", "video"])))]
 pub struct TrainCodebookArgs {
-    /// Labels CSV(s) whose frames train the codebook.
-    #[arg(long, required = true, num_args = 1..)]
+    /// Labels CSV(s) whose frames train the model.
+    #[arg(long, num_args = 1.., conflicts_with_all = ["images", "video"])]
     pub labels: Vec<PathBuf>,
+    /// Folder(s) of images whose frames train the model (a helper's walks).
+    #[arg(long, num_args = 1..)]
+    pub images: Vec<PathBuf>,
+    /// Video file(s) whose frames train the model (a helper's walks).
+    #[arg(long, num_args = 1..)]
+    pub video: Vec<PathBuf>,
     /// Codebook size (default: the descriptor's, K = 260 for the paper's).
     #[arg(long)]
     pub k: Option<usize>,
@@ -172,7 +179,9 @@ pub struct TrainCodebookArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Descriptor the site uses: "default" (what `eval --descriptor default`
-    /// measures) or any eval descriptor name, e.g. "cmd" or "vlad+root+k64".
+    /// measures; its PCA whitening keeps at most half as many dimensions as
+    /// there are frames, none below 32 frames) or any eval descriptor name,
+    /// e.g. "cmd" or "vlad+root+k64".
     #[arg(long, default_value = "default")]
     pub descriptor: String,
     /// Processing width frames are resized to.

@@ -158,7 +158,7 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
         kmeans: KmeansOptions::default(),
         sample: 60_000,
     };
-    let model = train_model(&site_data, &spec).unwrap();
+    let model = train_model(&site_data, &spec, &roomsense::eval::Quiet).unwrap();
     let mut site = Site::create(&tmp.path().join("site"), model, false).unwrap();
     enroll_labels(&mut site, &site_data, "place", &QualitySpec::default()).unwrap();
     site.save_landmarks().unwrap();

@@ -55,7 +55,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         kmeans: KmeansOptions::default(),
         sample: roomsense::features::codebook::DEFAULT_SAMPLE,
     };
-    let model = train_model(&enrolment, &spec)?;
+    let model = train_model(&enrolment, &spec, &roomsense::eval::Quiet)?;
     let site_dir = dir.join("site");
     let mut site = Site::create(&site_dir, model, true)?;
     let mut config = Config::defaults().map_err(|e| anyhow!("default config: {e}"))?;

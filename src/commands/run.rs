@@ -108,7 +108,7 @@ pub fn print_summary(s: &RunSummary) -> anyhow::Result<()> {
 }
 
 /// The process's peak resident memory (VmHWM, Linux), in MB.
-fn peak_resident_mb() -> Option<f64> {
+pub(crate) fn peak_resident_mb() -> Option<f64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;

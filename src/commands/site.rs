@@ -1,25 +1,28 @@
 //! `train-codebook`, `enroll` and `landmarks`: making and editing a site.
 
+use std::path::PathBuf;
 use std::str::FromStr;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow, bail};
-use roomsense::capture::{self, SourceKind};
+use roomsense::capture::options::CaptureSpec;
+use roomsense::capture::{self, CaptureError, FrameSource, SourceKind};
 use roomsense::config::Config;
 use roomsense::dataset::Dataset;
 use roomsense::enroll::{
-    TrainSpec, enroll_labels, enroll_walk, floor_of_label, labels_floor_spans,
-    record_floor_heights, record_floor_reading, train_model,
+    EnrollError, ImageFrames, SourceFrames, TrainSpec, enroll_labels, enroll_walk, floor_of_label,
+    labels_floor_spans, record_floor_heights, record_floor_reading, train_model_on,
 };
 use roomsense::features::codebook::KmeansOptions;
 use roomsense::features::dsift::DsiftOptions;
-use roomsense::features::{DescriptorSpec, daemon_default};
+use roomsense::features::training::FramePasses;
+use roomsense::features::{DescriptorSpec, daemon_default, daemon_default_for};
 use roomsense::pressure::{
     self, Enabled, FloorSpan, IioPressure, PressureEvent, PressureSource, PressureThread,
     PressureThreadSpec, session_floor_heights,
 };
 use roomsense::recognizer::floors::Merged;
-use roomsense::recognizer::landmarks::{Level, Site};
+use roomsense::recognizer::landmarks::{Level, Site, SiteModel};
 
 use crate::cli::{EnrollArgs, LandmarksAction, LandmarksArgs, TrainCodebookArgs};
 
@@ -33,18 +36,15 @@ pub fn descriptor_named(name: &str) -> anyhow::Result<DescriptorSpec> {
 }
 
 pub fn train_codebook(args: &TrainCodebookArgs) -> anyhow::Result<()> {
-    let mut descriptor = descriptor_named(&args.descriptor)?;
-    if let Some(k) = args.k {
-        descriptor.k = k;
-    }
+    let started = Instant::now();
     // Refuse before training (minutes), not after; `create` checks again
     // under the site's lock.
     Site::check_can_create(&args.out, args.force)?;
-    let dataset = Dataset::load_all(&args.labels)?;
+    let mut descriptor = descriptor_named(&args.descriptor)?;
     let dsift = DsiftOptions::default()
         .validate()
         .map_err(|e| anyhow!("dense SIFT defaults: {e}"))?;
-    let spec = TrainSpec {
+    let mut spec = TrainSpec {
         descriptor,
         processing_width: args.width,
         dsift,
@@ -54,21 +54,84 @@ pub fn train_codebook(args: &TrainCodebookArgs) -> anyhow::Result<()> {
         },
         sample: args.sample,
     };
-    eprintln!(
-        "training a {} model on {} frames (this takes a while for large K)...",
-        descriptor,
-        dataset.frames.len()
-    );
-    let model = train_model(&dataset, &spec)?;
+    let scales = spec.scales()?;
+    let bars = super::progress::Bars::new(false);
+    let paths: Vec<PathBuf>;
+    let walks: Vec<SourceKind> = args
+        .images
+        .iter()
+        .map(|d| SourceKind::Folder(d.clone()))
+        .chain(args.video.iter().map(|v| SourceKind::Video(v.clone())))
+        .collect();
+    let capture = CaptureSpec::default().at_width(args.width);
+    let open = |i: usize| -> Result<Box<dyn FrameSource>, CaptureError> {
+        capture::open_source(&walks[i], &capture)
+    };
+    let passes: Box<dyn TrainingFrames> = if args.labels.is_empty() {
+        for i in 0..walks.len() {
+            // Opening checks that each exists and decodes, before any work
+            // (its error names the file).
+            open(i)?;
+        }
+        Box::new(SourceFrames::new(&open, walks.len(), &scales, &bars))
+    } else {
+        let dataset = Dataset::load_all(&args.labels)?;
+        paths = dataset.frames.iter().map(|f| f.path.clone()).collect();
+        Box::new(ImageFrames {
+            paths: &paths,
+            processing_width: args.width,
+            scales: &scales,
+            progress: &bars,
+        })
+    };
+    let frames = passes.frame_count()?;
+    if args.descriptor == "default" {
+        descriptor = daemon_default_for(frames);
+    }
+    if let Some(k) = args.k {
+        descriptor.k = k;
+    }
+    if let Some(dims) = descriptor.whiten
+        && dims >= frames
+    {
+        bail!(
+            "--descriptor {descriptor}: PCA to {dims} dimensions needs more than {dims} training frames, and there are {frames}: choose fewer whitened dimensions, or the default (sized to the frames)"
+        );
+    }
+    spec.descriptor = descriptor;
+    eprintln!("training a {descriptor} model on {frames} frames...");
+    let model = passes.train(&spec)?;
     let site = Site::create(&args.out, model, args.force)?;
     outln!(
-        "site {}: descriptor {}, {} values per frame; enroll places with `roomsense enroll --site {}`",
+        "site {}: descriptor {}, {} values per frame, trained in {:.0} s{}; enroll places with `roomsense enroll --site {}`",
         site.dir.display(),
         site.model.encoder.spec(),
         site.model.encoder.len(),
+        started.elapsed().as_secs_f64(),
+        peak_memory(),
         site.dir.display()
     );
     Ok(())
+}
+
+/// Training frames of either kind, behind one object.
+trait TrainingFrames {
+    fn frame_count(&self) -> Result<usize, EnrollError>;
+    fn train(&self, spec: &TrainSpec) -> Result<SiteModel, EnrollError>;
+}
+
+impl<P: FramePasses<Error = EnrollError>> TrainingFrames for P {
+    fn frame_count(&self) -> Result<usize, EnrollError> {
+        FramePasses::frame_count(self)
+    }
+    fn train(&self, spec: &TrainSpec) -> Result<SiteModel, EnrollError> {
+        train_model_on(self, spec)
+    }
+}
+
+/// "; peak memory N MB", as the commands end their summary.
+fn peak_memory() -> String {
+    super::run::peak_resident_mb().map_or(String::new(), |mb| format!(", peak memory {mb:.0} MB"))
 }
 
 pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {

@@ -415,13 +415,14 @@ fn train_and_encode(
                 seed,
                 ..spec.codebook.clone()
             };
-            let (cb, _) = train_codebook(&training, &choice.spec, &kmeans, spec.codebook_sample)?;
+            let (cb, _) =
+                train_codebook(&training[..], &choice.spec, &kmeans, spec.codebook_sample)?;
             timing.codebook_training_seconds += t.elapsed().as_secs_f64();
             progress.finish_stage();
             cb
         }
     };
-    let encoder = build_encoder(&choice.spec, &codebook, &training, seed)?;
+    let encoder = build_encoder(&choice.spec, &codebook, &training[..], seed)?;
     progress.stage(&format!("{label}: {}", choice.name), views.len() as u64);
     let (descriptors, seconds) = encode_all(&encoder, views, progress);
     progress.finish_stage();

@@ -61,9 +61,10 @@ pub struct Whitening {
 }
 
 impl Whitening {
-    /// Learn from `rows` (row-major, `input` values per frame).
+    /// Learn from `rows` (row-major, `input` values per frame). The rows
+    /// are taken, and centred in place: training holds one copy of them.
     pub fn fit(
-        rows: &[f32],
+        mut rows: Vec<f32>,
         input: usize,
         dims: usize,
         regulariser: f64,
@@ -83,12 +84,12 @@ impl Whitening {
             }
         }
         let mean: Vec<f32> = mean.iter().map(|m| (m / n as f64) as f32).collect();
-        let mut x = rows.to_vec();
-        for r in x.chunks_exact_mut(input) {
+        for r in rows.chunks_exact_mut(input) {
             for (v, m) in r.iter_mut().zip(&mean) {
                 *v -= m;
             }
         }
+        let x = rows;
         let l = (dims + OVERSAMPLING).min(n).min(input);
         // Range finder on the row space: Z (input x l) spans the top
         // principal directions after the power iterations.
@@ -98,6 +99,7 @@ impl Whitening {
             .collect();
         let xm = Matrix::row_major(&x, n, input);
         let mut y = product(xm, Matrix::row_major(&omega, input, l)); // n x l
+        drop(omega);
         orthonormalise(&mut y, n, l);
         let mut z = Vec::new();
         for _ in 0..POWER_ITERATIONS {
@@ -295,7 +297,7 @@ mod tests {
 
     #[test]
     fn finds_the_principal_variances() {
-        let w = Whitening::fit(&data(4000), 6, 3, 0.0, 7).unwrap();
+        let w = Whitening::fit(data(4000), 6, 3, 0.0, 7).unwrap();
         let v = w.variances();
         for (got, want) in v.iter().zip([9.0, 4.0, 1.0]) {
             assert!((got - want).abs() / want < 0.1, "{v:?}");
@@ -305,7 +307,7 @@ mod tests {
     #[test]
     fn whitened_training_data_is_decorrelated_with_unit_norm_rows() {
         let x = data(3000);
-        let w = Whitening::fit(&x, 6, 3, 0.0, 7).unwrap();
+        let w = Whitening::fit(x.clone(), 6, 3, 0.0, 7).unwrap();
         let mut out = Vec::new();
         let mut cov = [[0f64; 3]; 3];
         let mut raw = Vec::new();
@@ -339,14 +341,14 @@ mod tests {
     #[test]
     fn too_few_frames_is_an_error() {
         assert_eq!(
-            Whitening::fit(&data(3), 6, 3, 0.1, 0).unwrap_err(),
+            Whitening::fit(data(3), 6, 3, 0.1, 0).unwrap_err(),
             WhitenError::TooFewFrames { dims: 3, frames: 3 }
         );
     }
 
     #[test]
     fn parts_round_trip_and_shape_is_checked() {
-        let w = Whitening::fit(&data(100), 6, 2, 0.1, 0).unwrap();
+        let w = Whitening::fit(data(100), 6, 2, 0.1, 0).unwrap();
         let back = Whitening::from_parts(
             w.mean().to_vec(),
             w.projection().to_vec(),

@@ -95,7 +95,7 @@ pub fn demo_site_at(dir: &Path, processing_width: u32) -> (Building, Site) {
         kmeans: KmeansOptions::default(),
         sample: DEFAULT_SAMPLE,
     };
-    let model = train_model(&enrolment, &spec).unwrap();
+    let model = train_model(&enrolment, &spec, &roomsense::eval::Quiet).unwrap();
     let mut site = Site::create(&dir.join("site"), model, true).unwrap();
     enroll_labels(&mut site, &enrolment, "place", &QualitySpec::default()).unwrap();
     site.save_landmarks().unwrap();

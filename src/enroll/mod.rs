@@ -20,18 +20,19 @@ use rayon::prelude::*;
 
 use crate::capture::{CaptureError, FrameSource};
 use crate::dataset::{Dataset, DatasetError};
+use crate::eval::Progress;
 use crate::features::DescriptorSpec;
 use crate::features::codebook::KmeansOptions;
-use crate::features::descriptor::LocalFeatures;
-use crate::features::dsift::DsiftSpec;
-use crate::features::training::{TrainingError, build_encoder, train_codebook};
+use crate::features::dsift::{DsiftOptions, DsiftSpec};
+use crate::features::training::{FramePasses, TrainingError, build_encoder, train_codebook};
 use crate::pressure::{FloorSpan, altitude_m};
-use crate::recognizer::describe::{
-    Describer, ExtractError, FrameFeatures, extract_all, load_frame,
-};
+use crate::recognizer::describe::{Describer, ExtractError, load_frame};
+
+mod frames;
 use crate::recognizer::floors::{FloorHeights, Merged, Reading};
 use crate::recognizer::landmarks::{LandmarkError, Level, Site, SiteModel};
 use crate::recognizer::quality::QualitySpec;
+pub use frames::{ImageFrames, SourceFrames};
 
 #[derive(Debug, thiserror::Error)]
 pub enum EnrollError {
@@ -65,29 +66,51 @@ pub struct TrainSpec {
     pub sample: usize,
 }
 
+impl TrainSpec {
+    /// The dense SIFT scales the model will describe frames at, in the
+    /// order [`SiteModel::scales`] gives them.
+    pub fn scales(&self) -> Result<Vec<DsiftSpec>, EnrollError> {
+        let step = self.dsift.step();
+        self.descriptor
+            .bins(self.dsift.bin_size())
+            .into_iter()
+            .map(|bin_size| DsiftOptions { step, bin_size }.validate())
+            .collect::<Result<_, _>>()
+            .map_err(|e| EnrollError::Extract(ExtractError::Options(e)))
+    }
+}
+
 /// Train a model on the frames of `dataset` (every frame: the codebook
-/// learns what the camera sees, usable or not, as it always has).
-pub fn train_model(dataset: &Dataset, spec: &TrainSpec) -> Result<SiteModel, EnrollError> {
+/// learns what the camera sees, usable or not, as it always has), decoding
+/// them anew on each pass: see [`frames`].
+pub fn train_model(
+    dataset: &Dataset,
+    spec: &TrainSpec,
+    progress: &dyn Progress,
+) -> Result<SiteModel, EnrollError> {
     let paths: Vec<PathBuf> = dataset.frames.iter().map(|f| f.path.clone()).collect();
-    let bins = spec.descriptor.bins(spec.dsift.bin_size());
-    let (mut sets, _) = extract_all(
-        &paths,
-        spec.processing_width,
-        spec.dsift.step(),
-        &[bins],
-        &QualitySpec::default(),
-        &|| {},
-    )?;
-    let features = sets.pop().unwrap_or_default();
-    let views: Vec<LocalFeatures<'_>> = features.iter().map(FrameFeatures::view).collect();
-    let (codebook, report) = train_codebook(&views, &spec.descriptor, &spec.kmeans, spec.sample)?;
+    let scales = spec.scales()?;
+    let frames = ImageFrames {
+        paths: &paths,
+        processing_width: spec.processing_width,
+        scales: &scales,
+        progress,
+    };
+    train_model_on(&frames, spec)
+}
+
+/// Train a model on `frames` (at `spec`'s processing width and scales).
+pub fn train_model_on<P>(frames: &P, spec: &TrainSpec) -> Result<SiteModel, EnrollError>
+where
+    P: FramePasses<Error = EnrollError> + ?Sized,
+{
+    let (codebook, report) = train_codebook(frames, &spec.descriptor, &spec.kmeans, spec.sample)?;
     tracing::info!(
         k = codebook.k(),
         iterations = report.iterations,
-        frames = views.len(),
         "codebook trained"
     );
-    let encoder = build_encoder(&spec.descriptor, &codebook, &views, spec.kmeans.seed)?;
+    let encoder = build_encoder(&spec.descriptor, &codebook, frames, spec.kmeans.seed)?;
     Ok(SiteModel {
         processing_width: spec.processing_width,
         dsift: spec.dsift,
@@ -279,6 +302,79 @@ mod tests {
     use super::*;
     use crate::capture::images::ImageFolderSource;
     use crate::recognizer::landmarks::tests::tiny_model;
+
+    /// Frames decoded anew on each pass (files, a folder source) train the
+    /// same model as their features held in memory (the evaluation's path):
+    /// streaming changes the memory, never the model.
+    #[test]
+    fn streamed_training_equals_training_in_memory() {
+        use crate::capture::images::ImageFolderSource;
+        use crate::features::training;
+        use crate::recognizer::describe::extract_all;
+        use std::str::FromStr;
+
+        let dir = tempfile::tempdir().unwrap();
+        let mut paths = Vec::new();
+        for i in 0..12u32 {
+            let frame = image::GrayImage::from_fn(96, 64, |x, y| {
+                image::Luma([((x * (3 + i) + y * (5 + 2 * i) + (x * y * i) % 23) % 251) as u8])
+            });
+            let path = dir.path().join(format!("{i:02}.png"));
+            frame.save(&path).unwrap();
+            paths.push(path);
+        }
+        // The folder is read twice, as two walks: a pass chains its sources.
+        let paths = [paths.clone(), paths].concat();
+        let spec = TrainSpec {
+            descriptor: DescriptorSpec::from_str("vlad+ms+root+contrast+k8+pca6").unwrap(),
+            processing_width: 0,
+            dsift: DsiftOptions {
+                step: 8,
+                bin_size: 4,
+            }
+            .validate()
+            .unwrap(),
+            kmeans: KmeansOptions::default(),
+            sample: 700,
+        };
+        let scales = spec.scales().unwrap();
+        let quiet = crate::eval::Quiet;
+        let from_files = train_model_on(
+            &ImageFrames {
+                paths: &paths,
+                processing_width: 0,
+                scales: &scales,
+                progress: &quiet,
+            },
+            &spec,
+        )
+        .unwrap();
+        let open = |_| -> Result<Box<dyn FrameSource>, CaptureError> {
+            Ok(Box::new(ImageFolderSource::open(
+                dir.path(),
+                0,
+                Duration::from_secs(1),
+            )?))
+        };
+        let from_folder =
+            train_model_on(&SourceFrames::new(&open, 2, &scales, &quiet), &spec).unwrap();
+
+        let bins: Vec<u32> = scales.iter().map(|s| s.bin_size()).collect();
+        let (mut sets, _) =
+            extract_all(&paths, 0, 8, &[bins], &QualitySpec::default(), &|| {}).unwrap();
+        let features = sets.pop().unwrap();
+        let views: Vec<_> = features.iter().map(|f| f.view()).collect();
+        let (codebook, _) =
+            training::train_codebook(&views[..], &spec.descriptor, &spec.kmeans, spec.sample)
+                .unwrap();
+        let in_memory = SiteModel {
+            processing_width: 0,
+            dsift: spec.dsift,
+            encoder: training::build_encoder(&spec.descriptor, &codebook, &views[..], 0).unwrap(),
+        };
+        assert_eq!(from_files.fingerprint(), in_memory.fingerprint());
+        assert_eq!(from_folder.fingerprint(), in_memory.fingerprint());
+    }
 
     #[test]
     fn a_labels_enrolment_skips_the_frames_the_quality_gate_refuses() {
