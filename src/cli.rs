@@ -201,7 +201,9 @@ pub struct TrainCodebookArgs {
 
 #[derive(Debug, Args)]
 pub struct EnrollArgs {
-    /// Site folder (made by train-codebook).
+    /// Site folder: made by train-codebook, or by a first walk enrolled
+    /// with --new-place into a folder that holds no site yet (its model is
+    /// then trained on that walk, and again as the site grows).
     #[arg(long)]
     pub site: PathBuf,
     /// Describe the frames and say what would be enrolled; change nothing.
@@ -325,6 +327,17 @@ pub enum LandmarksAction {
         /// How many of the weakest places to list.
         #[arg(long, default_value_t = 15)]
         top: usize,
+    },
+    /// Train the site's model again on every recording its landmarks came
+    /// from (videos, image folders, labels files, recorded camera walks) and
+    /// describe each landmark again. Enrolment does this by itself for a
+    /// site it made, each time the landmarks have doubled.
+    Retrain {
+        #[arg(long)]
+        site: PathBuf,
+        /// Train and say what the model would be; change nothing.
+        #[arg(long)]
+        dry_run: bool,
     },
     /// Undo the last edit (enroll, remove, rename, relabel): the site as it was
     /// before it. The last 10 edits are kept (in the site's history/).

@@ -17,8 +17,7 @@
 // Test code: a failed unwrap is the report.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
 use roomsense::capture::{SourceKind, Speed};
 use roomsense::daemon::{FrameInput, RunSpec, run_blocking};
@@ -74,34 +73,6 @@ fn write_csv(path: &Path, rows: &[&LabelledFrame]) {
         .unwrap();
     }
     w.flush().unwrap();
-}
-
-/// Encode frames (in order) to H.264 High profile at 1 fps, as the data was cut.
-fn encode_mp4(frames: &[&LabelledFrame], dir: &Path) -> PathBuf {
-    let list = dir.join("frames");
-    std::fs::create_dir_all(&list).unwrap();
-    for (i, f) in frames.iter().enumerate() {
-        std::os::unix::fs::symlink(&f.path, list.join(format!("{i:05}.jpg"))).unwrap();
-    }
-    let out = dir.join("walk.mp4");
-    let status = Command::new("ffmpeg")
-        .args(["-loglevel", "error", "-y", "-framerate", "1", "-i"])
-        .arg(list.join("%05d.jpg"))
-        .args([
-            "-c:v",
-            "libx264",
-            "-profile:v",
-            "high",
-            "-pix_fmt",
-            "yuv420p",
-            "-crf",
-            "18",
-        ])
-        .arg(&out)
-        .status()
-        .expect("ffmpeg not found: apt-get install ffmpeg");
-    assert!(status.success(), "ffmpeg failed to encode the walk");
-    out
 }
 
 #[test]
@@ -160,11 +131,19 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
     };
     let model = train_model(&site_data, &spec, &roomsense::eval::Quiet).unwrap();
     let mut site = Site::create(&tmp.path().join("site"), model, false).unwrap();
-    enroll_labels(&mut site, &site_data, "place", &QualitySpec::default()).unwrap();
+    enroll_labels(
+        &mut site,
+        &site_data,
+        "place",
+        &QualitySpec::default(),
+        &roomsense::eval::Quiet,
+    )
+    .unwrap();
     site.save_landmarks().unwrap();
     let site = Site::load(&tmp.path().join("site")).unwrap();
 
-    let video = encode_mp4(&walk, tmp.path());
+    let paths: Vec<&Path> = walk.iter().map(|f| f.path.as_path()).collect();
+    let video = common::encode_mp4(&paths, &tmp.path().join("walk.mp4"));
     let mut config = common::replay_config();
     // Real espeak-ng synthesis into WAV files; no sound card needed.
     config.speech.audio_device = "null".into();

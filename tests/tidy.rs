@@ -33,6 +33,7 @@ const TOUCH_FILES: &[&str] = &[
     "src/recognizer/history.rs",
     "src/recognizer/landmarks.rs",
     "src/recognizer/names.rs",
+    "src/recognizer/trained.rs",
     "src/speech/",
 ];
 

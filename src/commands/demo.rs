@@ -64,7 +64,13 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     config.daemon.control_socket = None;
     config.input.devices.clear();
     config.daemon.wearer_settings = None;
-    enroll_labels(&mut site, &enrolment, "place", &config.capture.quality)?;
+    enroll_labels(
+        &mut site,
+        &enrolment,
+        "place",
+        &config.capture.quality,
+        &roomsense::eval::Quiet,
+    )?;
     site.save_landmarks()?;
     outln!(
         "2. trained a {DESCRIPTOR} model and enrolled {} landmarks of {} places in {:.1} s: {}",

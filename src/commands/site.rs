@@ -1,6 +1,6 @@
 //! `train-codebook`, `enroll` and `landmarks`: making and editing a site.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::time::{Duration, Instant};
 
@@ -9,10 +9,12 @@ use roomsense::capture::options::CaptureSpec;
 use roomsense::capture::{self, CaptureError, FrameSource, SourceKind};
 use roomsense::config::Config;
 use roomsense::dataset::Dataset;
+use roomsense::enroll::retrain::{TrainingRecord, retrain};
 use roomsense::enroll::{
     EnrollError, ImageFrames, SourceFrames, TrainSpec, enroll_labels, enroll_walk, floor_of_label,
     labels_floor_spans, record_floor_heights, record_floor_reading, train_model_on,
 };
+use roomsense::features::DEFAULT_PROCESSING_WIDTH;
 use roomsense::features::codebook::KmeansOptions;
 use roomsense::features::dsift::DsiftOptions;
 use roomsense::features::training::FramePasses;
@@ -22,7 +24,7 @@ use roomsense::pressure::{
     PressureThreadSpec, session_floor_heights,
 };
 use roomsense::recognizer::floors::Merged;
-use roomsense::recognizer::landmarks::{Level, Site, SiteModel};
+use roomsense::recognizer::landmarks::{LANDMARKS_FILE, Level, Site, SiteModel};
 
 use crate::cli::{EnrollArgs, LandmarksAction, LandmarksArgs, TrainCodebookArgs};
 
@@ -135,9 +137,35 @@ fn peak_memory() -> String {
 }
 
 pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
-    // Descriptors are computed on a copy without holding the site's lock
-    // (a walk lasts minutes); `commit` adds them to the site as it is then.
-    let mut site = Site::load(&args.site)?;
+    let started = Instant::now();
+    let config = load_config(args)?;
+    // With the camera, the board's barometer (if it has one) reads meanwhile.
+    let barometer = match &args.camera {
+        Some(_) => open_barometer(&config.pressure)?,
+        None => None,
+    };
+    // A walk into a site that does not exist yet makes it, its model
+    // trained on the walk (`created`: on how many frames).
+    let mut walk = None;
+    let mut created = None;
+    let mut site = if !args.labels.is_empty() || args.site.join(LANDMARKS_FILE).exists() {
+        // Descriptors are computed on a copy without holding the site's
+        // lock (a walk lasts minutes); `commit` adds them to the site as it
+        // is then.
+        Site::load(&args.site)?
+    } else {
+        if !args.new_place {
+            bail!(
+                "{} is not a site yet: to make one from this walk (its model trained on the walk), add --new-place",
+                args.site.display()
+            );
+        }
+        let new = Walk::open(args, &config, DEFAULT_PROCESSING_WIDTH, &args.site)?;
+        let (site, frames) = site_from_walk(args, &new, &config)?;
+        created = Some(frames);
+        walk = Some(new);
+        site
+    };
     let before = site.landmarks.len();
     let track = args
         .pressure
@@ -157,8 +185,13 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
     };
     if !args.labels.is_empty() {
         let dataset = Dataset::load_all(&args.labels)?;
-        let config = load_config(args)?;
-        let report = enroll_labels(&mut site, &dataset, &args.label, &config.capture.quality)?;
+        let report = enroll_labels(
+            &mut site,
+            &dataset,
+            &args.label,
+            &config.capture.quality,
+            &super::progress::Bars::new(false),
+        )?;
         if let Some(name) = &args.name {
             bail!(
                 "--name {name:?} applies to one --place; with --labels every place keeps its derived name (rename with `roomsense landmarks rename`)"
@@ -204,39 +237,33 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
                 missing_place(&site, place)
             );
         }
-        let config = load_config(args)?;
         let cspec = config.capture.at_width(site.model.processing_width);
-        let (kind, limit) = match (&args.images, &args.video, &args.camera) {
-            (Some(dir), _, _) => (SourceKind::Folder(dir.clone()), None),
-            (_, Some(video), _) => (SourceKind::Video(video.clone()), None),
-            (_, _, Some(dev)) => (
-                SourceKind::Camera(dev.clone()),
-                Some(Duration::from_secs_f64(args.seconds)),
-            ),
-            _ => bail!(
-                "say where the frames of {place:?} come from: --images DIR, --video FILE or --camera DEV"
-            ),
+        let walk = match walk {
+            Some(w) => w,
+            None => Walk::open(args, &config, site.model.processing_width, &site.dir)?,
         };
-        let mut source =
-            capture::open_source(&kind, &cspec).with_context(|| format!("cannot open {kind:?}"))?;
-        // With the camera, the board's barometer (if it has one) reads meanwhile.
-        let barometer = match &args.camera {
-            Some(_) => open_barometer(&config.pressure)?,
-            None => None,
-        };
+        let mut source = capture::open_source(&walk.kind, &cspec)?;
         let report = enroll_walk(
             &mut site,
             source.as_mut(),
             place,
             args.name.as_deref(),
             args.every,
-            limit,
+            None,
             &cspec.quality,
         )?;
-        site = commit(&site, args.name.as_deref().map(|n| (place, n)))?;
+        if created.is_none() || !args.dry_run {
+            site = commit(&site, args.name.as_deref().map(|n| (place, n)))?;
+        }
         if args.dry_run {
+            let new = created.map_or(String::new(), |frames| {
+                format!(
+                    " (a new site, its model {} trained on the walk's {frames} frames)",
+                    site.model.encoder.spec()
+                )
+            });
             outln!(
-                "dry run: would enroll {} frames of {place} into {} ({} unusable, {} undecodable, {} thinned out by --every): {} places, {} landmarks; nothing written",
+                "dry run: would enroll {} frames of {place} into {}{new} ({} unusable, {} undecodable, {} thinned out by --every): {} places, {} landmarks; nothing written",
                 report.enrolled,
                 site.dir.display(),
                 report.unusable,
@@ -287,12 +314,217 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
             report.thinned
         );
     }
+    if let Some(frames) = created {
+        let record = TrainingRecord {
+            from_enrolment: true,
+            landmarks: site.landmarks.len(),
+            frames,
+        };
+        record.save(&site.dir)?;
+    } else if TrainingRecord::load(&site.dir)?.is_some_and(|r| r.due(site.landmarks.len())) {
+        outln!(
+            "the site has twice the landmarks its model was trained with: training it again on every walk"
+        );
+        site = retrain_site(&site.dir, &command_line(), false, &config.capture)?;
+    }
     outln!(
-        "{} landmarks over {} places (was {before}); `systemctl reload roomsense` makes a running daemon use them",
+        "{} landmarks over {} places (was {before}), in {:.0} s{}; `systemctl reload roomsense` makes a running daemon use them",
         site.landmarks.len(),
-        site.places.len()
+        site.places.len(),
+        started.elapsed().as_secs_f64(),
+        peak_memory()
     );
     Ok(())
+}
+
+/// The frames of a helper's walk, as a source that can be read again: a
+/// video or a folder (by absolute path, as the landmarks' sources name
+/// them), or the camera's frames recorded into the site's `walks/`
+/// folder first (a dry run records into a temporary one).
+struct Walk {
+    kind: SourceKind,
+    /// Holds a dry run's recording until the walk is enrolled.
+    _scratch: Option<tempfile::TempDir>,
+}
+
+impl Walk {
+    fn open(args: &EnrollArgs, config: &Config, width: u32, site: &Path) -> anyhow::Result<Walk> {
+        let place = args.place.as_deref().unwrap_or("walk");
+        let absolute = |p: &PathBuf| {
+            std::fs::canonicalize(p).with_context(|| format!("cannot open {}", p.display()))
+        };
+        let (kind, scratch) = match (&args.images, &args.video, &args.camera) {
+            (Some(dir), _, _) => (SourceKind::Folder(absolute(dir)?), None),
+            (_, Some(video), _) => (SourceKind::Video(absolute(video)?), None),
+            (_, _, Some(dev)) => {
+                let scratch = if args.dry_run {
+                    Some(tempfile::tempdir().context("cannot make a temporary folder")?)
+                } else {
+                    None
+                };
+                let folder = match &scratch {
+                    Some(t) => t.path().to_owned(),
+                    None => walk_folder(site, place)?,
+                };
+                let camera = SourceKind::Camera(dev.clone());
+                let mut source = capture::open_source(&camera, &config.capture.at_width(width))?;
+                let seconds = Duration::from_secs_f64(args.seconds);
+                let frames = record(source.as_mut(), seconds, &folder)?;
+                outln!(
+                    "recorded {frames} frames of {place} into {}",
+                    folder.display()
+                );
+                (SourceKind::Folder(folder), scratch)
+            }
+            _ => bail!(
+                "say where the frames of {place:?} come from: --images DIR, --video FILE or --camera DEV"
+            ),
+        };
+        Ok(Walk {
+            kind,
+            _scratch: scratch,
+        })
+    }
+}
+
+/// `<site>/walks/<seconds since the epoch>-<place>`, made.
+fn walk_folder(site: &Path, place: &str) -> anyhow::Result<PathBuf> {
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let name: String = place
+        .chars()
+        .map(|c| {
+            if c.is_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    let folder = site.join("walks").join(format!("{stamp}-{name}"));
+    std::fs::create_dir_all(&folder)
+        .with_context(|| format!("cannot make {}", folder.display()))?;
+    Ok(folder)
+}
+
+/// Record `seconds` of `source` (the camera) into `folder`, a PNG per
+/// frame (lossless: what is enrolled from them is what the camera saw).
+/// Returns the frames.
+fn record(source: &mut dyn FrameSource, seconds: Duration, folder: &Path) -> anyhow::Result<usize> {
+    let started = Instant::now();
+    let mut n = 0usize;
+    while started.elapsed() < seconds {
+        let Some(frame) = source.next_frame()? else {
+            break;
+        };
+        let path = folder.join(format!("{n:06}.png"));
+        frame
+            .gray
+            .save(&path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        n += 1;
+    }
+    Ok(n)
+}
+
+/// A new site for `walk`: its model trained on the walk's frames (the
+/// default descriptor sized to them), created on disk unless a dry run.
+/// Returns the site and how many frames trained it.
+fn site_from_walk(
+    args: &EnrollArgs,
+    walk: &Walk,
+    config: &Config,
+) -> anyhow::Result<(Site, usize)> {
+    let capture = config.capture.at_width(DEFAULT_PROCESSING_WIDTH);
+    let open = |_| capture::open_source(&walk.kind, &capture);
+    let mut spec = TrainSpec {
+        descriptor: daemon_default(),
+        processing_width: DEFAULT_PROCESSING_WIDTH,
+        dsift: DsiftOptions::default()
+            .validate()
+            .map_err(|e| anyhow!("dense SIFT defaults: {e}"))?,
+        kmeans: KmeansOptions::default(),
+        sample: roomsense::features::codebook::DEFAULT_SAMPLE,
+    };
+    let scales = spec.scales()?;
+    let bars = super::progress::Bars::new(false);
+    let frames = SourceFrames::new(&open, 1, &scales, &bars);
+    let n = FramePasses::frame_count(&frames)?;
+    spec.descriptor = daemon_default_for(n);
+    eprintln!(
+        "{} is a new site: training a {} model on the walk's {n} frames...",
+        args.site.display(),
+        spec.descriptor
+    );
+    let model = train_model_on(&frames, &spec)?;
+    let site = if args.dry_run {
+        Site {
+            dir: args.site.clone(),
+            model,
+            places: Vec::new(),
+            landmarks: Vec::new(),
+            floor_heights: Default::default(),
+            names: Default::default(),
+        }
+    } else {
+        Site::create(&args.site, model, false)?
+    };
+    Ok((site, n))
+}
+
+/// Train the site's model again on its recordings and describe every
+/// landmark again (`landmarks retrain`, and enrolment once the site has
+/// doubled); the site as saved.
+fn retrain_site(
+    dir: &Path,
+    what: &str,
+    dry_run: bool,
+    capture: &CaptureSpec,
+) -> anyhow::Result<Site> {
+    let started = Instant::now();
+    let snapshot = Site::load(dir)?;
+    // A site without a record came from train-codebook: its descriptor is
+    // the helper's choice and is kept.
+    let from_enrolment = TrainingRecord::load(dir)?.is_none_or(|r| r.from_enrolment);
+    let bars = super::progress::Bars::new(false);
+    let retrained = retrain(&snapshot, from_enrolment, capture, &bars)?;
+    let summary = format!(
+        "the model {} on {} frames of {} recording(s), and the {} landmarks described again",
+        retrained.model.encoder.spec(),
+        retrained.record.frames,
+        retrained.recordings,
+        retrained.descriptors.len()
+    );
+    if dry_run {
+        outln!("dry run: would train {summary}; nothing written");
+        return Ok(snapshot);
+    }
+    let record = retrained.record;
+    let (site, ()) = Site::edit(dir, what, false, |site| {
+        let same = site.landmarks.len() == snapshot.landmarks.len()
+            && site
+                .landmarks
+                .iter()
+                .zip(&snapshot.landmarks)
+                .all(|(a, b)| a.source == b.source);
+        if !same {
+            bail!(
+                "{} changed while retraining; nothing was saved, retrain again",
+                dir.display()
+            );
+        }
+        site.replace_model(retrained.model, retrained.descriptors)?;
+        anyhow::Ok(())
+    })?;
+    site.remove_stale_models();
+    record.save(dir)?;
+    outln!(
+        "trained {summary}, in {:.0} s{}",
+        started.elapsed().as_secs_f64(),
+        peak_memory()
+    );
+    Ok(site)
 }
 
 /// "no place X in S", with the nearest label the site has when one is
@@ -542,6 +774,10 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
             }
         }
         LandmarksAction::Check { site, top } => check(site, *top)?,
+        LandmarksAction::Retrain { site, dry_run } => {
+            let capture = CaptureSpec::default();
+            retrain_site(site, &command_line(), *dry_run, &capture)?;
+        }
         LandmarksAction::Undo { site, dry_run } => {
             if *dry_run {
                 let entry = roomsense::recognizer::history::newest(site)?;
@@ -695,4 +931,51 @@ fn landmark_clips(site: &Site) -> Vec<String> {
             }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use roomsense::capture::images::ImageFolderSource;
+
+    /// A camera walk is kept as lossless frames the site can read again:
+    /// the recorded folder gives back exactly what the source gave.
+    #[test]
+    fn a_recorded_walk_reads_back_frame_for_frame() {
+        let dir = tempfile::tempdir().unwrap();
+        let walk = dir.path().join("walk");
+        std::fs::create_dir(&walk).unwrap();
+        for i in 0..4u32 {
+            image::GrayImage::from_fn(40, 30, |x, y| {
+                image::Luma([((x * 5 + y * 3 + i * 40) % 256) as u8])
+            })
+            .save(walk.join(format!("{i}.png")))
+            .unwrap();
+        }
+        let folder = dir.path().join("recorded");
+        std::fs::create_dir(&folder).unwrap();
+        let mut camera = ImageFolderSource::open(&walk, 0, Duration::from_secs(1)).unwrap();
+        let n = record(&mut camera, Duration::from_secs(60), &folder).unwrap();
+        assert_eq!(n, 4);
+        let mut original = ImageFolderSource::open(&walk, 0, Duration::from_secs(1)).unwrap();
+        let mut again = ImageFolderSource::open(&folder, 0, Duration::from_secs(1)).unwrap();
+        for _ in 0..4 {
+            let (a, b) = (
+                original.next_frame().unwrap().unwrap(),
+                again.next_frame().unwrap().unwrap(),
+            );
+            assert_eq!(a.seq, b.seq);
+            assert_eq!(a.gray, b.gray);
+        }
+        assert!(again.next_frame().unwrap().is_none());
+    }
+
+    #[test]
+    fn walk_folders_are_named_by_time_and_a_safe_place_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let folder = walk_folder(dir.path(), "floor1__kitchen/../x y").unwrap();
+        let name = folder.file_name().unwrap().to_str().unwrap();
+        assert!(name.ends_with("-floor1__kitchen____x_y"), "{name}");
+        assert_eq!(folder.parent().unwrap(), dir.path().join("walks"));
+    }
 }

@@ -55,6 +55,9 @@ impl FramePasses for ImageFrames<'_> {
         stage: &str,
         visit: &(dyn Fn(&mut PassScratch, usize, LocalFeatures<'_>) -> T + Sync),
     ) -> Result<Vec<T>, EnrollError> {
+        if self.paths.is_empty() {
+            return Ok(Vec::new());
+        }
         self.progress.stage(stage, self.paths.len() as u64);
         let results: Vec<Result<T, EnrollError>> = self
             .paths
@@ -187,5 +190,34 @@ impl FramePasses for SourceFrames<'_> {
             }
         }
         Ok(*self.count.get_or_init(|| n))
+    }
+}
+
+/// Two kinds of frames one after the other (a site's labels rows, then its
+/// walks), as one.
+#[derive(Debug)]
+pub struct Chain<A, B>(pub A, pub B);
+
+impl<A, B, E> FramePasses for Chain<A, B>
+where
+    A: FramePasses<Error = E>,
+    B: FramePasses<Error = E>,
+    E: From<crate::features::training::TrainingError>,
+{
+    type Error = E;
+
+    fn pass<T: Send>(
+        &self,
+        stage: &str,
+        visit: &(dyn Fn(&mut PassScratch, usize, LocalFeatures<'_>) -> T + Sync),
+    ) -> Result<Vec<T>, E> {
+        let mut out = self.0.pass(stage, visit)?;
+        let n = out.len();
+        out.extend(self.1.pass(stage, &|s, i, f| visit(s, n + i, f))?);
+        Ok(out)
+    }
+
+    fn frame_count(&self) -> Result<usize, E> {
+        Ok(self.0.frame_count()? + self.1.frame_count()?)
     }
 }

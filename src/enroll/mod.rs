@@ -27,12 +27,13 @@ use crate::features::dsift::{DsiftOptions, DsiftSpec};
 use crate::features::training::{FramePasses, TrainingError, build_encoder, train_codebook};
 use crate::pressure::{FloorSpan, altitude_m};
 use crate::recognizer::describe::{Describer, ExtractError, load_frame};
-
-mod frames;
 use crate::recognizer::floors::{FloorHeights, Merged, Reading};
 use crate::recognizer::landmarks::{LandmarkError, Level, Site, SiteModel};
 use crate::recognizer::quality::QualitySpec;
-pub use frames::{ImageFrames, SourceFrames};
+
+mod frames;
+pub mod retrain;
+pub use frames::{Chain, ImageFrames, SourceFrames};
 
 #[derive(Debug, thiserror::Error)]
 pub enum EnrollError {
@@ -54,6 +55,18 @@ pub enum EnrollError {
         unusable: usize,
         undecodable: u64,
     },
+    #[error(
+        "the descriptor {descriptor} needs more training frames than the {frames} there are: choose fewer whitened dimensions, or the default (sized to the frames)"
+    )]
+    TooFewFrames { descriptor: String, frames: usize },
+    #[error(
+        "cannot retrain: the frames of {landmarks} landmarks cannot be read again ({which}); remove those landmarks, or enroll their places again from a recording"
+    )]
+    CannotReadAgain { landmarks: usize, which: String },
+    #[error(
+        "cannot retrain: the frame of a landmark ({origin}) is no longer in its recording (was it replaced?)"
+    )]
+    FrameGone { origin: String },
 }
 
 /// How to train a site's model.
@@ -134,10 +147,12 @@ pub fn enroll_labels(
     dataset: &Dataset,
     label: &str,
     quality: &QualitySpec,
+    progress: &dyn Progress,
 ) -> Result<LabelsReport, EnrollError> {
     dataset.require_column(label)?;
     let model = &site.model;
     let scales = model.scales();
+    progress.stage("describing frames", dataset.frames.len() as u64);
     let descriptors: Vec<Result<Option<Vec<f32>>, ExtractError>> = dataset
         .frames
         .par_iter()
@@ -147,10 +162,12 @@ pub fn enroll_labels(
                 let gray = load_frame(&row.path, model.processing_width, &scales)?;
                 let mut d = Vec::new();
                 let verdict = describer.describe_usable(model, &scales, &gray, &mut d);
+                progress.tick();
                 Ok(verdict.is_ok().then_some(d))
             },
         )
         .collect();
+    progress.finish_stage();
     let mut report = LabelsReport::default();
     for (row, d) in dataset.frames.iter().zip(descriptors) {
         let Some(d) = d? else {
@@ -393,7 +410,14 @@ mod tests {
         .unwrap();
         let dataset = Dataset::load(&csv).unwrap();
         let mut site = Site::create(&dir.path().join("site"), tiny_model(), false).unwrap();
-        let report = enroll_labels(&mut site, &dataset, "place", &QualitySpec::default()).unwrap();
+        let report = enroll_labels(
+            &mut site,
+            &dataset,
+            "place",
+            &QualitySpec::default(),
+            &crate::eval::Quiet,
+        )
+        .unwrap();
         assert_eq!(
             report,
             LabelsReport {
@@ -406,7 +430,14 @@ mod tests {
         let only_dark = dir.path().join("dark.csv");
         std::fs::write(&only_dark, "path,place\ndark.png,floor1__kitchen\n").unwrap();
         let dataset = Dataset::load(&only_dark).unwrap();
-        let err = enroll_labels(&mut site, &dataset, "place", &QualitySpec::default()).unwrap_err();
+        let err = enroll_labels(
+            &mut site,
+            &dataset,
+            "place",
+            &QualitySpec::default(),
+            &crate::eval::Quiet,
+        )
+        .unwrap_err();
         assert!(
             matches!(err, EnrollError::NothingUsable { unusable: 1, .. }),
             "{err}"

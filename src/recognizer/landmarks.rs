@@ -652,8 +652,43 @@ impl Site {
         })
     }
 
+    /// Switch to `model` with every landmark re-described by it
+    /// (`descriptors[i]` for landmark `i`), inside [`Site::edit`]: the new
+    /// model file is written first, under its own name, and `edit`'s save
+    /// of the landmarks is the commit point. Call
+    /// [`Site::remove_stale_models`] once the edit is saved.
+    pub fn replace_model(
+        &mut self,
+        model: SiteModel,
+        descriptors: Vec<Vec<f32>>,
+    ) -> Result<(), LandmarkError> {
+        if descriptors.len() != self.landmarks.len() {
+            return Err(LandmarkError::Invalid {
+                path: self.dir.clone(),
+                reason: format!(
+                    "{} landmarks re-described for {} enrolled: the site changed meanwhile, retrain again",
+                    descriptors.len(),
+                    self.landmarks.len()
+                ),
+            });
+        }
+        let want = model.encoder.len();
+        if let Some(d) = descriptors.iter().find(|d| d.len() != want) {
+            return Err(LandmarkError::WrongLength { got: d.len(), want });
+        }
+        binfile::write_atomic(
+            &model_file(&self.dir, model.fingerprint()),
+            &binfile::encode(&model.header(), &model.payload()),
+        )?;
+        self.model = model;
+        for (l, d) in self.landmarks.iter_mut().zip(descriptors) {
+            l.descriptor = d;
+        }
+        Ok(())
+    }
+
     /// Delete model files other than the current one (after a model change).
-    fn remove_stale_models(&self) {
+    pub fn remove_stale_models(&self) {
         let current = model_file(&self.dir, self.model.fingerprint());
         let Ok(entries) = std::fs::read_dir(&self.dir) else {
             return;
@@ -973,8 +1008,10 @@ pub fn source_matches(source: &str, wanted: &str) -> bool {
         .iter()
         .find_map(|kind| rec.strip_prefix(kind))
         .map_or(rec, |rest| rest.rsplit_once(" (").map_or(rest, |(p, _)| p));
-    let file = Path::new(path).file_name().and_then(|f| f.to_str());
-    wanted == path || Some(wanted) == file
+    // Whole path components: `walks/kitchen.mp4` names
+    // `/home/helper/walks/kitchen.mp4` (walks are stored by absolute path),
+    // `kitchen.mp4` names it too, `chen.mp4` does not.
+    !wanted.is_empty() && Path::new(path).ends_with(wanted)
 }
 
 #[cfg(test)]
@@ -1049,6 +1086,11 @@ pub(crate) mod tests {
         ));
         assert!(!source_matches(frame, "kitchen"));
         assert!(!source_matches(frame, "High"));
+        let absolute = "video /home/helper/walks/kitchen.mp4 (H.264 High 640x360, 306 frames)#12";
+        assert!(source_matches(absolute, "walks/kitchen.mp4"));
+        assert!(source_matches(absolute, "kitchen.mp4"));
+        assert!(!source_matches(absolute, "chen.mp4"));
+        assert!(!source_matches(absolute, ""));
         let folder = "image folder walks/hall (40 images)#3";
         assert!(source_matches(folder, "walks/hall"));
         assert!(source_matches(folder, "hall"));

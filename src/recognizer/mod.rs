@@ -14,3 +14,4 @@ pub mod quality;
 pub mod recognize;
 pub mod report;
 pub mod svm;
+pub mod trained;

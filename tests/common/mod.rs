@@ -97,7 +97,46 @@ pub fn demo_site_at(dir: &Path, processing_width: u32) -> (Building, Site) {
     };
     let model = train_model(&enrolment, &spec, &roomsense::eval::Quiet).unwrap();
     let mut site = Site::create(&dir.join("site"), model, true).unwrap();
-    enroll_labels(&mut site, &enrolment, "place", &QualitySpec::default()).unwrap();
+    enroll_labels(
+        &mut site,
+        &enrolment,
+        "place",
+        &QualitySpec::default(),
+        &roomsense::eval::Quiet,
+    )
+    .unwrap();
     site.save_landmarks().unwrap();
     (building, site)
+}
+
+/// Encode `frames` (image files, in order) to `out`, an H.264 High profile
+/// MP4 at 1 fps (as the benchmark's frames were cut), as a phone records.
+pub fn encode_mp4(frames: &[&Path], out: &Path) -> PathBuf {
+    let list = out.with_extension("frames");
+    std::fs::create_dir_all(&list).unwrap();
+    for (i, f) in frames.iter().enumerate() {
+        std::os::unix::fs::symlink(f, list.join(format!("{i:05}.jpg"))).unwrap();
+    }
+    let status = std::process::Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-y", "-framerate", "1", "-i"])
+        .arg(list.join("%05d.jpg"))
+        .args([
+            "-c:v",
+            "libx264",
+            "-profile:v",
+            "high",
+            "-pix_fmt",
+            "yuv420p",
+            "-crf",
+            "18",
+        ])
+        .arg(out)
+        .status()
+        .expect("ffmpeg not found: apt-get install ffmpeg");
+    assert!(
+        status.success(),
+        "ffmpeg failed to encode {}",
+        out.display()
+    );
+    out.to_owned()
 }
