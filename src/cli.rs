@@ -375,11 +375,18 @@ pub struct EvalArgs {
     #[arg(long, num_args = 1.., value_name = "FILE.json", conflicts_with_all = ["gallery", "queries"])]
     pub scores: Vec<PathBuf>,
     /// Gallery CSV(s): every row is enrolled (split ignored).
-    #[arg(long, num_args = 1.., requires = "queries")]
+    #[arg(long, num_args = 1.., requires = "queries", conflicts_with = "site")]
     pub gallery: Vec<PathBuf>,
-    /// Query CSV(s): every row is recognised (split ignored).
-    #[arg(long, num_args = 1.., requires = "gallery")]
+    /// Query CSV(s): every row is recognised (split ignored); with --site, a
+    /// recorded test walk (its `clip` and `frame` columns give the walks).
+    #[arg(long, num_args = 1..)]
     pub queries: Vec<PathBuf>,
+    /// An enrolled site to score --queries against as it is: nothing is
+    /// trained; each frame is described with the site's model and matched
+    /// with its landmarks, and each walk goes through the daemon's decision
+    /// (per kind of walk: enrolled route, second visit, unenrolled floor).
+    #[arg(long, requires = "queries", conflicts_with_all = ["data", "scores"])]
+    pub site: Option<PathBuf>,
     /// Label column to classify (e.g. floor, place, area).
     #[arg(long, default_value = "place")]
     pub label: String,

@@ -3,6 +3,7 @@
 use std::str::FromStr;
 
 use anyhow::{Context, anyhow, bail};
+use roomsense::dataset::Dataset;
 use roomsense::eval::protocol::Protocol;
 use roomsense::eval::report::{JsonReport, render};
 use roomsense::eval::{Classifier, DescriptorChoice, EvalData, EvalSpec, plots};
@@ -12,6 +13,7 @@ use roomsense::features::{DescriptorSpec, daemon_default};
 
 use roomsense::features::dsift::DsiftOptions;
 use roomsense::recognizer::filter::DecisionOptions;
+use roomsense::recognizer::landmarks::Site;
 use roomsense::recognizer::quality::QualitySpec;
 use roomsense::recognizer::svm::SvmSpec;
 
@@ -21,12 +23,26 @@ use crate::cli::EvalArgs;
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let spec = spec_from_args(args)?;
     let bars = Bars::new(args.quiet);
-    let out = if args.scores.is_empty() {
+    let out = if let Some(dir) = &args.site {
+        let site = Site::load(dir)?;
+        let queries = Dataset::load_all(&args.queries)?;
+        roomsense::eval::site::run_on_site(&spec, &site, &queries, &bars)?
+    } else if args.scores.is_empty() {
         roomsense::eval::run(&spec, &bars)?
     } else {
         roomsense::eval::run_from_scores(&spec, &args.scores)?
     };
     print!("{}", render(&out));
+    if let Some(floor) = args
+        .site
+        .as_ref()
+        .and_then(|_| roomsense::eval::site::floor_accuracy(&out))
+    {
+        println!(
+            "Per frame, the floor of the k-NN place: {:.1} % right",
+            floor * 100.0
+        );
+    }
     if let Some(path) = &args.json {
         let mut report = serde_json::to_value(JsonReport::new(&out))?;
         // What made these numbers, so a JSON file on its own can be rerun.
@@ -62,7 +78,12 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
 }
 
 fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
-    let data = if !args.gallery.is_empty() {
+    if args.site.is_none() && !args.queries.is_empty() && args.gallery.is_empty() {
+        bail!(
+            "--queries needs --gallery CSV (train and enrol from it) or --site DIR (an enrolled site)"
+        );
+    }
+    let data = if !args.gallery.is_empty() || args.site.is_some() {
         EvalData::Explicit {
             gallery: args.gallery.clone(),
             queries: args.queries.clone(),

@@ -17,6 +17,7 @@ pub mod plots;
 pub mod protocol;
 pub mod report;
 pub mod sequence;
+pub mod site;
 pub mod walks;
 
 use std::collections::BTreeMap;

@@ -341,11 +341,19 @@ fn render_walks(q: &super::SequenceResult, s: &mut String) {
 /// The human-readable report: Table 1, precision at N, per-class accuracy, timings.
 pub fn render(out: &EvalOutput) -> String {
     let mut s = String::new();
+    // Per-frame cells first (a site's test walk has both), then the walks.
+    if !out.cells.is_empty() {
+        render_cells(out, &mut s);
+    }
     if !out.sequences.is_empty() {
         render_sequences(out, &mut s);
-        render_timing(out, &mut s);
-        return s;
     }
+    render_timing(out, &mut s);
+    s
+}
+
+/// Table 1, precision at N and the per-class accuracies.
+fn render_cells(out: &EvalOutput, s: &mut String) {
     let descriptors: Vec<&str> = {
         let mut d: Vec<&str> = Vec::new();
         for c in &out.cells {
@@ -471,8 +479,6 @@ pub fn render(out: &EvalOutput) -> String {
         let _ = write!(s, "{:>12}", pct(cell.confusion.balanced_accuracy()));
     }
     let _ = writeln!(s);
-    render_timing(out, &mut s);
-    s
 }
 
 fn render_timing(out: &EvalOutput, s: &mut String) {

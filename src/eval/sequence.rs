@@ -62,7 +62,7 @@ pub struct ClipScores {
 }
 
 /// `label`'s place, floor and kind of area in `h` (by name).
-fn truth_in(h: &Hierarchy, places: &[String], label: &str) -> Truth {
+pub(super) fn truth_in(h: &Hierarchy, places: &[String], label: &str) -> Truth {
     let floor = label.split("__").next().unwrap_or(label);
     let area = label.rsplit("__").next().unwrap_or(label);
     let find = |list: &[String], name: &str| list.iter().position(|x| x == name).map(|i| i as u32);

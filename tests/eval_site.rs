@@ -1,0 +1,69 @@
+//! `roomsense eval --site S --queries CSV`: a recorded walk scored against
+//! an enrolled site as it is, without training (the demo's building: its
+//! site, its walk, and its own enrolment frames as a walk of enrolled
+//! routes).
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::process::Command;
+
+mod common;
+
+fn eval(site: &std::path::Path, queries: &std::path::Path) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_roomsense"))
+        .args(["eval", "--quiet", "--site"])
+        .arg(site)
+        .arg("--queries")
+        .arg(queries)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text
+}
+
+/// The k-NN accuracy of the table's one row, in %.
+fn frame_accuracy(report: &str) -> f64 {
+    let line = report
+        .lines()
+        .find(|l| l.starts_with("site "))
+        .unwrap_or_else(|| panic!("no site row in:\n{report}"));
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+#[test]
+fn a_recorded_walk_is_scored_against_the_site_without_training() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, site) = common::demo_site_at(dir.path(), 160);
+    let building = dir.path().join("building");
+
+    let walk = eval(&site.dir, &building.join("walk.csv"));
+    assert!(walk.contains("Table 1: place accuracy"), "{walk}");
+    assert!(walk.contains("second visit"), "{walk}");
+    assert!(!walk.contains("enrolled route"), "{walk}");
+    let walked = frame_accuracy(&walk);
+    eprintln!("the demo walk against its site: {walked} % of frames right");
+    assert!(walked > 80.0, "the demo walk: {walked} % of frames\n{walk}");
+
+    // The site's own frames: every one is a landmark, so each walk is an
+    // enrolled route and every usable frame finds itself.
+    let enrolled = eval(&site.dir, &building.join("enroll.csv"));
+    assert!(enrolled.contains("enrolled route"), "{enrolled}");
+    assert!(!enrolled.contains("second visit"), "{enrolled}");
+    assert!(frame_accuracy(&enrolled) > 95.0, "{enrolled}");
+}
+
+#[test]
+fn queries_need_a_gallery_or_a_site() {
+    let out = Command::new(env!("CARGO_BIN_EXE_roomsense"))
+        .args(["eval", "--queries", "walk.csv"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--gallery") && err.contains("--site"), "{err}");
+}
