@@ -486,7 +486,7 @@ fn retrain_site(
     let snapshot = Site::load(dir)?;
     // A site without a record came from train-codebook: its descriptor is
     // the helper's choice and is kept.
-    let from_enrolment = TrainingRecord::load(dir)?.is_none_or(|r| r.from_enrolment);
+    let from_enrolment = TrainingRecord::load(dir)?.is_some_and(|r| r.from_enrolment);
     let bars = super::progress::Bars::new(false);
     let retrained = retrain(&snapshot, from_enrolment, capture, &bars)?;
     let summary = format!(

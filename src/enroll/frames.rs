@@ -128,6 +128,9 @@ impl FramePasses for SourceFrames<'_> {
         stage: &str,
         visit: &(dyn Fn(&mut PassScratch, usize, LocalFeatures<'_>) -> T + Sync),
     ) -> Result<Vec<T>, EnrollError> {
+        if self.sources == 0 {
+            return Ok(Vec::new());
+        }
         self.progress
             .stage(stage, self.count.get().copied().unwrap_or(0) as u64);
         let mut out = Vec::new();
