@@ -1,5 +1,8 @@
 //! PNG figures of an evaluation: confusion matrices (the paper's Fig. 5) and
-//! query / top-5 retrieval sheets (Fig. 3).
+//! query / top-5 retrieval sheets (Fig. 3). The confusion plot is drawn for
+//! the site report too (`landmarks check --plot`), so it reads at a hundred
+//! places and more: grouped by floor in the building's order, each floor
+//! named on both axes, with a colour scale.
 //!
 //! Drawn straight into an RGB image; text uses a system TrueType font
 //! (DejaVu Sans, Debian's `fonts-dejavu-core`, or `$ROOMSENSE_FONT`). Without
@@ -14,6 +17,8 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
 use super::{Classifier, EvalOutput};
+use crate::pressure::sim::floor_level;
+use crate::recognizer::landmarks::Level;
 
 /// Where a font is looked for, in order, after `$ROOMSENSE_FONT`.
 const FONT_PATHS: [&str; 3] = [
@@ -76,10 +81,38 @@ impl Pen {
 
     /// Draw `text` with its top-left corner at (x, y), `size` pixels high.
     fn text(&self, img: &mut RgbImage, x: i32, y: i32, size: f32, color: Rgb<u8>, text: &str) {
+        self.draw(img, size, color, text, |lx, ly| (x + lx, y + ly));
+    }
+
+    /// Draw `text` turned a quarter left, reading upwards: it starts at
+    /// `y_bottom` and its line's top is at `x` (column labels, which would
+    /// not fit across a narrow column).
+    fn text_up(
+        &self,
+        img: &mut RgbImage,
+        x: i32,
+        y_bottom: i32,
+        size: f32,
+        color: Rgb<u8>,
+        text: &str,
+    ) {
+        self.draw(img, size, color, text, |lx, ly| (x + ly, y_bottom - lx));
+    }
+
+    /// Rasterise `text` in line coordinates (origin at the line's top-left,
+    /// y down) and blend each covered pixel at `place(x, y)` of `img`.
+    fn draw(
+        &self,
+        img: &mut RgbImage,
+        size: f32,
+        color: Rgb<u8>,
+        text: &str,
+        place: impl Fn(i32, i32) -> (i32, i32),
+    ) {
         let Some(font) = &self.font else { return };
         let scaled = font.as_scaled(PxScale::from(size));
-        let mut caret = x as f32;
-        let baseline = y as f32 + scaled.ascent();
+        let mut caret = 0.0;
+        let baseline = scaled.ascent();
         for ch in text.chars() {
             let id = scaled.glyph_id(ch);
             let glyph = id.with_scale_and_position(size, point(caret, baseline));
@@ -87,8 +120,7 @@ impl Pen {
             if let Some(outline) = font.outline_glyph(glyph) {
                 let b = outline.px_bounds();
                 outline.draw(|gx, gy, cov| {
-                    let px = b.min.x as i32 + gx as i32;
-                    let py = b.min.y as i32 + gy as i32;
+                    let (px, py) = place(b.min.x as i32 + gx as i32, b.min.y as i32 + gy as i32);
                     if px >= 0 && py >= 0 && (px as u32) < img.width() && (py as u32) < img.height()
                     {
                         let p = img.get_pixel_mut(px as u32, py as u32);
@@ -108,6 +140,18 @@ impl Pen {
         text.chars()
             .map(|c| scaled.h_advance(scaled.glyph_id(c)))
             .sum()
+    }
+
+    /// Pixels from a line's top to the next line's (ascent to descent); the
+    /// size itself without a font, so layouts stay the same shape.
+    fn line_height(&self, size: f32) -> f32 {
+        match &self.font {
+            Some(font) => {
+                let scaled = font.as_scaled(PxScale::from(size));
+                scaled.ascent() - scaled.descent()
+            }
+            None => size,
+        }
     }
 }
 
@@ -163,88 +207,380 @@ pub fn write_all(out: &EvalOutput, dir: &Path, seed: u64) -> Result<Vec<PathBuf>
         );
         let img = confusion_image(&pen, &title, &out.classes, |t, p| {
             let support = cell.confusion.support(t);
-            if support == 0 {
-                0.0
-            } else {
-                f64::from(cell.confusion.get(t, p)) / f64::from(support)
-            }
+            (support > 0).then(|| f64::from(cell.confusion.get(t, p)) / f64::from(support))
         });
-        img.save(&path).map_err(|source| PlotError::Write {
-            path: path.clone(),
-            source,
-        })?;
+        save(&img, &path)?;
         written.push(path);
 
         if cell.classifier == Classifier::Knn {
             let path = dir.join(format!("retrieval_{}.png", cell.descriptor));
-            let img = retrieval_sheet(&pen, out, cell, seed);
-            img.save(&path).map_err(|source| PlotError::Write {
-                path: path.clone(),
-                source,
-            })?;
+            save(&retrieval_sheet(&pen, out, cell, seed), &path)?;
             written.push(path);
         }
     }
     Ok(written)
 }
 
+fn save(img: &RgbImage, path: &Path) -> Result<(), PlotError> {
+    img.save(path).map_err(|source| PlotError::Write {
+        path: path.to_owned(),
+        source,
+    })
+}
+
+/// Write the confusion plot of `classes` to `path` (PNG), the one `eval
+/// --plots` draws: `frac(t, p)` is the share of true class `t`'s frames
+/// taken for class `p`, None when `t` has no frames to count.
+pub fn write_confusion(
+    path: &Path,
+    title: &str,
+    classes: &[String],
+    frac: impl Fn(usize, usize) -> Option<f64>,
+) -> Result<(), PlotError> {
+    save(&confusion_image(&Pen::load(), title, classes, frac), path)
+}
+
+/// The order classes are drawn in: grouped by floor (a label's part before
+/// its first `__`), the floors as the building stacks them, lowest first
+/// (`basement4` .. `basement0`, `floor3` .. `floor23`: the level
+/// [`floor_level`] reads), floors without a number after those by name;
+/// by label within a floor. Returns class indices.
+pub fn floor_order(classes: &[String]) -> Vec<usize> {
+    let key = |c: usize| {
+        let floor = Level::Floor.of(&classes[c]);
+        let level = floor_level(floor);
+        (level.is_none(), level, floor, classes[c].as_str())
+    };
+    let mut order: Vec<usize> = (0..classes.len()).collect();
+    order.sort_by(|&a, &b| key(a).cmp(&key(b)));
+    order
+}
+
+/// What a row or column is labelled with beside its floor's label: the
+/// label after the floor (`hallway` of `floor10__hallway`), or all of a
+/// label of one part.
+fn place_part(label: &str) -> &str {
+    label.split_once("__").map_or(label, |(_, rest)| rest)
+}
+
+/// Place labels on the axes (px): 12 px DejaVu Sans reads on a screen at
+/// 100 % zoom, where a plot is looked at.
+const LABEL_PX: f32 = 12.0;
+const FLOOR_PX: f32 = 13.0;
+const TITLE_PX: f32 = 18.0;
+/// The side of a class's cell: the smallest holds a line of LABEL_PX (DejaVu
+/// Sans' line is 1.17 times its size).
+const MIN_CELL: u32 = 16;
+const MAX_CELL: u32 = 32;
+/// The grid is sized towards this side, within the cell bounds.
+const GRID_PX: u32 = 1600;
+/// Past this many classes a labelled grid (MIN_CELL each) would be a
+/// picture of many megapixels: cells shrink to fit GRID_PX instead and only
+/// the floors are labelled.
+const MAX_LABELLED: usize = 300;
+/// Outer margin, and the space between a label and what it labels.
+const MARGIN: u32 = 8;
+const GAP: u32 = 6;
+/// The line between two floors' cells.
+const RULE_PX: u32 = 1;
+const BAR_W: u32 = 18;
+const BAR_MAX_H: u32 = 400;
+const TICK_W: u32 = 5;
+/// The scale bar's ticks: shares of the true class's frames.
+const TICKS: [(f64, &str); 3] = [(0.0, "0 %"), (0.5, "50 %"), (1.0, "100 %")];
+const BAR_CAPTION: &str = "share of the true place's frames";
+const NO_DATA_CAPTION: &str = "not tested";
+const FOOTNOTE: &str =
+    "rows: the true place; columns: the place it was taken for; grouped by floor, lowest first";
+
+const RULE: Rgb<u8> = Rgb([96, 96, 96]);
+/// A row whose true class had no frames to count: not white, which would
+/// read as "never named right", and light, since in a site report most
+/// rows can be places walked once.
+const NO_DATA: Rgb<u8> = Rgb([235, 235, 235]);
+
+/// Where each part of a confusion plot goes, in pixels.
+#[derive(Debug)]
+struct ConfusionLayout {
+    /// Class index at each row / column.
+    order: Vec<usize>,
+    /// Rows (and columns) of each floor, in order.
+    floors: Vec<std::ops::Range<usize>>,
+    /// Offset of each row's (column's) cell from the grid's edge: cells
+    /// side by side, RULE_PX more between two floors.
+    offsets: Vec<u32>,
+    cell: u32,
+    labelled: bool,
+    /// The grid's top-left corner and side.
+    grid_x: u32,
+    grid_y: u32,
+    grid: u32,
+    /// Right edge of the floor labels left of the grid, bottom edge of those
+    /// above it.
+    floor_band: u32,
+    bar_x: u32,
+    bar_h: u32,
+    width: u32,
+    height: u32,
+}
+
+impl ConfusionLayout {
+    fn new(pen: &Pen, classes: &[String]) -> ConfusionLayout {
+        let n = classes.len();
+        let order = floor_order(classes);
+        let mut floors: Vec<std::ops::Range<usize>> = Vec::new();
+        for (pos, &c) in order.iter().enumerate() {
+            let floor = Level::Floor.of(&classes[c]);
+            match floors.last_mut() {
+                Some(last) if Level::Floor.of(&classes[order[last.start]]) == floor => {
+                    last.end = pos + 1;
+                }
+                _ => floors.push(pos..pos + 1),
+            }
+        }
+        let labelled = n <= MAX_LABELLED;
+        let fit = GRID_PX / n.max(1) as u32;
+        let cell = if labelled {
+            fit.clamp(MIN_CELL, MAX_CELL)
+        } else {
+            fit.max(1)
+        };
+        let mut offsets = Vec::with_capacity(n);
+        for (g, range) in floors.iter().enumerate() {
+            for pos in range.clone() {
+                offsets.push(pos as u32 * cell + g as u32 * RULE_PX);
+            }
+        }
+        let grid = offsets.last().map_or(0, |o| o + cell);
+
+        let floor_w = widest(pen, FLOOR_PX, classes.iter().map(|c| Level::Floor.of(c)));
+        let place_w = if labelled {
+            widest(pen, LABEL_PX, classes.iter().map(|c| place_part(c)))
+        } else {
+            0
+        };
+        // The label bands are as deep above the grid as they are wide left
+        // of it: the column labels are the row labels turned upright.
+        let bands = floor_w + GAP + place_w + GAP;
+        let title_h = MARGIN + pen.line_height(TITLE_PX).ceil() as u32 + GAP;
+        let grid_x = MARGIN + bands;
+        let grid_y = title_h + bands;
+
+        let line = pen.line_height(LABEL_PX).ceil() as u32;
+        let bar_x = grid_x + grid + 3 * GAP;
+        let bar_h = grid
+            .min(BAR_MAX_H)
+            .max(pen.width(LABEL_PX, BAR_CAPTION).ceil() as u32);
+        let ticks_w = widest(
+            pen,
+            LABEL_PX,
+            TICKS.iter().map(|t| t.1).chain([NO_DATA_CAPTION]),
+        );
+        let width = (bar_x + BAR_W + TICK_W + GAP + ticks_w + GAP + line + MARGIN)
+            .max(MARGIN + pen.width(LABEL_PX, FOOTNOTE).ceil() as u32 + MARGIN);
+        // Below the grid or the bar and its no-data swatch, whichever is
+        // lower: the footnote.
+        let height =
+            (grid_y + grid).max(grid_y + bar_h + 2 * GAP + BAR_W) + 2 * GAP + line + MARGIN;
+        ConfusionLayout {
+            order,
+            floors,
+            offsets,
+            cell,
+            labelled,
+            grid_x,
+            grid_y,
+            grid,
+            floor_band: MARGIN + floor_w,
+            bar_x,
+            bar_h,
+            width,
+            height,
+        }
+    }
+
+    /// The top-left corner of the cell of row `r`, column `c` (positions,
+    /// not class indices).
+    fn cell_at(&self, r: usize, c: usize) -> (u32, u32) {
+        (self.grid_x + self.offsets[c], self.grid_y + self.offsets[r])
+    }
+
+    /// The scale bar's y for share `v`: 100 % at its top.
+    fn bar_y(&self, v: f64) -> u32 {
+        self.grid_y
+            + ((1.0 - v.clamp(0.0, 1.0)) * f64::from(self.bar_h.saturating_sub(1))).round() as u32
+    }
+}
+
 /// Row-normalised confusion matrix: rows are the true class, columns the
-/// predicted one; darker is more of that row's queries.
+/// predicted one, darker is more of that row's frames (`frac`, None for a
+/// true class without frames, drawn grey); classes grouped by floor in the
+/// building's order, a line between two floors, a colour scale beside it.
 fn confusion_image(
     pen: &Pen,
     title: &str,
     classes: &[String],
-    frac: impl Fn(usize, usize) -> f64,
+    frac: impl Fn(usize, usize) -> Option<f64>,
 ) -> RgbImage {
-    let n = classes.len().max(1);
-    let cell = (960 / n as u32).clamp(4, 28);
-    let label_size = (cell as f32 * 0.8).clamp(7.0, 14.0);
-    let label_w = classes
-        .iter()
-        .map(|c| pen.width(label_size, c))
-        .fold(0.0, f32::max) as u32
-        + 8;
-    let top = 40 + label_size as u32 + 6;
-    let grid = cell * n as u32;
-    let mut img = RgbImage::from_pixel(label_w + grid + 20, top + grid + 30, WHITE);
-    pen.text(&mut img, 8, 8, 18.0, BLACK, title);
-    for (t, class) in classes.iter().enumerate() {
-        let y = top + t as u32 * cell;
-        if cell >= 7 {
-            pen.text(&mut img, 4, y as i32, label_size, BLACK, class);
+    let lay = ConfusionLayout::new(pen, classes);
+    let mut img = RgbImage::from_pixel(lay.width, lay.height, WHITE);
+    pen.text(
+        &mut img,
+        MARGIN as i32,
+        MARGIN as i32,
+        TITLE_PX,
+        BLACK,
+        title,
+    );
+    let cell = lay.cell;
+    let mut missing = false;
+    for (r, &t) in lay.order.iter().enumerate() {
+        for (c, &p) in lay.order.iter().enumerate() {
+            let v = frac(t, p);
+            missing |= v.is_none();
+            let (x, y) = lay.cell_at(r, c);
+            fill(&mut img, x, y, cell, cell, v.map_or(NO_DATA, heat));
         }
-        for p in 0..n {
-            fill(
+    }
+
+    // The rules between floors run out through both label bands, so a
+    // floor's label and its places read as one block.
+    let (gx, gy, grid) = (lay.grid_x, lay.grid_y, lay.grid);
+    for range in lay.floors.iter().skip(1) {
+        let at = lay.offsets[range.start] - RULE_PX;
+        fill(&mut img, MARGIN, gy + at, gx - MARGIN + grid, RULE_PX, RULE);
+        let top = gy - (gx - MARGIN);
+        fill(&mut img, gx + at, top, RULE_PX, gy - top + grid, RULE);
+    }
+    outline(&mut img, gx - 1, gy - 1, grid + 2, grid + 2, RULE);
+
+    let line = pen.line_height(LABEL_PX);
+    let centred = |extent: u32, h: f32| ((extent as f32 - h) / 2.0).max(0.0) as u32;
+    if lay.labelled {
+        for (pos, &class) in lay.order.iter().enumerate() {
+            let text = place_part(&classes[class]);
+            let along = lay.offsets[pos] + centred(cell, line);
+            let w = pen.width(LABEL_PX, text).ceil() as u32;
+            let right = (gx - GAP) as i32;
+            pen.text(
                 &mut img,
-                label_w + p as u32 * cell,
-                y,
-                cell,
-                cell,
-                heat(frac(t, p)),
+                right - w as i32,
+                (gy + along) as i32,
+                LABEL_PX,
+                BLACK,
+                text,
+            );
+            pen.text_up(
+                &mut img,
+                (gx + along) as i32,
+                (gy - GAP) as i32,
+                LABEL_PX,
+                BLACK,
+                text,
             );
         }
     }
-    // Column indices every few classes (names would not fit across).
-    let every = (n / 20).max(1);
-    for p in (0..n).step_by(every) {
+    let floor_line = pen.line_height(FLOOR_PX);
+    let floor_bottom = gy - (gx - lay.floor_band);
+    for range in &lay.floors {
+        let start = lay.offsets[range.start];
+        let extent = lay.offsets[range.end - 1] + cell - start;
+        if (extent as f32) < floor_line {
+            continue;
+        }
+        let floor = Level::Floor.of(&classes[lay.order[range.start]]);
+        let along = start + centred(extent, floor_line);
         pen.text(
             &mut img,
-            (label_w + p as u32 * cell) as i32,
-            40,
-            label_size,
+            MARGIN as i32,
+            (gy + along) as i32,
+            FLOOR_PX,
             BLACK,
-            &p.to_string(),
+            floor,
+        );
+        pen.text_up(
+            &mut img,
+            (gx + along) as i32,
+            floor_bottom as i32,
+            FLOOR_PX,
+            BLACK,
+            floor,
         );
     }
+
+    // The colour scale: the map itself, top to bottom, and its ticks.
+    for y in lay.bar_y(1.0)..=lay.bar_y(0.0) {
+        let v = 1.0 - f64::from(y - gy) / f64::from(lay.bar_h.saturating_sub(1).max(1));
+        fill(&mut img, lay.bar_x, y, BAR_W, 1, heat(v));
+    }
+    outline(
+        &mut img,
+        lay.bar_x - 1,
+        gy - 1,
+        BAR_W + 2,
+        lay.bar_h + 2,
+        RULE,
+    );
+    let tick_x = lay.bar_x + BAR_W + 1;
+    let ticks_x = tick_x + TICK_W + GAP / 2;
+    let mut ticks_w = 0;
+    for (v, text) in TICKS {
+        let y = lay.bar_y(v);
+        fill(&mut img, tick_x, y, TICK_W, 1, RULE);
+        let top = y as f32 - line / 2.0;
+        pen.text(&mut img, ticks_x as i32, top as i32, LABEL_PX, BLACK, text);
+        ticks_w = ticks_w.max(pen.width(LABEL_PX, text).ceil() as u32);
+    }
+    let caption_w = pen.width(LABEL_PX, BAR_CAPTION);
+    let caption_bottom = gy as f32 + (lay.bar_h as f32 + caption_w) / 2.0;
+    pen.text_up(
+        &mut img,
+        (ticks_x + ticks_w + GAP) as i32,
+        caption_bottom as i32,
+        LABEL_PX,
+        BLACK,
+        BAR_CAPTION,
+    );
+    if missing {
+        let y = gy + lay.bar_h + 2 * GAP;
+        fill(&mut img, lay.bar_x, y, BAR_W, BAR_W, NO_DATA);
+        outline(&mut img, lay.bar_x - 1, y - 1, BAR_W + 2, BAR_W + 2, RULE);
+        let top = y as f32 + (BAR_W as f32 - line) / 2.0;
+        pen.text(
+            &mut img,
+            ticks_x as i32,
+            top as i32,
+            LABEL_PX,
+            BLACK,
+            NO_DATA_CAPTION,
+        );
+    }
+    let foot = lay.height - MARGIN - line.ceil() as u32;
     pen.text(
         &mut img,
-        label_w as i32,
-        (top + grid + 8) as i32,
-        12.0,
+        MARGIN as i32,
+        foot as i32,
+        LABEL_PX,
         BLACK,
-        "rows: true class, columns: predicted (index = row order)",
+        FOOTNOTE,
     );
     img
+}
+
+/// The width of the widest of `texts`, whole pixels.
+fn widest<'a>(pen: &Pen, size: f32, texts: impl Iterator<Item = &'a str>) -> u32 {
+    texts
+        .map(|t| pen.width(size, t).ceil() as u32)
+        .max()
+        .unwrap_or(0)
+}
+
+/// A one-pixel frame whose outer corner is (x, y).
+fn outline(img: &mut RgbImage, x: u32, y: u32, w: u32, h: u32, color: Rgb<u8>) {
+    fill(img, x, y, w, 1, color);
+    fill(img, x, y + h - 1, w, 1, color);
+    fill(img, x, y, 1, h, color);
+    fill(img, x + w - 1, y, 1, h, color);
 }
 
 fn thumbnail(path: &Path) -> RgbImage {
@@ -332,18 +668,114 @@ mod tests {
         assert!(steps.windows(2).all(|w| w[0] >= w[1]), "{steps:?}");
     }
 
+    fn labels(names: &[&str]) -> Vec<String> {
+        names.iter().map(|&n| n.to_owned()).collect()
+    }
+
     #[test]
-    fn confusion_image_has_one_cell_per_pair() {
+    fn floors_are_ordered_as_the_building_stacks_them() {
+        let classes = labels(&[
+            "floor10__hallway",
+            "lobby",
+            "floor3__stairs",
+            "basement0__lift",
+            "basement4__cafe",
+            "floor10__elevator",
+            "floor23__stairs",
+            "basement2__lift_buttons",
+            "floor9__hallway",
+        ]);
+        let order: Vec<&str> = floor_order(&classes)
+            .into_iter()
+            .map(|c| classes[c].as_str())
+            .collect();
+        assert_eq!(
+            order,
+            [
+                "basement4__cafe",
+                "basement2__lift_buttons",
+                "basement0__lift",
+                "floor3__stairs",
+                "floor9__hallway",
+                "floor10__elevator",
+                "floor10__hallway",
+                "floor23__stairs",
+                "lobby",
+            ]
+        );
+        let lay = ConfusionLayout::new(&Pen { font: None }, &classes);
+        let floors: Vec<usize> = lay.floors.iter().map(|r| r.len()).collect();
+        assert_eq!(floors, [1, 1, 1, 1, 1, 2, 1, 1]);
+    }
+
+    /// Every (true, predicted) pair has its own cell in the colour of its
+    /// share, wherever the floor order puts it; rules part the floors.
+    #[test]
+    fn confusion_image_draws_one_cell_per_pair_and_rules_between_floors() {
         let pen = Pen { font: None };
-        let classes: Vec<String> = (0..10).map(|i| format!("c{i}")).collect();
-        let img = confusion_image(&pen, "t", &classes, |t, p| if t == p { 1.0 } else { 0.0 });
-        // Diagonal cells are the darkest colour.
-        let cell = 28;
-        let label_w = 8;
-        let top = 40 + 14 + 6;
-        let px = img.get_pixel(label_w + 3 * cell + cell / 2, top + 3 * cell + cell / 2);
-        assert_eq!(*px, heat(1.0));
-        let off = img.get_pixel(label_w + 4 * cell + cell / 2, top + 3 * cell + cell / 2);
-        assert_eq!(*off, heat(0.0));
+        let classes = labels(&[
+            "floor10__hallway",
+            "basement2__lift",
+            "floor10__stairs",
+            "floor3__kitchen",
+            "basement2__food_corner",
+        ]);
+        let n = classes.len();
+        let frac = |t: usize, p: usize| Some((t * n + p) as f64 / (n * n - 1) as f64);
+        let img = confusion_image(&pen, "t", &classes, frac);
+        let lay = ConfusionLayout::new(&pen, &classes);
+        assert_eq!((img.width(), img.height()), (lay.width, lay.height));
+        assert_eq!(lay.cell, MAX_CELL);
+        // Three floors: two rules inside the grid.
+        assert_eq!(lay.grid, n as u32 * lay.cell + 2 * RULE_PX);
+        for (r, &t) in lay.order.iter().enumerate() {
+            for (c, &p) in lay.order.iter().enumerate() {
+                let (x, y) = lay.cell_at(r, c);
+                let mid = img.get_pixel(x + lay.cell / 2, y + lay.cell / 2);
+                assert_eq!(*mid, heat(frac(t, p).unwrap()), "true {t}, taken for {p}");
+            }
+        }
+        let second_floor = lay.floors[1].start;
+        let (x, y) = lay.cell_at(second_floor, second_floor);
+        assert_eq!(*img.get_pixel(x - 1, y + 2), RULE);
+        assert_eq!(*img.get_pixel(x + 2, y - 1), RULE);
+        assert_eq!(*img.get_pixel(lay.grid_x + 2, y - 1), RULE);
+    }
+
+    #[test]
+    fn confusion_image_has_a_scale_bar_and_marks_rows_without_frames() {
+        let pen = Pen { font: None };
+        let classes = labels(&["floor1__a", "floor1__b", "floor2__a"]);
+        let img = confusion_image(&pen, "t", &classes, |t, p| {
+            (t != 2).then_some(if t == p { 1.0 } else { 0.0 })
+        });
+        let lay = ConfusionLayout::new(&pen, &classes);
+        let bar = |v: f64| *img.get_pixel(lay.bar_x + BAR_W / 2, lay.bar_y(v));
+        assert_eq!(bar(1.0), heat(1.0));
+        assert_eq!(bar(0.0), heat(0.0));
+        let lum = |c: Rgb<u8>| c.0.iter().map(|&v| u32::from(v)).sum::<u32>();
+        assert!(lum(bar(1.0)) < lum(bar(0.5)) && lum(bar(0.5)) < lum(bar(0.0)));
+        // The row of the class without frames is grey, and so is the
+        // swatch under the bar that says so.
+        let row = lay.order.iter().position(|&c| c == 2).unwrap();
+        let (x, y) = lay.cell_at(row, 0);
+        assert_eq!(*img.get_pixel(x + 1, y + 1), NO_DATA);
+        let swatch_y = lay.grid_y + lay.bar_h + 2 * GAP + BAR_W / 2;
+        assert_eq!(*img.get_pixel(lay.bar_x + BAR_W / 2, swatch_y), NO_DATA);
+    }
+
+    /// The benchmark's 102 places keep cells a label line high: the image
+    /// grows instead.
+    #[test]
+    fn a_hundred_places_keep_labelled_cells() {
+        let classes: Vec<String> = (0..102)
+            .map(|i| format!("floor{}__place{i}", i / 4))
+            .collect();
+        let lay = ConfusionLayout::new(&Pen { font: None }, &classes);
+        assert!(lay.labelled);
+        assert_eq!(lay.cell, MIN_CELL);
+        assert_eq!(lay.floors.len(), 26);
+        assert_eq!(lay.grid, 102 * MIN_CELL + 25 * RULE_PX);
+        assert!(lay.width > lay.grid && lay.height > lay.grid);
     }
 }
