@@ -32,6 +32,10 @@ const SHEET_QUERIES: usize = 6;
 const SHEET_NEIGHBOURS: usize = 5;
 const THUMB_W: u32 = 192;
 const THUMB_H: u32 = 108;
+/// Caption text under a thumbnail (px): its place label in at most
+/// LABEL_LINES lines, then a line for its score.
+const CAPTION_PX: f32 = 12.0;
+const LABEL_LINES: usize = 2;
 
 const WHITE: Rgb<u8> = Rgb([255, 255, 255]);
 const BLACK: Rgb<u8> = Rgb([0, 0, 0]);
@@ -153,6 +157,54 @@ impl Pen {
             None => size,
         }
     }
+}
+
+/// `text` in at most `lines` lines no wider than `max_w` as `width`
+/// measures them: each line broken after the last space or run of `_` that
+/// fits (place labels are `floor10__hallway`), or mid-word when none does;
+/// what does not fit on the last line is cut with an ellipsis.
+fn wrap(text: &str, max_w: f32, lines: usize, width: impl Fn(&str) -> f32) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut rest = text;
+    while !rest.is_empty() && out.len() < lines {
+        if width(rest) <= max_w {
+            out.push(rest.to_owned());
+            return out;
+        }
+        if out.len() + 1 == lines {
+            out.push(ellipsised(rest, max_w, &width));
+            return out;
+        }
+        // Byte ends of the prefixes that fit, longest last; at least one
+        // character, so every line takes something.
+        let fitting: Vec<usize> = rest
+            .char_indices()
+            .map(|(i, c)| i + c.len_utf8())
+            .take_while(|&end| width(&rest[..end]) <= max_w)
+            .collect();
+        let hard = fitting
+            .last()
+            .copied()
+            .unwrap_or_else(|| rest.chars().next().map_or(rest.len(), char::len_utf8));
+        let soft = fitting
+            .iter()
+            .rev()
+            .find(|&&end| rest[..end].ends_with(['_', ' ']) && !rest[end..].starts_with('_'))
+            .copied();
+        let end = soft.unwrap_or(hard);
+        out.push(rest[..end].trim_end().to_owned());
+        rest = rest[end..].trim_start();
+    }
+    out
+}
+
+/// `text` cut to fit `max_w`, ending in "…".
+fn ellipsised(text: &str, max_w: f32, width: impl Fn(&str) -> f32) -> String {
+    let mut cut = text.to_owned();
+    while !cut.is_empty() && width(&format!("{cut}…")) > max_w {
+        cut.pop();
+    }
+    format!("{cut}…")
 }
 
 fn fill(img: &mut RgbImage, x: u32, y: u32, w: u32, h: u32, color: Rgb<u8>) {
@@ -602,7 +654,9 @@ fn retrieval_sheet(pen: &Pen, out: &EvalOutput, cell: &super::CellResult, seed: 
     picks.shuffle(&mut ChaCha8Rng::seed_from_u64(seed));
     picks.truncate(SHEET_QUERIES);
     let pad = 8;
-    let row_h = THUMB_H + 2 * pad + 30;
+    let line = pen.line_height(CAPTION_PX).ceil() as u32;
+    let caption_top = THUMB_H + 10;
+    let row_h = caption_top + (LABEL_LINES as u32 + 1) * line + pad;
     let cols = 1 + SHEET_NEIGHBOURS as u32;
     let mut img = RgbImage::from_pixel(
         cols * (THUMB_W + 2 * pad) + 20,
@@ -622,35 +676,34 @@ fn retrieval_sheet(pen: &Pen, out: &EvalOutput, cell: &super::CellResult, seed: 
     );
     for (r, q) in picks.iter().enumerate() {
         let y = 40 + r as u32 * row_h;
-        let mut draw = |col: u32, path: &Path, border: Option<Rgb<u8>>, caption: &str| {
+        let mut draw = |col: u32, path: &Path, border: Option<Rgb<u8>>, label: &str, note: &str| {
             let x = col * (THUMB_W + 2 * pad) + 10;
             if let Some(c) = border {
                 fill(&mut img, x - 4, y, THUMB_W + 8, THUMB_H + 8, c);
             }
             imageops::overlay(&mut img, &thumbnail(path), i64::from(x), i64::from(y + 4));
-            pen.text(
-                &mut img,
-                x as i32,
-                (y + THUMB_H + 10) as i32,
-                12.0,
-                BLACK,
-                caption,
-            );
+            // As wide as its thumbnail, so neighbouring captions never
+            // meet; the note (the score) on a line of its own, so a long
+            // label cannot push it out.
+            let mut lines = wrap(label, THUMB_W as f32, LABEL_LINES, |t| {
+                pen.width(CAPTION_PX, t)
+            });
+            lines.push(note.to_owned());
+            for (i, text) in lines.iter().enumerate() {
+                let top = y + caption_top + i as u32 * line;
+                pen.text(&mut img, x as i32, top as i32, CAPTION_PX, BLACK, text);
+            }
         };
         let qf = &out.frames[q.frame];
-        draw(
-            0,
-            &qf.path,
-            None,
-            &format!("query: {}", out.classes[q.truth as usize]),
-        );
+        draw(0, &qf.path, None, &out.classes[q.truth as usize], "query");
         for (i, m) in q.top.iter().take(SHEET_NEIGHBOURS).enumerate() {
             let same = m.class == q.truth;
             draw(
                 1 + i as u32,
                 &out.frames[m.index].path,
                 Some(if same { GREEN } else { RED }),
-                &format!("{} r={:.3}", out.classes[m.class as usize], m.score),
+                &out.classes[m.class as usize],
+                &format!("r = {:.3}", m.score),
             );
         }
     }
@@ -777,5 +830,49 @@ mod tests {
         assert_eq!(lay.floors.len(), 26);
         assert_eq!(lay.grid, 102 * MIN_CELL + 25 * RULE_PX);
         assert!(lay.width > lay.grid && lay.height > lay.grid);
+    }
+
+    /// Ten pixels a character: what fits is countable.
+    fn ten_px(text: &str) -> f32 {
+        text.chars().count() as f32 * 10.0
+    }
+
+    #[test]
+    fn captions_wrap_after_an_underscore_and_end_in_an_ellipsis() {
+        let check = |text: &str, lines: usize, expected: &[&str]| {
+            assert_eq!(wrap(text, 120.0, lines, ten_px), expected, "{text}");
+        };
+        check("short", 2, &["short"]);
+        check("floor1__a r=0.5", 2, &["floor1__a", "r=0.5"]);
+        check(
+            "floor10__hallway r=0.652",
+            2,
+            &["floor10__", "hallway r=0…"],
+        );
+        check(
+            "basement0__behinddesk_walldisplay",
+            2,
+            &["basement0__", "behinddesk_…"],
+        );
+        check(
+            "basement0__behinddesk_walldisplay",
+            3,
+            &["basement0__", "behinddesk_", "walldisplay"],
+        );
+        check("floor10__hallway", 1, &["floor10__ha…"]);
+        check("abcdefghijklmnop", 2, &["abcdefghijkl", "mnop"]);
+        check(
+            "abcdefghijklmnopqrstuvwxyz",
+            2,
+            &["abcdefghijkl", "mnopqrstuvw…"],
+        );
+        for text in [
+            "floor10__hallway r=0.652",
+            "basement0__behinddesk_walldisplay",
+        ] {
+            for line in wrap(text, 120.0, 2, ten_px) {
+                assert!(ten_px(&line) <= 120.0, "{line:?} of {text:?}");
+            }
+        }
     }
 }
