@@ -327,6 +327,10 @@ pub enum LandmarksAction {
         /// How many of the weakest places to list.
         #[arg(long, default_value_t = 15)]
         top: usize,
+        /// Also draw the held-out confusions as a PNG: places grouped by
+        /// floor, rows the true place, columns what it was taken for.
+        #[arg(long, value_name = "FILE.png")]
+        plot: Option<PathBuf>,
     },
     /// Train the site's model again on every recording its landmarks came
     /// from (videos, image folders, labels files, recorded camera walks) and

@@ -384,3 +384,63 @@ fn a_dry_run_changes_nothing_and_undo_restores_each_edit_in_turn() {
     let (ok, text) = roomsense(&["landmarks", "undo"]);
     assert!(!ok && text.contains("nothing to undo"), "{text}");
 }
+
+#[test]
+fn landmarks_check_ends_in_a_summary_draws_its_plot_and_names_an_unwritable_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let site_dir = dir.path().join("site");
+    let mut tiny = common::tiny_site(&site_dir);
+    let len = tiny.model.encoder.len();
+    // Two hallways alike but for their last value, each walked twice.
+    for (place, walk, last) in [
+        ("floor2__hallway", "h1", 0.5),
+        ("floor2__hallway", "h2", 0.8),
+        ("floor1__hallway", "k1", 0.55),
+        ("floor1__hallway", "k2", 0.85),
+    ] {
+        let mut d: Vec<f32> = (0..len).map(|i| (i % 3) as f32).collect();
+        d[len - 1] = last;
+        tiny.add(place, None, walk.into(), d).unwrap();
+    }
+    tiny.save_landmarks().unwrap();
+    let site = site_dir.to_str().unwrap();
+    let png = dir.path().join("check.png");
+    let out = roomsense(&[
+        "landmarks",
+        "check",
+        "--site",
+        site,
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let last: Vec<&str> = stdout.lines().rev().take(2).collect();
+    assert!(
+        last[1].starts_with("summary: weakest ") && last[1].contains("most alike floors"),
+        "{stdout}"
+    );
+    assert_eq!(last[0], format!("wrote {}", png.display()));
+    let plot = image::open(&png).unwrap();
+    assert!(plot.width() > 100 && plot.height() > 100);
+
+    let nowhere = dir.path().join("missing/check.png");
+    let out = roomsense(&[
+        "landmarks",
+        "check",
+        "--site",
+        site,
+        "--plot",
+        nowhere.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("cannot write plot") && stderr.contains(&*nowhere.to_string_lossy()),
+        "{stderr}"
+    );
+}

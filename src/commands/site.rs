@@ -14,6 +14,7 @@ use roomsense::enroll::{
     EnrollError, ImageFrames, SourceFrames, TrainSpec, enroll_labels, enroll_walk, floor_of_label,
     labels_floor_spans, record_floor_heights, record_floor_reading, train_model_on,
 };
+use roomsense::eval::plots;
 use roomsense::features::DEFAULT_PROCESSING_WIDTH;
 use roomsense::features::codebook::KmeansOptions;
 use roomsense::features::dsift::DsiftOptions;
@@ -25,6 +26,7 @@ use roomsense::pressure::{
 };
 use roomsense::recognizer::floors::Merged;
 use roomsense::recognizer::landmarks::{LANDMARKS_FILE, Level, Site, SiteModel};
+use roomsense::recognizer::report::{self, PlaceReport, SiteReport};
 
 use crate::cli::{EnrollArgs, LandmarksAction, LandmarksArgs, TrainCodebookArgs};
 
@@ -773,7 +775,7 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 outln!("nothing written");
             }
         }
-        LandmarksAction::Check { site, top } => check(site, *top)?,
+        LandmarksAction::Check { site, top, plot } => check(site, *top, plot.as_deref())?,
         LandmarksAction::Retrain { site, dry_run } => {
             let capture = CaptureSpec::default();
             retrain_site(site, &command_line(), *dry_run, &capture)?;
@@ -819,10 +821,10 @@ fn format_time(secs: u64) -> String {
 }
 
 /// `landmarks check`: the site report, printed.
-fn check(dir: &std::path::Path, top: usize) -> anyhow::Result<()> {
+fn check(dir: &std::path::Path, top: usize, plot: Option<&Path>) -> anyhow::Result<()> {
     let site = Site::load(dir)?;
     let clips = landmark_clips(&site);
-    let r = roomsense::recognizer::report::report(&site, &clips);
+    let r = report::report(&site, &clips);
     let walked = r.places.iter().filter(|p| p.tested > 0).count();
     outln!(
         "site {}: {} places, {} landmarks; {} frames of the {walked} places walked more than once held out",
@@ -848,13 +850,7 @@ fn check(dir: &std::path::Path, top: usize) -> anyhow::Result<()> {
             outln!("  {a} ~ {b}: {n} frames");
         }
     }
-    let mut weak: Vec<&roomsense::recognizer::report::PlaceReport> =
-        r.places.iter().filter(|p| p.tested > 0).collect();
-    weak.sort_by(|a, b| {
-        a.place_right
-            .total_cmp(&b.place_right)
-            .then(a.label.cmp(&b.label))
-    });
+    let weak = weakest(&r);
     if !weak.is_empty() {
         outln!("weakest places (named right / floor right, of the held-out frames):");
         let w = weak.iter().map(|p| p.label.len()).max().unwrap_or(5);
@@ -896,7 +892,100 @@ fn check(dir: &std::path::Path, top: usize) -> anyhow::Result<()> {
             );
         }
     }
+    if let Some(line) = summary(&r, &weak) {
+        outln!("{line}");
+    }
+    if let Some(path) = plot {
+        let classes: Vec<String> = r.places.iter().map(|p| p.label.clone()).collect();
+        let title = format!(
+            "site {}: held-out walks, {} frames; place named right {:.1} %",
+            site.dir.display(),
+            r.tested,
+            100.0 * r.place_right
+        );
+        plots::write_confusion(path, &title, &classes, held_out_shares(&r))?;
+        outln!("wrote {}", path.display());
+    }
     Ok(())
+}
+
+/// The places with held-out frames, least often named right first.
+fn weakest(r: &SiteReport) -> Vec<&PlaceReport> {
+    let mut weak: Vec<&PlaceReport> = r.places.iter().filter(|p| p.tested > 0).collect();
+    weak.sort_by(|a, b| {
+        a.place_right
+            .total_cmp(&b.place_right)
+            .then(a.label.cmp(&b.label))
+    });
+    weak
+}
+
+/// How many places and floor pairs the report's last line names.
+const SUMMARY_PLACES: usize = 3;
+const SUMMARY_FLOORS: usize = 2;
+
+/// The report in one line, at its end where the eye lands after scrolling:
+/// the weakest places and the floors most taken for each other. None when
+/// nothing was held out (the report has said so).
+fn summary(r: &SiteReport, weak: &[&PlaceReport]) -> Option<String> {
+    if r.tested == 0 {
+        return None;
+    }
+    let places: Vec<String> = weak
+        .iter()
+        .take(SUMMARY_PLACES)
+        .map(|p| format!("{} {:.1} %", p.label, 100.0 * p.place_right))
+        .collect();
+    let floors: Vec<String> = r
+        .alike_floors
+        .iter()
+        .take(SUMMARY_FLOORS)
+        .map(|((a, b), n)| format!("{a} ~ {b} ({n} frames)"))
+        .collect();
+    let floors = if floors.is_empty() {
+        "none".to_owned()
+    } else {
+        floors.join(", ")
+    };
+    Some(format!(
+        "summary: weakest {}; most alike floors {floors}",
+        places.join(", ")
+    ))
+}
+
+/// The report's held-out confusions as shares of each true place's
+/// held-out frames (row `t`, the place named `p`), None for a place with
+/// nothing held out: what `plots::write_confusion` draws.
+fn held_out_shares(r: &SiteReport) -> impl Fn(usize, usize) -> Option<f64> + '_ {
+    use std::collections::HashMap;
+    let index: HashMap<&str, usize> = r
+        .places
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (p.label.as_str(), i))
+        .collect();
+    let taken: HashMap<(usize, usize), usize> = r
+        .places
+        .iter()
+        .enumerate()
+        .flat_map(|(t, p)| {
+            p.confused_with
+                .iter()
+                .filter_map(|(label, n)| Some(((t, *index.get(label.as_str())?), *n)))
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    move |t, p| {
+        let place = &r.places[t];
+        if place.tested == 0 {
+            None
+        } else if t == p {
+            Some(place.place_right)
+        } else {
+            let n = taken.get(&(t, p)).copied().unwrap_or(0);
+            Some(n as f64 / place.tested as f64)
+        }
+    }
 }
 
 /// The walk each landmark came from: its recording, or for a labels CSV
