@@ -174,6 +174,124 @@ fn h264_high_profile_mp4_replays_every_frame_close_to_the_source() {
     assert_eq!(src.skipped(), 0);
 }
 
+/// 1.0 in the 16.16 fixed point of a display matrix.
+const ONE: i32 = 0x1_0000;
+
+/// `bytes` (an MP4 with one track and its index first) with the track's
+/// display matrix set: `[a, b, c, d]` and the translation `[tx, ty]`, in
+/// 16.16 (ISO/IEC 14496-12 §8.3.2: `tkhd` holds it after 40 bytes of fields
+/// in version 0, 52 in version 1).
+fn with_display_matrix(bytes: &[u8], [a, b, c, d]: [i32; 4], [tx, ty]: [i32; 2]) -> Vec<u8> {
+    let tkhd = bytes.windows(4).position(|w| w == b"tkhd").unwrap() + 4;
+    let at = tkhd + if bytes[tkhd] == 1 { 52 } else { 40 };
+    let mut out = bytes.to_vec();
+    for (i, v) in [a, b, 0, c, d, 0, tx, ty, 0x4000_0000].iter().enumerate() {
+        out[at + 4 * i..at + 4 * i + 4].copy_from_slice(&v.to_be_bytes());
+    }
+    out
+}
+
+/// Every frame of `video` as ffmpeg shows it (autorotate is its default),
+/// `width` x `height` after the turn.
+fn ffmpeg_shown_frames(video: &Path, width: u32, height: u32) -> Vec<GrayImage> {
+    let raw = video.with_extension("gray");
+    ffmpeg(&[
+        "-i",
+        video.to_str().unwrap(),
+        "-f",
+        "rawvideo",
+        "-pix_fmt",
+        "gray",
+        raw.to_str().unwrap(),
+    ]);
+    std::fs::read(&raw)
+        .unwrap()
+        .chunks_exact((width * height) as usize)
+        .map(|f| GrayImage::from_raw(width, height, f.to_vec()).unwrap())
+        .collect()
+}
+
+#[test]
+fn turned_mp4s_replay_upright_as_ffmpeg_shows_them() {
+    let (dir, _) = staged_frames();
+    let stored = std::fs::read(encode(dir.path(), "walk.mp4", H264_HIGH)).unwrap();
+    let (w, h) = (640 * ONE, 360 * ONE);
+    // Clockwise turns as a phone writes them: a = d = cos, b = -c = sin,
+    // and the translation that keeps the turned picture on screen.
+    let turns = [
+        (0, [ONE, 0, 0, ONE], [0, 0]),
+        (90, [0, ONE, -ONE, 0], [h, 0]),
+        (180, [-ONE, 0, 0, -ONE], [w, h]),
+        (270, [0, -ONE, ONE, 0], [0, w]),
+    ];
+    for (degrees, linear, translation) in turns {
+        let video = dir.path().join(format!("turned{degrees}.mp4"));
+        std::fs::write(&video, with_display_matrix(&stored, linear, translation)).unwrap();
+        let (shown_w, shown_h) = if degrees % 180 == 0 {
+            (640, 360)
+        } else {
+            (360, 640)
+        };
+        let shown = ffmpeg_shown_frames(&video, shown_w, shown_h);
+        assert_eq!(shown.len(), CLIP_FRAMES, "{degrees}°: ffmpeg's frames");
+
+        let mut src = VideoSource::open(&video, 320).unwrap();
+        assert_eq!(src.info().rotation.clockwise_degrees(), degrees);
+        let details = format!("(H.264 High 640x360, rotated {degrees}° clockwise, 12 frames)");
+        let plain = "(H.264 High 640x360, 12 frames)";
+        let describe = src.describe();
+        assert!(
+            describe.ends_with(if degrees == 0 { plain } else { &details }),
+            "{describe}"
+        );
+        let frames = drain(&mut src);
+        assert_eq!(frames.len(), CLIP_FRAMES, "{degrees}°: frames");
+        for (i, (frame, shown)) in frames.iter().zip(&shown).enumerate() {
+            // The processing width is the upright frame's.
+            let expected = resize_to_width(shown, 320);
+            assert_eq!(frame.gray.dimensions(), expected.dimensions(), "{degrees}°");
+            let diff = mean_abs_diff(&frame.gray, &expected);
+            // The decoders agree bit for bit; a wrong turn differs by tens.
+            assert!(diff < 1.0, "{degrees}°: frame {i} differs by {diff:.2}");
+        }
+    }
+}
+
+#[test]
+fn a_mirrored_mp4_is_refused_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let video = dir.path().join("tiny.mp4");
+    ffmpeg(&[
+        "-f",
+        "lavfi",
+        "-i",
+        "testsrc=size=64x48:rate=5",
+        "-frames:v",
+        "1",
+        "-c:v",
+        "libx264",
+        "-pix_fmt",
+        "yuv420p",
+        "-movflags",
+        "+faststart",
+        video.to_str().unwrap(),
+    ]);
+    let mirrored = dir.path().join("mirrored.mp4");
+    let bytes = std::fs::read(&video).unwrap();
+    std::fs::write(
+        &mirrored,
+        with_display_matrix(&bytes, [-ONE, 0, 0, ONE], [64 * ONE, 0]),
+    )
+    .unwrap();
+    let err = VideoSource::open(&mirrored, 320).unwrap_err();
+    assert!(!err.is_transient());
+    let msg = err.to_string();
+    assert!(
+        msg.contains("mirrored.mp4") && msg.contains("mirrors the picture"),
+        "{msg}"
+    );
+}
+
 #[test]
 fn mjpeg_avi_replays_every_frame_close_to_the_source() {
     let (dir, sources) = staged_frames();

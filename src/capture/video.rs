@@ -44,9 +44,13 @@
 //!   care with `-fps_mode` so frames are not duplicated or dropped).
 //!
 //! What in-process costs: only H.264 8-bit 4:2:0 progressive video (refused up front with a clear message;
-//! HEVC recordings must be re-encoded: `ffmpeg -i IN -c:v libx264 OUT.mp4`).
+//! HEVC recordings must be re-encoded: `ffmpeg -i IN -c:v libx264 -pix_fmt yuv420p OUT.mp4`).
 //!
 //! # Invariants
+//! - Frames come out upright, as a player shows them: a phone records
+//!   portrait video as landscape frames plus a display matrix turning them
+//!   a quarter turn, and [`Rotation`] applies that turn before the resize
+//!   to the processing width (which is the upright frame's width).
 //! - Frames come out in presentation order, `captured_at` = pts minus the
 //!   first frame's pts (the first frame is at 0), strictly from the container.
 //! - Luma is full range: a 16-235 stream (the H.264 default, and what phones
@@ -55,7 +59,9 @@
 //! - A packet the decoder rejects and a JPEG that does not decode are
 //!   counted, warned about and skipped; a file cut short yields its frames
 //!   and ends with a warning; a file that cannot be opened, is not MP4/AVI,
-//!   or holds no decodable video track is an error naming it.
+//!   or holds no decodable video track is an error naming it, and so is a
+//!   display matrix that mirrors the picture or turns it by other than a
+//!   right angle (`display_rotation` says why).
 
 use std::collections::{BinaryHeap, VecDeque};
 use std::fs::File;
@@ -64,7 +70,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use image::GrayImage;
+use image::{GrayImage, imageops};
 use openh264::decoder::{DecodedYUV, Decoder, DecoderConfig, Flush};
 use openh264::formats::YUVSource;
 use tracing::{debug, warn};
@@ -81,10 +87,105 @@ use crate::frame::Frame;
 pub struct VideoInfo {
     /// "H.264 High" or "MJPEG".
     pub codec: String,
+    /// The frames as stored, before [`Self::rotation`].
     pub width: u32,
     pub height: u32,
     /// Frames the container announces (a cut file may yield fewer).
     pub frames: u64,
+    pub rotation: Rotation,
+}
+
+/// The turn a player gives the stored frames to show them upright.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Rotation {
+    #[default]
+    Upright,
+    Clockwise90,
+    Clockwise180,
+    Clockwise270,
+}
+
+impl Rotation {
+    pub fn clockwise_degrees(self) -> u32 {
+        match self {
+            Rotation::Upright => 0,
+            Rotation::Clockwise90 => 90,
+            Rotation::Clockwise180 => 180,
+            Rotation::Clockwise270 => 270,
+        }
+    }
+
+    /// The stored frame as a player shows it.
+    pub fn apply(self, stored: GrayImage) -> GrayImage {
+        match self {
+            Rotation::Upright => stored,
+            Rotation::Clockwise90 => imageops::rotate90(&stored),
+            Rotation::Clockwise180 => {
+                // One channel, rows packed without padding: a half turn is
+                // the bytes in reverse order, done in place.
+                let mut turned = stored;
+                turned.reverse();
+                turned
+            }
+            Rotation::Clockwise270 => imageops::rotate270(&stored),
+        }
+    }
+}
+
+/// How a player turns a track's stored frames, from the track's display
+/// matrix (`tkhd`) composed with the movie's (`mvhd`), as ffmpeg and
+/// QuickTime compose them. ISO/IEC 14496-12 (`mvhd` §8.2.2, `tkhd` §8.3.2)
+/// and QuickTime's file format map a stored point (x, y), y down, to the
+/// display point (a x + c y + tx, b x + d y + ty), with a, b, c, d in
+/// 16.16 fixed point: a clockwise turn by θ is a = d = cos θ, b = -c =
+/// sin θ, and a phone held upright writes b = 1, c = -1 (90°). The
+/// translation only places the turned picture on screen, and u, v, w
+/// (projective terms) are zero in every recording; only the signs of a, b,
+/// c, d matter, so a scale is ignored too. Each matrix is given as its
+/// `[a, b, c, d]`.
+///
+/// A mirrored or oblique matrix is refused rather than replayed as stored
+/// or as shown: no phone records one (it takes an editor, whose export can
+/// turn the picture itself); an oblique turn has no upright frame to give,
+/// and for a mirror nothing tells whether the stored or the shown picture
+/// is the scene as a camera sees it. Landmarks enrolled the wrong way
+/// round would never match the wearer's camera. A degenerate matrix
+/// (determinant 0, a zeroed one for instance) shows nothing at all:
+/// ffmpeg's autorotate ignores it and decodes the frames as stored, and so
+/// does this.
+fn display_rotation(track: [i32; 4], movie: [i32; 4]) -> Result<Rotation, String> {
+    let [ta, tb, tc, td] = track.map(i128::from);
+    let [ma, mb, mc, md] = movie.map(i128::from);
+    let degenerate = |[a, b, c, d]: [i128; 4]| a * d - b * c == 0;
+    if degenerate([ta, tb, tc, td]) || degenerate([ma, mb, mc, md]) {
+        return Ok(Rotation::Upright);
+    }
+    // Row vectors, as the standard writes them: the track's matrix first.
+    let [a, b, c, d] = [
+        ta * ma + tb * mc,
+        ta * mb + tb * md,
+        tc * ma + td * mc,
+        tc * mb + td * md,
+    ];
+    match (a.signum(), b.signum(), c.signum(), d.signum()) {
+        (1, 0, 0, 1) => Ok(Rotation::Upright),
+        (0, 1, -1, 0) => Ok(Rotation::Clockwise90),
+        (-1, 0, 0, -1) => Ok(Rotation::Clockwise180),
+        (0, -1, 1, 0) => Ok(Rotation::Clockwise270),
+        _ => {
+            // Both factors are 16.16: the product has 32 fraction bits.
+            let show = |v: i128| format!("{:.3}", v as f64 / 2f64.powi(32));
+            Err(format!(
+                "the display matrix (a b c d = {} {} {} {}) mirrors the picture or turns it by \
+                 other than a right angle; only turns of 0, 90, 180 or 270 degrees are replayed \
+                 (export the video upright from the editor that made it)",
+                show(a),
+                show(b),
+                show(c),
+                show(d)
+            ))
+        }
+    }
 }
 
 /// A recorded video, MP4 (H.264) or AVI (MJPEG), by its first bytes.
@@ -140,6 +241,7 @@ impl VideoSource {
                     width: i.width,
                     height: i.height,
                     frames: u64::from(i.frames_announced),
+                    rotation: Rotation::Upright,
                 };
                 (Inner::Avi(reader), info)
             }
@@ -160,7 +262,8 @@ impl VideoSource {
             }
         };
         debug!(file = %path.display(), codec = %info.codec, width = info.width,
-            height = info.height, frames = info.frames, "video opened");
+            height = info.height, frames = info.frames,
+            clockwise_degrees = info.rotation.clockwise_degrees(), "video opened");
         Ok(VideoSource {
             path: path.to_owned(),
             info,
@@ -182,7 +285,7 @@ impl VideoSource {
         let frame = Frame {
             seq: self.seq,
             captured_at: pts.saturating_sub(first),
-            gray: to_processing(gray, self.processing_width),
+            gray: to_processing(self.info.rotation.apply(gray), self.processing_width),
         };
         self.seq += 1;
         frame
@@ -276,8 +379,14 @@ impl FrameSource for VideoSource {
     }
 
     fn describe(&self) -> String {
+        // Landmark sources are parsed by this shape, "video <path> (<details>)",
+        // split at the last " (": the details must not hold one.
+        let rotation = match self.info.rotation {
+            Rotation::Upright => String::new(),
+            turned => format!(", rotated {}° clockwise", turned.clockwise_degrees()),
+        };
         format!(
-            "video {} ({} {}x{}, {} frames)",
+            "video {} ({} {}x{}{rotation}, {} frames)",
             self.path.display(),
             self.info.codec,
             self.info.width,
@@ -583,11 +692,12 @@ impl Mp4H264 {
                 sps.profile_name()
             )));
         }
-        let matrix = &track.trak.tkhd.matrix;
-        if matrix.b != 0 || matrix.c != 0 || matrix.a < 0 || matrix.d < 0 {
-            warn!(file = %path.display(), "the video is stored rotated (phone held on its side); \
-                frames are replayed as stored, not rotated");
-        }
+        let (tkhd, mvhd) = (&track.trak.tkhd.matrix, &reader.moov.mvhd.matrix);
+        let rotation = display_rotation(
+            [tkhd.a, tkhd.b, tkhd.c, tkhd.d],
+            [mvhd.a, mvhd.b, mvhd.c, mvhd.d],
+        )
+        .map_err(unsupported)?;
         let mut params = Vec::new();
         for nal in avcc
             .sequence_parameter_sets
@@ -619,6 +729,7 @@ impl Mp4H264 {
             width: sps.width,
             height: sps.height,
             frames: u64::from(sample_count),
+            rotation,
         };
         Ok(Mp4H264 {
             reader,
@@ -759,6 +870,110 @@ mod tests {
         );
         let full = luma_lut(true);
         assert!(full.iter().enumerate().all(|(i, &v)| usize::from(v) == i));
+    }
+
+    /// 1.0 in the 16.16 fixed point of a display matrix.
+    const ONE: i32 = 0x1_0000;
+    const IDENTITY: [i32; 4] = [ONE, 0, 0, ONE];
+    /// `[a, b, c, d]` of a clockwise turn: a = d = cos, b = -c = sin. The
+    /// quarter turn is what a phone writes for portrait video, and ffmpeg
+    /// autorotates it with `transpose=clock`.
+    const TURNS: [([i32; 4], Rotation); 4] = [
+        (IDENTITY, Rotation::Upright),
+        ([0, ONE, -ONE, 0], Rotation::Clockwise90),
+        ([-ONE, 0, 0, -ONE], Rotation::Clockwise180),
+        ([0, -ONE, ONE, 0], Rotation::Clockwise270),
+    ];
+
+    fn check_rotation(track: [i32; 4], movie: [i32; 4], expected: Rotation) {
+        assert_eq!(
+            display_rotation(track, movie),
+            Ok(expected),
+            "track {track:?}, movie {movie:?}"
+        );
+    }
+
+    fn check_refused(track: [i32; 4], expected_matrix: &str) {
+        let err = display_rotation(track, IDENTITY).unwrap_err();
+        assert!(
+            err.contains(expected_matrix) && err.contains("mirrors"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn each_right_angle_turn_is_read_from_the_track_matrix() {
+        for (track, turn) in TURNS {
+            check_rotation(track, IDENTITY, turn);
+        }
+    }
+
+    #[test]
+    fn the_movie_matrix_turns_every_track_further() {
+        let quarter = [0, ONE, -ONE, 0];
+        check_rotation(quarter, quarter, Rotation::Clockwise180);
+        check_rotation(quarter, [0, -ONE, ONE, 0], Rotation::Upright);
+        check_rotation(IDENTITY, [-ONE, 0, 0, -ONE], Rotation::Clockwise180);
+    }
+
+    #[test]
+    fn a_scale_does_not_change_the_turn() {
+        check_rotation([0, 2 * ONE, -ONE / 2, 0], IDENTITY, Rotation::Clockwise90);
+    }
+
+    #[test]
+    fn a_degenerate_matrix_replays_as_stored() {
+        check_rotation([0; 4], IDENTITY, Rotation::Upright);
+        check_rotation([ONE, ONE, ONE, ONE], IDENTITY, Rotation::Upright);
+        check_rotation(IDENTITY, [0; 4], Rotation::Upright);
+    }
+
+    #[test]
+    fn mirrored_and_oblique_matrices_are_refused_with_their_values() {
+        check_refused([-ONE, 0, 0, ONE], "-1.000 0.000 0.000 1.000");
+        check_refused([0, ONE, ONE, 0], "0.000 1.000 1.000 0.000");
+        // 45°: cos = sin = 0.7071.
+        check_refused([46341, 46341, -46341, 46341], "0.707 0.707 -0.707 0.707");
+    }
+
+    #[test]
+    fn apply_moves_each_pixel_where_its_matrix_sends_it() {
+        let (w, h) = (3u32, 2u32);
+        let stored = GrayImage::from_fn(w, h, |x, y| image::Luma([(10 * y + x) as u8]));
+        for ([a, b, c, d], turn) in TURNS.map(|(m, t)| (m.map(|v| v / ONE), t)) {
+            let shown = turn.apply(stored.clone());
+            // Pixel centres at doubled coordinates, mapped by
+            // (a x + c y, b x + d y), then moved back to start at 0.
+            let centres: Vec<(i32, i32, u8)> = stored
+                .enumerate_pixels()
+                .map(|(x, y, p)| {
+                    let (x, y) = (2 * x as i32 + 1, 2 * y as i32 + 1);
+                    (a * x + c * y, b * x + d * y, p.0[0])
+                })
+                .collect();
+            let min_x = centres.iter().map(|c| c.0).min().unwrap();
+            let min_y = centres.iter().map(|c| c.1).min().unwrap();
+            for (x, y, value) in centres {
+                let at = (((x - min_x) / 2) as u32, ((y - min_y) / 2) as u32);
+                assert_eq!(
+                    shown.get_pixel(at.0, at.1).0[0],
+                    value,
+                    "{turn:?} at {at:?}"
+                );
+            }
+            let upright_width = if a == 0 { h } else { w };
+            assert_eq!(shown.width(), upright_width, "{turn:?}");
+        }
+    }
+
+    #[test]
+    fn a_quarter_turn_clockwise_puts_the_bottom_left_on_top() {
+        let stored = GrayImage::from_raw(3, 2, vec![1, 2, 3, 4, 5, 6]).unwrap();
+        let raw = |t: Rotation| t.apply(stored.clone()).into_raw();
+        assert_eq!(raw(Rotation::Clockwise90), [4, 1, 5, 2, 6, 3]);
+        assert_eq!(raw(Rotation::Clockwise180), [6, 5, 4, 3, 2, 1]);
+        assert_eq!(raw(Rotation::Clockwise270), [3, 6, 2, 5, 1, 4]);
+        assert_eq!(raw(Rotation::Upright), [1, 2, 3, 4, 5, 6]);
     }
 
     #[test]
