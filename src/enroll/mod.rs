@@ -95,7 +95,7 @@ impl TrainSpec {
 
 /// Train a model on the frames of `dataset` (every frame: the codebook
 /// learns what the camera sees, usable or not, as it always has), decoding
-/// them anew on each pass: see [`frames`].
+/// them anew on each pass: see [`ImageFrames`].
 pub fn train_model(
     dataset: &Dataset,
     spec: &TrainSpec,
