@@ -179,8 +179,9 @@ pub struct TrainCodebookArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Descriptor the site uses: "default" (what `eval --descriptor default`
-    /// measures; its PCA whitening keeps at most half as many dimensions as
-    /// there are frames, none below 32 frames) or any eval descriptor name,
+    /// measures; its PCA whitening keeps 512 dimensions, or on 512 frames
+    /// or fewer the largest power of two below their count, none below 32
+    /// frames) or any eval descriptor name,
     /// e.g. "cmd" or "vlad+root+k64".
     #[arg(long, default_value = "default")]
     pub descriptor: String,

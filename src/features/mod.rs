@@ -42,17 +42,17 @@ pub fn daemon_default() -> DescriptorSpec {
 }
 
 /// The default descriptor for a site trained on `frames` frames. PCA keeps
-/// at most half as many dimensions as there are frames (a power of two, at
-/// most [`DEFAULT_WHITENED_DIMS`]), so its variances are estimated from at
-/// least two frames per dimension; below 32 frames there is no whitening
-/// and frames are compared by their raw VLAD (16384 values). The benchmark's
-/// 2043 frames and more keep the full default.
+/// the largest power of two of dimensions below the frame count, at most
+/// [`DEFAULT_WHITENED_DIMS`]: every site the full default could train (more
+/// than 512 frames) keeps exactly it, and a smaller one gets the most
+/// dimensions its frames can estimate (the regulariser keeps the weakest
+/// from amplifying noise). Below 32 frames there is no whitening and frames
+/// are compared by their raw VLAD (16384 values).
 pub fn daemon_default_for(frames: usize) -> DescriptorSpec {
-    let half = frames / 2;
-    let dims = if half < 16 {
+    let dims = if frames < 32 {
         None
     } else {
-        Some((1usize << half.ilog2()).min(DEFAULT_WHITENED_DIMS))
+        Some((1usize << (frames - 1).ilog2()).min(DEFAULT_WHITENED_DIMS))
     };
     DescriptorSpec {
         whiten: dims,
@@ -75,13 +75,17 @@ mod tests {
         let dims = |n| daemon_default_for(n).whiten;
         assert_eq!(dims(20_000), Some(DEFAULT_WHITENED_DIMS));
         assert_eq!(dims(2043), Some(512));
-        assert_eq!(dims(1000), Some(256));
-        assert_eq!(dims(100), Some(32));
+        // The smallest site the full default could train keeps it.
+        assert_eq!(dims(513), Some(512));
+        assert_eq!(dims(512), Some(256));
+        assert_eq!(dims(124), Some(64));
+        assert_eq!(dims(33), Some(32));
         assert_eq!(dims(32), Some(16));
         assert_eq!(dims(31), None);
         assert_eq!(dims(0), None);
-        for n in [32, 33, 100, 1023, 1024, 5000] {
-            assert!(dims(n).unwrap() * 2 <= n, "{n}");
+        for n in [32, 33, 100, 512, 513, 1024, 5000] {
+            // PCA needs more frames than dimensions.
+            assert!(dims(n).unwrap() < n, "{n}");
         }
         assert_eq!(daemon_default_for(5000), daemon_default());
     }
