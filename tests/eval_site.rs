@@ -49,6 +49,22 @@ fn a_recorded_walk_is_scored_against_the_site_without_training() {
     eprintln!("the demo walk against its site: {walked} % of frames right");
     assert!(walked > 80.0, "the demo walk: {walked} % of frames\n{walk}");
 
+    // The plots: the confusion, and no retrieval sheet (its neighbours would
+    // be landmarks, which have no frames in the evaluation to show).
+    let plots = dir.path().join("plots");
+    let out = Command::new(env!("CARGO_BIN_EXE_roomsense"))
+        .args(["eval", "--quiet", "--site"])
+        .arg(&site.dir)
+        .arg("--queries")
+        .arg(building.join("walk.csv"))
+        .arg("--plots")
+        .arg(&plots)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    assert!(plots.join("confusion_site_knn.png").is_file());
+    assert!(!plots.join("retrieval_site.png").exists());
+
     // The site's own frames: every one is a landmark, so each walk is an
     // enrolled route and every usable frame finds itself.
     let enrolled = eval(&site.dir, &building.join("enroll.csv"));

@@ -264,7 +264,9 @@ pub fn write_all(out: &EvalOutput, dir: &Path, seed: u64) -> Result<Vec<PathBuf>
         save(&img, &path)?;
         written.push(path);
 
-        if cell.classifier == Classifier::Knn {
+        // A sheet needs neighbours among the evaluation's frames: a site's
+        // landmarks (`eval --site`) are not, and their sheet would be empty.
+        if cell.classifier == Classifier::Knn && cell.first_run.iter().any(|o| !o.top.is_empty()) {
             let path = dir.join(format!("retrieval_{}.png", cell.descriptor));
             save(&retrieval_sheet(&pen, out, cell, seed), &path)?;
             written.push(path);
