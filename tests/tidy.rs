@@ -31,6 +31,7 @@ const TOUCH_FILES: &[&str] = &[
     "src/recognizer/binfile.rs",
     "src/recognizer/floors.rs",
     "src/recognizer/history.rs",
+    "src/recognizer/journal.rs",
     "src/recognizer/landmarks.rs",
     "src/recognizer/names.rs",
     "src/recognizer/trained.rs",

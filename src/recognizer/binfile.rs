@@ -183,12 +183,58 @@ pub fn decode<'a>(
     Ok((header, &body[HEADER_LEN..]))
 }
 
+/// Which version of a file was read: its length and stored checksum. What
+/// is appended to a file names the version it follows (see
+/// [`super::journal`]), so a rewritten file is told from the old one
+/// without reading either again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Stamp {
+    pub len: u64,
+    pub crc: u32,
+}
+
+impl Stamp {
+    /// The stamp of an encoded file (as [`encode`] made it).
+    pub fn of(bytes: &[u8]) -> Stamp {
+        let mut crc = [0u8; 4];
+        if let Some(tail) = bytes.len().checked_sub(4).and_then(|at| bytes.get(at..)) {
+            crc.copy_from_slice(tail);
+        }
+        Stamp {
+            len: bytes.len() as u64,
+            crc: u32::from_le_bytes(crc),
+        }
+    }
+}
+
+/// The whole length of the record at the start of `bytes`, from its header
+/// (`None` if the header is cut off): for files that are a sequence of
+/// records.
+pub fn record_len(bytes: &[u8]) -> Option<usize> {
+    let len = bytes.get(HEADER_LEN - 8..HEADER_LEN)?;
+    let mut a = [0u8; 8];
+    a.copy_from_slice(len);
+    usize::try_from(u64::from_le_bytes(a))
+        .ok()?
+        .checked_add(HEADER_LEN + 4)
+}
+
 /// Read and check a whole file.
 pub fn read(path: &Path, magic: &[u8; 8], version: u32) -> Result<(Header, Vec<u8>), FileError> {
+    read_stamped(path, magic, version).map(|(h, payload, _)| (h, payload))
+}
+
+/// [`read`], and the [`Stamp`] of what was read.
+pub fn read_stamped(
+    path: &Path,
+    magic: &[u8; 8],
+    version: u32,
+) -> Result<(Header, Vec<u8>, Stamp), FileError> {
     let bytes = std::fs::read(path).map_err(|source| FileError::Read {
         path: path.to_owned(),
         source,
     })?;
+    let stamp = Stamp::of(&bytes);
     let (h, payload) = decode(path, &bytes, magic, version)?;
     let len = payload.len();
     // In place, not a copy: a site's model is tens of MB, and a reload
@@ -196,7 +242,7 @@ pub fn read(path: &Path, magic: &[u8; 8], version: u32) -> Result<(Header, Vec<u
     let mut bytes = bytes;
     bytes.truncate(HEADER_LEN + len);
     bytes.drain(..HEADER_LEN);
-    Ok((h, bytes))
+    Ok((h, bytes, stamp))
 }
 
 /// Replace `path` with `bytes` atomically (temp file, fsync, rename, fsync dir).

@@ -3,9 +3,12 @@
 //! `<site>/history/<n>/`, with what the edit was (`edit.txt`).
 //!
 //! Keeping costs no copy: the entry is a hard link to each file
-//! (`landmarks.bin`, `names.toml`, `floors.json`), and the edit's atomic
-//! write replaces the site's directory entry with a new file, so the old
-//! one lives on under the history entry alone. At most [`KEPT`] entries are
+//! (`landmarks.bin`, `landmarks.journal`, `names.toml`, `floors.json`), and
+//! the edit's atomic write replaces the site's directory entry with a new
+//! file, so the old one lives on under the history entry alone. The journal
+//! is the exception: edits append to it in place, so the entry also records
+//! its length then (`journal-length`), and undo cuts it back to that (what
+//! was appended after is the edits being undone). At most [`KEPT`] entries are
 //! kept, the oldest pruned. Undo renames an entry's files back (each
 //! atomically) and removes what the edit created. The model file is not
 //! part of it: an entry whose landmarks name a model that is gone (the site
@@ -18,8 +21,15 @@
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
-/// The site's files an edit may replace.
-pub const EDITED_FILES: [&str; 3] = ["landmarks.bin", "names.toml", "floors.json"];
+/// The site's files an edit may replace (or, the journal, append to).
+pub const EDITED_FILES: [&str; 4] = [
+    "landmarks.bin",
+    super::journal::JOURNAL_FILE,
+    "names.toml",
+    "floors.json",
+];
+/// Where an entry records the journal's length before the edit.
+const JOURNAL_LENGTH_FILE: &str = "journal-length";
 /// The folder of the history, inside the site.
 pub const HISTORY_DIR: &str = "history";
 /// Edits that can be undone, newest first.
@@ -89,6 +99,13 @@ pub fn keep(site: &Path, what: &str) -> Result<Entry, HistoryError> {
             Err(e) => return Err(err(&from)(e)),
         }
     }
+    if let Ok(journal) = std::fs::metadata(tmp.join(super::journal::JOURNAL_FILE)) {
+        std::fs::write(
+            tmp.join(JOURNAL_LENGTH_FILE),
+            format!("{}\n", journal.len()),
+        )
+        .map_err(err(&tmp))?;
+    }
     std::fs::write(tmp.join(EDIT_FILE), format!("{at}\n{what}\n")).map_err(err(&tmp))?;
     let dir = root.join(format!("{n:06}"));
     std::fs::rename(&tmp, &dir).map_err(err(&dir))?;
@@ -148,25 +165,48 @@ fn prune(site: &Path) {
 /// entry. The caller holds the site's lock and has checked that the entry's
 /// landmarks fit a model the site still has.
 pub fn restore(site: &Path, entry: &Entry) -> Result<(), HistoryError> {
-    for name in EDITED_FILES {
-        let kept = entry.dir.join(name);
-        let current = site.join(name);
-        let result = if kept.exists() {
-            std::fs::rename(&kept, &current)
-        } else {
-            // The edit created it.
-            match std::fs::remove_file(&current) {
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
-                other => other,
-            }
-        };
-        result.map_err(|source| HistoryError::Restore {
-            path: current.clone(),
-            source,
-        })?;
+    let journal = super::journal::JOURNAL_FILE;
+    // The journal first: put back while the site's landmarks.bin is still
+    // the edit's, it follows another base and is ignored, so a crash
+    // between the two leaves the state after the edit, never a mix.
+    put_back(site, entry, journal)?;
+    // The kept journal may be the site's own file (the edit appended to
+    // it): its end is the edit's records.
+    let length = std::fs::read_to_string(entry.dir.join(JOURNAL_LENGTH_FILE))
+        .ok()
+        .and_then(|t| t.trim().parse::<u64>().ok());
+    if let Some(len) = length {
+        let path = site.join(journal);
+        let cut = std::fs::OpenOptions::new()
+            .write(true)
+            .open(&path)
+            .and_then(|f| f.set_len(len).and_then(|()| f.sync_all()));
+        cut.map_err(|source| HistoryError::Restore { path, source })?;
+    }
+    for name in EDITED_FILES.into_iter().filter(|&n| n != journal) {
+        put_back(site, entry, name)?;
     }
     discard(entry);
     Ok(())
+}
+
+/// The kept file `name` back into the site (or the site's removed, if the
+/// edit created it).
+fn put_back(site: &Path, entry: &Entry, name: &str) -> Result<(), HistoryError> {
+    let kept = entry.dir.join(name);
+    let current = site.join(name);
+    let result = if kept.exists() {
+        std::fs::rename(&kept, &current)
+    } else {
+        match std::fs::remove_file(&current) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+            other => other,
+        }
+    };
+    result.map_err(|source| HistoryError::Restore {
+        path: current,
+        source,
+    })
 }
 
 /// The newest entry, or an error saying there is none.

@@ -8,9 +8,13 @@
 //!                                  the fingerprint of its contents
 //! <site>/landmarks.bin             magic RSLANDMK: places and landmarks; its
 //!                                  header names the model they belong to
+//! <site>/landmarks.journal         magic RSJOURNL: the edits since
+//!                                  landmarks.bin was written ([`super::journal`])
 //! ```
 //!
-//! `landmarks.bin` is the site's single commit point. Both files use
+//! An edit appends what it changed to the journal; a model change, or a
+//! journal grown past the base, writes `landmarks.bin` whole instead, which
+//! is the site's commit point for everything but appends. Both files use
 //! [`super::binfile`]'s checked container and are written atomically; a new
 //! model is written under its own name *before* `landmarks.bin` is switched
 //! to it, and old models are deleted only after. So a crash or a full disk at
@@ -39,6 +43,7 @@ use std::time::{Duration, Instant};
 use rustix::fs::{FlockOperation, flock};
 
 use super::binfile::{self, FileError, Header, Reader, Writer};
+use super::journal::{self, Delta, Snapshot};
 use super::matcher::Gallery;
 use crate::features::cmd::{CmdBlock, CmdGain, CmdModel, CmdReading, CmdSpec};
 use crate::features::codebook::{Codebook, Fnv64};
@@ -418,6 +423,15 @@ pub struct Site {
     pub names: super::names::SpokenNames,
 }
 
+/// What a loaded site found on disk: the base's stamp and its journal.
+#[derive(Debug, Clone, Copy)]
+struct Stored {
+    base: binfile::Stamp,
+    /// Landmarks in the base (live or removed by the journal since).
+    base_landmarks: u64,
+    journal: journal::Replayed,
+}
+
 /// A level of a place label (`floor10__hallway`): its floor or its kind of area.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Level {
@@ -543,7 +557,9 @@ impl Site {
             return Ok((site, out));
         }
         let _lock = SiteLock::exclusive(dir)?;
-        let mut site = Site::load_unlocked(dir)?;
+        let (mut site, mut stored) = Site::load_stored(dir)?;
+        journal::repair(dir, &mut stored.journal).map_err(LandmarkError::from)?;
+        let before = Snapshot::of(&site);
         let names_before = site.names.clone();
         // Kept before the change, which may write a file of its own
         // (floors.json when a floor is renamed) as its last step.
@@ -555,7 +571,7 @@ impl Site {
                 return Err(e);
             }
         };
-        if let Err(e) = site.save_landmarks() {
+        if let Err(e) = site.commit(&before, &stored) {
             super::history::discard(&kept);
             return Err(e.into());
         }
@@ -628,9 +644,16 @@ impl Site {
     }
 
     fn load_unlocked(dir: &Path) -> Result<Site, LandmarkError> {
+        Site::load_stored(dir).map(|(site, _)| site)
+    }
+
+    /// The base and its journal applied, and what was found on disk (for
+    /// the next write).
+    fn load_stored(dir: &Path) -> Result<(Site, Stored), LandmarkError> {
         let lm_path = dir.join(LANDMARKS_FILE);
         Site::require_site(dir)?;
-        let (lm_header, lm_payload) = binfile::read(&lm_path, LANDMARKS_MAGIC, LANDMARKS_VERSION)?;
+        let (lm_header, lm_payload, base) =
+            binfile::read_stamped(&lm_path, LANDMARKS_MAGIC, LANDMARKS_VERSION)?;
         let model_path = model_file(dir, lm_header.fingerprint);
         let (header, payload) = binfile::read(&model_path, MODEL_MAGIC, MODEL_VERSION)?;
         let model = SiteModel::from_file(&model_path, &header, &payload)?;
@@ -641,15 +664,46 @@ impl Site {
                 expected: model.fingerprint(),
             });
         }
-        let (places, landmarks) = parse_landmarks(&lm_path, &lm_header, &lm_payload, &model)?;
-        Ok(Site {
+        let (mut places, mut landmarks) =
+            parse_landmarks(&lm_path, &lm_header, &lm_payload, &model)?;
+        drop(lm_payload);
+        let base_landmarks = landmarks.len() as u64;
+        let journal = journal::replay(dir, base, &model, &mut places, &mut landmarks)?;
+        let site = Site {
             dir: dir.to_owned(),
             model,
             places,
             landmarks,
             floor_heights: super::floors::FloorHeights::load(dir)?.heights(),
             names: super::names::SpokenNames::load(dir)?,
-        })
+        };
+        Ok((
+            site,
+            Stored {
+                base,
+                base_landmarks,
+                journal,
+            },
+        ))
+    }
+
+    /// Write what an edit changed since `before` (the site as loaded, with
+    /// `stored` on disk): appended to the journal, or the site whole when
+    /// the change is no delta or the files would then hold as many removed
+    /// landmarks as live ones, or more (see [`super::journal`]).
+    fn commit(&self, before: &Snapshot, stored: &Stored) -> Result<(), LandmarkError> {
+        match Delta::between(before, self) {
+            Some(delta) if delta.is_empty() => Ok(()),
+            Some(delta) => {
+                let on_disk = stored.base_landmarks + stored.journal.added + delta.added() as u64;
+                if on_disk >= 2 * self.landmarks.len() as u64 {
+                    return self.save_landmarks();
+                }
+                let record = delta.record(stored.base, &self.model);
+                Ok(journal::append(&self.dir, &stored.journal, &record)?)
+            }
+            None => self.save_landmarks(),
+        }
     }
 
     /// Switch to `model` with every landmark re-described by it
@@ -704,7 +758,7 @@ impl Site {
         }
     }
 
-    /// Write the landmarks atomically.
+    /// Write the landmarks atomically, whole: a new base, and no journal.
     pub fn save_landmarks(&self) -> Result<(), LandmarkError> {
         let mut w = Writer::default();
         w.u32(self.places.len() as u32);
@@ -729,6 +783,9 @@ impl Site {
             &self.dir.join(LANDMARKS_FILE),
             &binfile::encode(&header, &w.buf),
         )?;
+        // After the commit point: a journal left by a crash here follows
+        // the old base and is ignored.
+        journal::remove(&self.dir)?;
         Ok(())
     }
 

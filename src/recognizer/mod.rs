@@ -7,6 +7,7 @@ pub mod describe;
 pub mod filter;
 pub mod floors;
 pub mod history;
+pub mod journal;
 pub mod landmarks;
 pub mod matcher;
 pub mod names;

@@ -1,0 +1,175 @@
+//! What an edit costs on a campus-sized site: 100 000 landmarks of 5 000
+//! places, 512 values each (the default descriptor's length), so
+//! `landmarks.bin` is about 205 MB. Each edit a helper makes (enrol a place
+//! of 20 frames, rename a place, rename a floor, remove a place) runs twice
+//! on the same site, side by side: as `Site::edit` commits it (appended to
+//! the journal) and written whole (the site saved again, as every edit did
+//! before the journal). Printed per edit: wall time and bytes written
+//! (`wchar` of /proc/self/io: every byte this process handed to write(2)),
+//! and the ratio. The edit's time includes loading the site, which every
+//! edit does (under the writer's lock, to change the site as it is then).
+//!
+//! `cargo bench --bench site_edits` (about a minute; needs ~1 GB of disk
+//! in the temporary folder, `TMPDIR`). Descriptors are random: an edit's
+//! cost depends on sizes, not values.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::time::Instant;
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use roomsense::features::codebook::Codebook;
+use roomsense::features::descriptor::{DescriptorKind, Encoder};
+use roomsense::features::dsift::{DESCRIPTOR_LEN, DsiftOptions};
+use roomsense::recognizer::landmarks::{Level, Site, SiteModel};
+
+const PLACES: usize = 5000;
+const PER_PLACE: usize = 20;
+const WORDS: usize = 512;
+
+/// Bytes this process has written so far.
+fn written() -> u64 {
+    let io = std::fs::read_to_string("/proc/self/io").unwrap_or_default();
+    io.lines()
+        .find_map(|l| l.strip_prefix("wchar: "))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or(0)
+}
+
+fn model() -> SiteModel {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let centroids = (0..WORDS * DESCRIPTOR_LEN)
+        .map(|_| rng.random::<f32>())
+        .collect();
+    // MDT: one value per visual word.
+    SiteModel {
+        processing_width: 320,
+        dsift: DsiftOptions::default().validate().unwrap(),
+        encoder: Encoder::untrained(
+            DescriptorKind::Mdt,
+            Codebook::from_centroids(DESCRIPTOR_LEN, centroids).unwrap(),
+        ),
+    }
+}
+
+fn label(p: usize) -> String {
+    format!("floor{}__room{p}", p % 25)
+}
+
+type Change = fn(&mut Site, &mut ChaCha8Rng);
+
+fn enrol_a_place(site: &mut Site, rng: &mut ChaCha8Rng) {
+    let len = site.model.encoder.len();
+    for k in 0..PER_PLACE {
+        let d = (0..len).map(|_| rng.random::<f32>()).collect();
+        site.add("floor3__new_lab", None, format!("lab.mp4#{k}"), d)
+            .unwrap();
+    }
+}
+
+fn rename_a_place(site: &mut Site, _: &mut ChaCha8Rng) {
+    site.place_index(&label(1234), Some("the seminar room"));
+}
+
+fn rename_a_floor(site: &mut Site, _: &mut ChaCha8Rng) {
+    site.relabel(Level::Floor, "floor7", "floor77").unwrap();
+}
+
+fn remove_a_place(site: &mut Site, _: &mut ChaCha8Rng) {
+    site.remove(&label(4321), None);
+}
+
+/// (ms, bytes written) of one edit.
+fn measure(f: impl FnOnce()) -> (f64, u64) {
+    let (t, w) = (Instant::now(), written());
+    f();
+    (t.elapsed().as_secs_f64() * 1e3, written() - w)
+}
+
+fn mb(bytes: u64) -> String {
+    match bytes {
+        0..1_000 => format!("{bytes} B"),
+        1_000..1_000_000 => format!("{:.1} KB", bytes as f64 / 1e3),
+        _ => format!("{:.1} MB", bytes as f64 / 1e6),
+    }
+}
+
+fn main() {
+    // Two copies of one site: the edits are appended to the first and
+    // written whole into the second, side by side.
+    let root = tempfile::tempdir().unwrap();
+    let (journalled, whole) = (root.path().join("appended"), root.path().join("whole"));
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut site = Site::create(&journalled, model(), false).unwrap();
+    let len = site.model.encoder.len();
+    for p in 0..PLACES {
+        for k in 0..PER_PLACE {
+            let d = (0..len).map(|_| rng.random::<f32>()).collect();
+            site.add(&label(p), None, format!("walk{p}.mp4#{k}"), d)
+                .unwrap();
+        }
+    }
+    let (ms, bytes) = measure(|| site.save_landmarks().unwrap());
+    let mut copy = Site::create(&whole, model(), false).unwrap();
+    (copy.places, copy.landmarks) = (site.places.clone(), site.landmarks.clone());
+    copy.save_landmarks().unwrap();
+    drop((site, copy));
+    println!(
+        "site_edits: {} landmarks of {PLACES} places, {len} values each; landmarks.bin {} (written in {ms:.0} ms)",
+        PLACES * PER_PLACE,
+        mb(bytes)
+    );
+    let (load_ms, _) = measure(|| drop(Site::load(&whole).unwrap()));
+    let edits: [(&str, Change); 4] = [
+        ("enrol a place of 20 frames", enrol_a_place),
+        ("rename a place", rename_a_place),
+        ("rename a floor (200 places)", rename_a_floor),
+        ("remove a place", remove_a_place),
+    ];
+    println!(
+        "  {:<30} {:>24} {:>24} {:>9}",
+        "edit", "appended: time, written", "whole: time, written", "written"
+    );
+    for (name, change) in edits {
+        let mut edit_rng = ChaCha8Rng::seed_from_u64(11);
+        let (a_ms, a_bytes) = measure(|| {
+            Site::edit(&journalled, name, false, |s| {
+                change(s, &mut edit_rng);
+                anyhow::Ok(())
+            })
+            .unwrap();
+        });
+        let mut edit_rng = ChaCha8Rng::seed_from_u64(11);
+        let (w_ms, w_bytes) = measure(|| {
+            let mut s = Site::load(&whole).unwrap();
+            change(&mut s, &mut edit_rng);
+            s.save_landmarks().unwrap();
+        });
+        println!(
+            "  {:<30} {:>9.0} ms {:>11} {:>9.0} ms {:>11} {:>8.0}x",
+            name,
+            a_ms,
+            mb(a_bytes),
+            w_ms,
+            mb(w_bytes),
+            w_bytes as f64 / a_bytes.max(1) as f64
+        );
+    }
+    let (a, w) = (
+        Site::load(&journalled).unwrap(),
+        Site::load(&whole).unwrap(),
+    );
+    assert_eq!(a.places, w.places, "the two ways made different sites");
+    assert_eq!(
+        a.landmarks, w.landmarks,
+        "the two ways made different sites"
+    );
+    drop((a, w));
+    let journal = journalled.join(roomsense::recognizer::journal::JOURNAL_FILE);
+    let (with_journal, _) = measure(|| drop(Site::load(&journalled).unwrap()));
+    println!(
+        "  load: {load_ms:.0} ms from landmarks.bin alone, {with_journal:.0} ms with the four edits' journal ({})",
+        mb(std::fs::metadata(&journal).map_or(0, |m| m.len()))
+    );
+}
