@@ -120,7 +120,6 @@ fn main() {
         PLACES * PER_PLACE,
         mb(bytes)
     );
-    let (load_ms, _) = measure(|| drop(Site::load(&whole).unwrap()));
     let edits: [(&str, Change); 4] = [
         ("enrol a place of 20 frames", enrol_a_place),
         ("rename a place", rename_a_place),
@@ -167,9 +166,16 @@ fn main() {
     );
     drop((a, w));
     let journal = journalled.join(roomsense::recognizer::journal::JOURNAL_FILE);
-    let (with_journal, _) = measure(|| drop(Site::load(&journalled).unwrap()));
+    let (load_ms, with_journal) = (fastest_load(&whole), fastest_load(&journalled));
     println!(
-        "  load: {load_ms:.0} ms from landmarks.bin alone, {with_journal:.0} ms with the four edits' journal ({})",
+        "  load (fastest of 3): {load_ms:.0} ms from landmarks.bin alone, {with_journal:.0} ms with the four edits' journal ({})",
         mb(std::fs::metadata(&journal).map_or(0, |m| m.len()))
     );
+}
+
+/// The fastest of three loads, in ms (the first may read from the disk).
+fn fastest_load(dir: &std::path::Path) -> f64 {
+    (0..3)
+        .map(|_| measure(|| drop(Site::load(dir).unwrap())).0)
+        .fold(f64::INFINITY, f64::min)
 }

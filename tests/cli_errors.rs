@@ -368,6 +368,9 @@ fn a_dry_run_changes_nothing_and_undo_restores_each_edit_in_turn() {
     assert!(!site.join("names.toml").exists() && !site.join("history").exists());
 
     assert!(roomsense(&["landmarks", "rename", "--place", "a", "--name", "A"]).0);
+    // Appended to the journal: landmarks.bin is not written again.
+    assert_eq!(std::fs::read(site.join("landmarks.bin")).unwrap(), bytes);
+    assert!(site.join("landmarks.journal").is_file());
     let renamed = state();
     assert!(roomsense(&["landmarks", "remove", "--place", "b"]).0);
     assert_eq!(state().1, 2);
@@ -381,6 +384,8 @@ fn a_dry_run_changes_nothing_and_undo_restores_each_edit_in_turn() {
     assert_eq!(state(), renamed);
     assert!(roomsense(&["landmarks", "undo"]).0);
     assert_eq!(state(), start);
+    assert_eq!(std::fs::read(site.join("landmarks.bin")).unwrap(), bytes);
+    assert!(!site.join("landmarks.journal").exists());
     let (ok, text) = roomsense(&["landmarks", "undo"]);
     assert!(!ok && text.contains("nothing to undo"), "{text}");
 }
