@@ -38,7 +38,7 @@
 use std::io::{Seek, SeekFrom, Write};
 use std::path::Path;
 
-use super::binfile::{self, FileError, Header, Reader, Stamp, Writer};
+use super::binfile::{self, FileError, Reader, Stamp, Writer};
 use super::landmarks::{
     Landmark, LandmarkError, Place, Site, SiteModel, check_label, check_spoken,
 };
@@ -229,18 +229,9 @@ impl Delta {
             w.u32(i);
         }
         for l in &self.added {
-            w.u32(l.place);
-            w.str(&l.source);
-            w.f32s(&l.descriptor);
+            l.write(&mut w);
         }
-        let header = Header {
-            magic: *JOURNAL_MAGIC,
-            version: JOURNAL_VERSION,
-            kind: model.encoder.kind().code(),
-            dim: model.encoder.len() as u32,
-            count: self.added.len() as u32,
-            fingerprint: model.fingerprint(),
-        };
+        let header = model.rows_header(JOURNAL_MAGIC, JOURNAL_VERSION, self.added.len());
         binfile::encode(&header, &w.buf)
     }
 
@@ -275,17 +266,7 @@ impl Delta {
             .collect::<Result<Vec<_>, _>>()?;
         let mut added = Vec::new();
         for i in 0..count {
-            let place = r.u32()?;
-            let source = r.str()?;
-            let descriptor = r.f32s()?;
-            if descriptor.len() != dim as usize || descriptor.iter().any(|v| !v.is_finite()) {
-                return Err(format!("added landmark {i} has a malformed descriptor"));
-            }
-            added.push(Landmark {
-                place,
-                source,
-                descriptor,
-            });
+            added.push(Landmark::read(r, dim).map_err(|e| format!("added landmark {i}: {e}"))?);
         }
         r.finish()?;
         Ok(Delta {

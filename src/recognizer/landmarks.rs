@@ -140,6 +140,18 @@ impl SiteModel {
             .collect()
     }
 
+    /// The header of a file of `count` descriptor rows of this model.
+    pub(super) fn rows_header(&self, magic: &[u8; 8], version: u32, count: usize) -> Header {
+        Header {
+            magic: *magic,
+            version,
+            kind: self.encoder.kind().code(),
+            dim: self.encoder.len() as u32,
+            count: count as u32,
+            fingerprint: self.fingerprint(),
+        }
+    }
+
     /// Identifies the model: landmarks are only valid for the model they
     /// were computed with.
     pub fn fingerprint(&self) -> u64 {
@@ -334,6 +346,30 @@ pub struct Landmark {
     /// Where it came from (file, clip and frame), for `landmarks list`.
     pub source: String,
     pub descriptor: Vec<f32>,
+}
+
+impl Landmark {
+    /// The landmark's record (in `landmarks.bin` and the journal).
+    pub(super) fn write(&self, w: &mut Writer) {
+        w.u32(self.place);
+        w.str(&self.source);
+        w.f32s(&self.descriptor);
+    }
+
+    /// One record, its descriptor checked: `dim` finite values.
+    pub(super) fn read(r: &mut Reader, dim: u32) -> Result<Landmark, String> {
+        let place = r.u32()?;
+        let source = r.str()?;
+        let descriptor = r.f32s()?;
+        if descriptor.len() != dim as usize || descriptor.iter().any(|v| !v.is_finite()) {
+            return Err("malformed descriptor".into());
+        }
+        Ok(Landmark {
+            place,
+            source,
+            descriptor,
+        })
+    }
 }
 
 /// A held lock on a site; dropping it (or the process ending) releases it.
@@ -767,18 +803,11 @@ impl Site {
             w.str(&p.spoken);
         }
         for l in &self.landmarks {
-            w.u32(l.place);
-            w.str(&l.source);
-            w.f32s(&l.descriptor);
+            l.write(&mut w);
         }
-        let header = Header {
-            magic: *LANDMARKS_MAGIC,
-            version: LANDMARKS_VERSION,
-            kind: self.model.encoder.kind().code(),
-            dim: self.model.encoder.len() as u32,
-            count: self.landmarks.len() as u32,
-            fingerprint: self.model.fingerprint(),
-        };
+        let header =
+            self.model
+                .rows_header(LANDMARKS_MAGIC, LANDMARKS_VERSION, self.landmarks.len());
         binfile::write_atomic(
             &self.dir.join(LANDMARKS_FILE),
             &binfile::encode(&header, &w.buf),
@@ -1018,22 +1047,15 @@ fn parse_landmarks(
     }
     let mut landmarks = Vec::with_capacity(header.count as usize);
     for i in 0..header.count {
-        let place = r.u32().map_err(invalid)?;
-        if place >= n_places {
+        let l = Landmark::read(&mut r, header.dim)
+            .map_err(|e| invalid(format!("landmark {i}: {e}")))?;
+        if l.place >= n_places {
             return Err(invalid(format!(
-                "landmark {i} names place {place} of {n_places}"
+                "landmark {i} names place {} of {n_places}",
+                l.place
             )));
         }
-        let source = r.str().map_err(invalid)?;
-        let descriptor = r.f32s().map_err(invalid)?;
-        if descriptor.len() != header.dim as usize || descriptor.iter().any(|v| !v.is_finite()) {
-            return Err(invalid(format!("landmark {i} has a malformed descriptor")));
-        }
-        landmarks.push(Landmark {
-            place,
-            source,
-            descriptor,
-        });
+        landmarks.push(l);
     }
     r.finish().map_err(invalid)?;
     Ok((places, landmarks))
