@@ -1,0 +1,108 @@
+//! What the benches share: a real frame (or a generated one) and a site of
+//! random landmarks whose model has a descriptor's shapes. The model's
+//! numbers (centroids, whitening) are random: a frame's cost depends on
+//! their shapes, not their values, and training a real model would take
+//! minutes.
+
+#![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::Path;
+
+use image::GrayImage;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use roomsense::features::DEFAULT_PROCESSING_WIDTH;
+use roomsense::features::cmd::{CmdBlock, CmdModel};
+use roomsense::features::codebook::Codebook;
+use roomsense::features::descriptor::{DescriptorSpec, Encoder};
+use roomsense::features::dsift::{DESCRIPTOR_LEN, DsiftOptions};
+use roomsense::features::whiten::Whitening;
+use roomsense::frame::resize_to_width;
+use roomsense::recognizer::landmarks::{Site, SiteModel};
+
+// The shared-data lookup the tests use.
+#[path = "../../tests/common/mod.rs"]
+pub mod common;
+
+pub fn frame_image(width: u32) -> (GrayImage, &'static str) {
+    let first = common::find_data_dir()
+        .and_then(|root| std::fs::read_dir(root.join("ie-tower/gallery/floor10__hallway")).ok())
+        .and_then(|mut d| d.find_map(|e| e.ok().map(|e| e.path())));
+    if let Some(p) = first
+        && let Ok(g) = roomsense::capture::still::decode_gray_file(&p)
+    {
+        return (resize_to_width(&g, width), "real ie-tower frame");
+    }
+    let h = width * 9 / 16;
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let img = GrayImage::from_fn(width, h, |x, y| {
+        let v = 128.0
+            + 60.0 * ((x as f32 * 0.11).sin() * (y as f32 * 0.07).cos())
+            + rng.random::<f32>() * 50.0;
+        image::Luma([v.clamp(0.0, 255.0) as u8])
+    });
+    (img, "generated texture (no benchmark data found)")
+}
+
+fn random_unit(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
+    let v: Vec<f32> = (0..n).map(|_| rng.random::<f32>() - 0.5).collect();
+    let norm = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+    v.into_iter().map(|x| x / norm).collect()
+}
+
+/// A site of `landmarks` random landmarks of `places` places (on 25
+/// floors) with a model of `spec`'s shapes, in memory (save it to keep it).
+pub fn site_for(spec: DescriptorSpec, dir: &Path, landmarks: usize, places: usize) -> Site {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let centroids: Vec<f32> = (0..spec.k)
+        .flat_map(|_| random_unit(&mut rng, DESCRIPTOR_LEN))
+        .collect();
+    let codebook = Codebook::from_centroids(DESCRIPTOR_LEN, centroids).unwrap();
+    let whitening = spec.whiten.map(|d| {
+        let len = spec.raw_len(DESCRIPTOR_LEN);
+        let projection: Vec<f32> = (0..d).flat_map(|_| random_unit(&mut rng, len)).collect();
+        Whitening::from_parts(vec![0.0; len], projection, vec![1.0; d]).unwrap()
+    });
+    // CMD's learned reading: one symmetric block per sub-part (the parts
+    // of `part_len` that `CmdModel` cuts K into, the last one shorter).
+    let blocks = (0..spec.k)
+        .step_by(spec.cmd.part_len)
+        .map(|start| {
+            let n = spec.cmd.part_len.min(spec.k - start);
+            let whitening = (0..n * n)
+                .map(|i| {
+                    let (r, c) = (i / n, i % n);
+                    if r == c {
+                        1.0
+                    } else {
+                        0.01 * ((r + c) % 7) as f32
+                    }
+                })
+                .collect();
+            CmdBlock {
+                mean: vec![0.0; n],
+                whitening,
+            }
+        })
+        .collect();
+    let cmd = CmdModel::from_parts(spec.cmd, spec.k, blocks).unwrap();
+    let encoder = Encoder::new(spec, codebook, cmd, whitening);
+    let model = SiteModel {
+        processing_width: DEFAULT_PROCESSING_WIDTH,
+        dsift: DsiftOptions::default().validate().unwrap(),
+        encoder,
+    };
+    let dim = model.encoder.len();
+    let mut site = Site::create(dir, model, true).unwrap();
+    for i in 0..landmarks {
+        let d = random_unit(&mut rng, dim);
+        site.add(
+            &format!("floor{}__place{}", i % 25, i % places),
+            None,
+            format!("#{i}"),
+            d,
+        )
+        .unwrap();
+    }
+    site
+}
