@@ -12,9 +12,10 @@
 //!                                  landmarks.bin was written ([`super::journal`])
 //! ```
 //!
-//! An edit appends what it changed to the journal; a model change, or a
-//! journal grown past the base, writes `landmarks.bin` whole instead, which
-//! is the site's commit point for everything but appends. Both files use
+//! An edit appends what it changed to the journal; a model change, or
+//! removals that leave as many dead landmarks on disk as live ones, writes
+//! `landmarks.bin` whole instead, which is the site's commit point for
+//! everything but appends. Both files use
 //! [`super::binfile`]'s checked container and are written atomically; a new
 //! model is written under its own name *before* `landmarks.bin` is switched
 //! to it, and old models are deleted only after. So a crash or a full disk at
