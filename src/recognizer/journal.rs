@@ -421,20 +421,18 @@ pub fn replay(
     let mut at = 0;
     while at < bytes.len() {
         let rest = &bytes[at..];
-        // What an append cut short leaves: a part of a record, or (after a
-        // power cut, the file's length saved before its data) zeros.
-        let torn = match binfile::record_len(rest) {
-            _ if !rest.starts_with(JOURNAL_MAGIC) => rest.iter().all(|&b| b == 0),
-            None => true,
-            Some(len) => len > rest.len(),
-        };
-        if torn {
-            break;
-        }
+        // What an append cut short leaves: the start of a record (even of
+        // its magic), or zeros (a power cut that saved the file's length
+        // before its data).
         if !rest.starts_with(JOURNAL_MAGIC) {
+            if JOURNAL_MAGIC.starts_with(rest) || rest.iter().all(|&b| b == 0) {
+                break;
+            }
             return Err(invalid(at, "not a journal record".into()));
         }
-        let len = binfile::record_len(rest).unwrap_or(rest.len());
+        let Some(len) = binfile::record_len(rest).filter(|&len| len <= rest.len()) else {
+            break;
+        };
         let (header, payload) =
             match binfile::decode(&path, &rest[..len], JOURNAL_MAGIC, JOURNAL_VERSION) {
                 Ok(found) => found,
@@ -740,26 +738,28 @@ mod tests {
 
     #[test]
     fn a_torn_record_is_ignored_and_cut_off_by_the_next_writer() {
-        for tail in ["cut", "zeros"] {
+        for tail in ["cut", "zeros", "magic"] {
             let dir = tempfile::tempdir().unwrap();
             let original = site(dir.path(), 10, 3);
             let journal = dir.path().join(JOURNAL_FILE);
-            Site::edit(dir.path(), "enroll", false, |s| {
+            let (appended, ()) = Site::edit(dir.path(), "enroll", false, |s| {
                 s.add("floor0__room0", None, "x.mp4#1".into(), descriptor(7))
             })
             .unwrap();
             let whole = std::fs::read(&journal).unwrap();
-            let torn = match tail {
-                "cut" => whole[..whole.len() - 9].to_vec(),
-                _ => vec![0; whole.len()],
+            let (torn, kept) = match tail {
+                "cut" => (whole[..whole.len() - 9].to_vec(), &original),
+                "zeros" => (vec![0; whole.len()], &original),
+                // A record, then the first bytes of the next one's magic.
+                _ => ([&whole[..], &whole[..5]].concat(), &appended),
             };
             std::fs::write(&journal, &torn).unwrap();
-            same(&Site::load(dir.path()).unwrap(), &original);
+            same(&Site::load(dir.path()).unwrap(), kept);
             let (next, ()) = Site::edit(dir.path(), "enroll", false, |s| {
                 s.add("floor0__room0", None, "y.mp4#1".into(), descriptor(8))
             })
             .unwrap();
-            assert_eq!(next.landmarks.len(), original.landmarks.len() + 1);
+            assert_eq!(next.landmarks.len(), kept.landmarks.len() + 1);
             same(&Site::load(dir.path()).unwrap(), &next);
         }
     }
