@@ -50,7 +50,7 @@ fn bench(c: &mut Criterion) {
                     .model
                     .encoder
                     .whitening()
-                    .map_or(0, |w| w.projection().len() * 4 + w.mean().len() * 4);
+                    .map_or(0, |w| w.projection().bytes() + w.mean().len() * 4);
             let landmark_bytes: usize = site.landmarks.iter().map(|l| l.descriptor.len() * 4).sum();
             eprintln!(
                 "{name} ({spec}) at {}x{} ({what}): {} values per descriptor; model {:.1} MB, {LANDMARKS} landmarks {:.1} MB",

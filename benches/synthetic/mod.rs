@@ -16,7 +16,8 @@ use roomsense::features::cmd::{CmdBlock, CmdModel};
 use roomsense::features::codebook::Codebook;
 use roomsense::features::descriptor::{DescriptorSpec, Encoder};
 use roomsense::features::dsift::{DESCRIPTOR_LEN, DsiftOptions};
-use roomsense::features::whiten::Whitening;
+use roomsense::features::int8::QuantisedRows;
+use roomsense::features::whiten::{Projection, Whitening};
 use roomsense::frame::resize_to_width;
 use roomsense::recognizer::landmarks::{Site, SiteModel};
 
@@ -61,6 +62,8 @@ pub fn site_for(spec: DescriptorSpec, dir: &Path, landmarks: usize, places: usiz
     let whitening = spec.whiten.map(|d| {
         let len = spec.raw_len(DESCRIPTOR_LEN);
         let projection: Vec<f32> = (0..d).flat_map(|_| random_unit(&mut rng, len)).collect();
+        // Int8, as every model trained now holds it.
+        let projection = Projection::Int8(QuantisedRows::quantise(&projection, len));
         Whitening::from_parts(vec![0.0; len], projection, vec![1.0; d]).unwrap()
     });
     // CMD's learned reading: one symmetric block per sub-part (the parts

@@ -36,7 +36,7 @@ use crate::features::verify::{
 };
 use crate::recognizer::describe::{ExtractError, FrameFeatures, StageTimes, extract_all};
 use crate::recognizer::filter::DecisionOptions;
-use crate::recognizer::matcher::{Gallery, Match, knn_vote, rank_scores};
+use crate::recognizer::matcher::{Gallery, Match, QueryScratch, knn_vote, rank_scores};
 use crate::recognizer::quality::QualitySpec;
 use crate::recognizer::svm::{LinearSvm, SvmSpec};
 use metrics::{Confusion, mean_std, precision_at};
@@ -811,7 +811,7 @@ fn classify(
                     .queries
                     .par_iter()
                     .map_init(
-                        || (Vec::new(), Vec::new()),
+                        || (QueryScratch::default(), Vec::new()),
                         |(scratch, scores), &q| {
                             gallery.correlations(row(q), scratch, scores);
                             let mut ranked = rank_scores(scores, gallery.classes());

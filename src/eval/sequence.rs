@@ -26,7 +26,7 @@ use std::sync::Arc;
 
 use crate::dataset::LabelledFrame;
 use crate::recognizer::filter::{DecisionFilter, DecisionOptions, Evidence, Hierarchy, Target};
-use crate::recognizer::matcher::{Gallery, class_scores};
+use crate::recognizer::matcher::{Gallery, QueryScratch, class_scores};
 
 use super::protocol::{Plan, WalkKind};
 
@@ -111,7 +111,8 @@ pub fn clip_scores(
         for &i in &fold.queries {
             by_clip.entry(frames[i].clip()).or_default().push(i);
         }
-        let (mut scratch, mut scores, mut per_place) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut scratch, mut scores, mut per_place) =
+            (QueryScratch::default(), Vec::new(), Vec::new());
         for (clip, mut order) in by_clip {
             order.sort_by_key(|&i| frames[i].frame_index());
             let first = order.first().map_or(0, |&i| frames[i].frame_index());

@@ -30,7 +30,7 @@ use crate::eval::metrics::Confusion;
 use crate::recognizer::describe::{Describer, load_frame};
 use crate::recognizer::filter::Hierarchy;
 use crate::recognizer::landmarks::{Level, Site};
-use crate::recognizer::matcher::{class_scores, knn_vote, rank_scores};
+use crate::recognizer::matcher::{QueryScratch, class_scores, knn_vote, rank_scores};
 
 /// Score `queries` against `site` (see the module doc).
 pub fn run_on_site(
@@ -93,7 +93,7 @@ pub fn run_on_site(
     let matched: Vec<(u32, Option<Vec<f32>>)> = described
         .par_iter()
         .map_init(
-            || (Vec::new(), Vec::new(), Vec::new()),
+            || (QueryScratch::default(), Vec::new(), Vec::new()),
             |(scratch, scores, per_place), (d, _)| match d {
                 None => (u32::MAX, None),
                 Some(d) => {

@@ -48,6 +48,7 @@ use std::str::FromStr;
 use super::cmd::{CmdModel, CmdSpec};
 use super::codebook::Codebook;
 use super::gemm::{Matrix, sgemm};
+use super::int8::QuantisedQuery;
 use super::whiten::Whitening;
 
 /// The descriptor families.
@@ -318,6 +319,8 @@ pub struct EncodeWorkspace {
     nearest: Vec<u32>,
     mdt: Vec<f32>,
     raw: Vec<f32>,
+    /// The raw descriptor quantised for the int8 whitening.
+    query: QuantisedQuery,
 }
 
 /// Apply `spec` to raw SIFT: drop flat patches, RootSIFT. Appends rows of
@@ -455,7 +458,7 @@ impl Encoder {
         let mut raw = std::mem::take(&mut ws.raw);
         self.encode_raw(features, ws, &mut raw);
         match &self.whitening {
-            Some(w) => w.apply(&raw, out),
+            Some(w) => w.apply(&raw, &mut ws.query, out),
             None => {
                 out.clear();
                 out.extend_from_slice(&raw);

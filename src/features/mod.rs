@@ -10,6 +10,7 @@ pub mod codebook;
 pub mod descriptor;
 pub mod dsift;
 pub mod gemm;
+pub mod int8;
 pub mod kernels;
 pub mod local;
 pub mod training;

@@ -14,6 +14,13 @@
 //! applied twice, stable for the well-conditioned bases the power iteration
 //! produces.
 //!
+//! The projection is stored as int8, one scale per row, and applied in
+//! integers ([`super::int8`]): 4x smaller than f32 (the default model's
+//! 33.5 MB become 8.4 MB) and 2-3x faster per frame, with the same bits on
+//! every CPU. Quantising is a fixed change of the learned linear map, applied
+//! alike to enrolled frames and queries, and measured to keep the accuracy
+//! (README, "Cost"). Models written before keep their f32 projection exactly.
+//!
 //! Invariants: `apply` writes exactly `dims` finite values of unit L2 norm
 //! (or zeros for a zero input); no I/O, no threads.
 
@@ -23,6 +30,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use super::gemm::{Matrix, product};
+use super::int8::{QuantisedQuery, QuantisedRows};
 use super::kernels::dot;
 
 /// Extra random directions beyond `dims` (Halko et al. suggest 5-10; more
@@ -53,11 +61,29 @@ pub struct Whitening {
     input: usize,
     mean: Vec<f32>,
     /// `dims x input`, row-major, rows already divided by sqrt(variance + reg).
-    projection: Vec<f32>,
+    projection: Projection,
     /// Variance of each kept direction (descending).
     variances: Vec<f32>,
     /// `P mean`, so applying is one dot product per output.
     offset: Vec<f32>,
+}
+
+/// How the projection is held: int8 rows for every model trained now, f32
+/// for a model file written before int8 (read and applied as it was).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Projection {
+    F32(Vec<f32>),
+    Int8(QuantisedRows),
+}
+
+impl Projection {
+    /// Bytes the projection takes in memory (and, near enough, on disk).
+    pub fn bytes(&self) -> usize {
+        match self {
+            Projection::F32(p) => p.len() * 4,
+            Projection::Int8(q) => q.bytes(),
+        }
+    }
 }
 
 impl Whitening {
@@ -143,6 +169,7 @@ impl Whitening {
                 }
             }
         }
+        let projection = Projection::Int8(QuantisedRows::quantise(&projection, input));
         Ok(Whitening::assemble(
             mean,
             projection,
@@ -150,12 +177,12 @@ impl Whitening {
         ))
     }
 
-    fn assemble(mean: Vec<f32>, projection: Vec<f32>, variances: Vec<f32>) -> Whitening {
+    fn assemble(mean: Vec<f32>, projection: Projection, variances: Vec<f32>) -> Whitening {
         let input = mean.len();
-        let offset = projection
-            .chunks_exact(input)
-            .map(|p| dot(p, &mean))
-            .collect();
+        let offset = match &projection {
+            Projection::F32(p) => p.chunks_exact(input).map(|p| dot(p, &mean)).collect(),
+            Projection::Int8(q) => q.dot_f32(&mean),
+        };
         Whitening {
             input,
             mean,
@@ -168,23 +195,25 @@ impl Whitening {
     /// Rebuild from stored parts, checking their shapes.
     pub fn from_parts(
         mean: Vec<f32>,
-        projection: Vec<f32>,
+        projection: Projection,
         variances: Vec<f32>,
     ) -> Result<Whitening, WhitenError> {
         let input = mean.len();
         let dims = variances.len();
-        if input == 0 || dims == 0 || projection.len() != input * dims {
+        let (values, cols) = match &projection {
+            Projection::F32(p) => (p.len(), input),
+            Projection::Int8(q) => (q.values().len(), q.cols()),
+        };
+        if input == 0 || dims == 0 || cols != input || values != input * dims {
             return Err(WhitenError::Shape(format!(
-                "mean {input}, variances {dims}, projection {}",
-                projection.len()
+                "mean {input}, variances {dims}, projection of {values} values in rows of {cols}"
             )));
         }
-        if mean
-            .iter()
-            .chain(&projection)
-            .chain(&variances)
-            .any(|v| !v.is_finite())
-        {
+        let finite_projection = match &projection {
+            Projection::F32(p) => p.iter().all(|v| v.is_finite()),
+            Projection::Int8(q) => q.scales().iter().all(|v| v.is_finite()),
+        };
+        if !finite_projection || mean.iter().chain(&variances).any(|v| !v.is_finite()) {
             return Err(WhitenError::Shape("non-finite values".into()));
         }
         Ok(Whitening::assemble(mean, projection, variances))
@@ -202,7 +231,7 @@ impl Whitening {
         &self.mean
     }
 
-    pub fn projection(&self) -> &[f32] {
+    pub fn projection(&self) -> &Projection {
         &self.projection
     }
 
@@ -210,20 +239,27 @@ impl Whitening {
         &self.variances
     }
 
-    /// Whiten one descriptor into `out` (`dims` values, unit L2 or zero).
-    pub fn apply(&self, x: &[f32], out: &mut Vec<f32>) {
+    /// Whiten one descriptor into `out` (`dims` values, unit L2 or zero);
+    /// `query` is scratch for the int8 projection.
+    pub fn apply(&self, x: &[f32], query: &mut QuantisedQuery, out: &mut Vec<f32>) {
         out.clear();
         if x.len() != self.input || x.iter().all(|&v| v == 0.0) {
             out.resize(self.dims(), 0.0);
             return;
         }
         // P (x - mean) = P x - P mean; P mean is folded into `offset`.
-        out.extend(
-            self.projection
-                .chunks_exact(self.input)
-                .zip(&self.offset)
-                .map(|(p, o)| dot(p, x) - o),
-        );
+        match &self.projection {
+            Projection::F32(p) => out.extend(
+                p.chunks_exact(self.input)
+                    .zip(&self.offset)
+                    .map(|(p, o)| dot(p, x) - o),
+            ),
+            Projection::Int8(q) => {
+                query.set(x);
+                q.dot_query(query, out);
+                out.iter_mut().zip(&self.offset).for_each(|(v, o)| *v -= o);
+            }
+        }
         let norm = out.iter().map(|v| v * v).sum::<f32>().sqrt();
         if norm > 0.0 && norm.is_finite() {
             out.iter_mut().for_each(|v| *v /= norm);
@@ -311,13 +347,18 @@ mod tests {
         let mut out = Vec::new();
         let mut cov = [[0f64; 3]; 3];
         let mut raw = Vec::new();
+        let mut query = QuantisedQuery::default();
+        let Projection::Int8(projection) = w.projection() else {
+            panic!("a fitted whitening is int8");
+        };
+        let rows: Vec<Vec<f32>> = (0..3).map(|r| projection.row(r)).collect();
         for r in x.chunks_exact(6) {
-            w.apply(r, &mut out);
+            w.apply(r, &mut query, &mut out);
             let n: f32 = out.iter().map(|v| v * v).sum();
             assert!((n - 1.0).abs() < 1e-4);
             // Un-normalised projection for the covariance check.
             raw.clear();
-            raw.extend(w.projection().chunks_exact(6).map(|p| {
+            raw.extend(rows.iter().map(|p| {
                 p.iter()
                     .zip(r)
                     .zip(w.mean())
@@ -351,11 +392,40 @@ mod tests {
         let w = Whitening::fit(data(100), 6, 2, 0.1, 0).unwrap();
         let back = Whitening::from_parts(
             w.mean().to_vec(),
-            w.projection().to_vec(),
+            w.projection().clone(),
             w.variances().to_vec(),
         )
         .unwrap();
         assert_eq!(back, w);
-        assert!(Whitening::from_parts(vec![0.0; 6], vec![0.0; 5], vec![1.0]).is_err());
+        let short = Projection::F32(vec![0.0; 5]);
+        assert!(Whitening::from_parts(vec![0.0; 6], short, vec![1.0]).is_err());
+        let wide = Projection::Int8(QuantisedRows::quantise(&[1.0; 7], 7));
+        assert!(Whitening::from_parts(vec![0.0; 6], wide, vec![1.0]).is_err());
+    }
+
+    #[test]
+    fn int8_projection_whitens_like_its_f32_values() {
+        // The same rows held as f32 (how a model written before int8 is
+        // read) whiten alike: only the query's i16 rounding differs.
+        let x = data(500);
+        let w = Whitening::fit(x.clone(), 6, 3, 0.1, 7).unwrap();
+        let Projection::Int8(q) = w.projection() else {
+            panic!("a fitted whitening is int8");
+        };
+        let rows: Vec<f32> = (0..3).flat_map(|r| q.row(r)).collect();
+        let f32_whitening = Whitening::from_parts(
+            w.mean().to_vec(),
+            Projection::F32(rows),
+            w.variances().to_vec(),
+        )
+        .unwrap();
+        let (mut a, mut b, mut query) = (Vec::new(), Vec::new(), QuantisedQuery::default());
+        for r in x.chunks_exact(6).take(50) {
+            w.apply(r, &mut query, &mut a);
+            f32_whitening.apply(r, &mut query, &mut b);
+            for (u, v) in a.iter().zip(&b) {
+                assert!((u - v).abs() < 1e-3, "{a:?} vs {b:?}");
+            }
+        }
     }
 }

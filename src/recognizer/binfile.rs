@@ -331,6 +331,10 @@ impl Writer {
             self.f32(*x);
         }
     }
+    pub fn i8s(&mut self, v: &[i8]) {
+        self.u64(v.len() as u64);
+        self.buf.extend(v.iter().map(|&x| x as u8));
+    }
     pub fn str(&mut self, s: &str) {
         self.u32(s.len() as u32);
         self.buf.extend_from_slice(s.as_bytes());
@@ -393,6 +397,10 @@ impl<'a> Reader<'a> {
             .chunks_exact(4)
             .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
             .collect())
+    }
+    pub fn i8s(&mut self) -> Result<Vec<i8>, String> {
+        let n = usize::try_from(self.u64()?).map_err(|e| e.to_string())?;
+        Ok(self.take(n)?.iter().map(|&b| b as i8).collect())
     }
     pub fn str(&mut self) -> Result<String, String> {
         let n = self.u32()? as usize;

@@ -50,7 +50,8 @@ use crate::features::cmd::{CmdBlock, CmdGain, CmdModel, CmdReading, CmdSpec};
 use crate::features::codebook::{Codebook, Fnv64};
 use crate::features::descriptor::{DescriptorKind, DescriptorSpec, Encoder, LocalSpec};
 use crate::features::dsift::{DsiftOptions, DsiftSpec};
-use crate::features::whiten::Whitening;
+use crate::features::int8::QuantisedRows;
+use crate::features::whiten::{Projection, Whitening};
 use crate::speech::wording::spoken_name;
 
 pub const LANDMARKS_FILE: &str = "landmarks.bin";
@@ -191,14 +192,25 @@ impl SiteModel {
             w.f32s(&b.mean);
             w.f32s(&b.whitening);
         }
+        // Whitening flag: 0 none, 1 f32 projection (models written before
+        // int8, kept as they are), 2 int8 projection with row scales.
         match self.encoder.whitening() {
             None => w.u8(0),
-            Some(wh) => {
-                w.u8(1);
-                w.f32s(wh.mean());
-                w.f32s(wh.projection());
-                w.f32s(wh.variances());
-            }
+            Some(wh) => match wh.projection() {
+                Projection::F32(p) => {
+                    w.u8(1);
+                    w.f32s(wh.mean());
+                    w.f32s(p);
+                    w.f32s(wh.variances());
+                }
+                Projection::Int8(q) => {
+                    w.u8(2);
+                    w.f32s(wh.mean());
+                    w.i8s(q.values());
+                    w.f32s(q.scales());
+                    w.f32s(wh.variances());
+                }
+            },
         }
         w.buf
     }
@@ -280,9 +292,18 @@ impl SiteModel {
             .map_err(|e| invalid(e.to_string()))?;
         let whitening = match r.u8().map_err(invalid)? {
             0 => None,
-            1 => {
+            flag @ (1 | 2) => {
                 let mean = r.f32s().map_err(invalid)?;
-                let projection = r.f32s().map_err(invalid)?;
+                let projection = if flag == 1 {
+                    Projection::F32(r.f32s().map_err(invalid)?)
+                } else {
+                    let values = r.i8s().map_err(invalid)?;
+                    let scales = r.f32s().map_err(invalid)?;
+                    Projection::Int8(
+                        QuantisedRows::from_parts(mean.len(), values, scales)
+                            .map_err(|e| invalid(format!("whitening: {e}")))?,
+                    )
+                };
                 let variances = r.f32s().map_err(invalid)?;
                 Some(
                     Whitening::from_parts(mean, projection, variances)
@@ -986,7 +1007,7 @@ impl Site {
 
     /// The matcher's gallery: one row per landmark, class = place index.
     pub fn gallery(&self) -> Gallery {
-        let mut g = Gallery::new(self.model.encoder.len());
+        let mut g = Gallery::with_capacity(self.model.encoder.len(), self.landmarks.len());
         for l in &self.landmarks {
             g.push(&l.descriptor, l.place);
         }

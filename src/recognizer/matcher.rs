@@ -2,7 +2,12 @@
 //! with every stored descriptor, ranked, and the k-nearest-neighbour vote.
 //!
 //! Each stored descriptor is standardised once (mean removed, unit L2 norm),
-//! so Eq. 7 for a query is one dot product per landmark.
+//! so Eq. 7 for a query is one dot product per landmark. The standardised
+//! rows are held as int8 with a scale each ([`crate::features::int8`]): a
+//! quarter of the memory of f32, and the query's pass over every landmark
+//! (memory-bound at f32) 2-3x faster. A correlation moves by about 4e-4
+//! (half a step of 1/127 of a row's largest value, over 512 values) and at
+//! most by 1.3e-2; the accuracy this keeps is measured (README, "Cost").
 //!
 //! Architecture invariant: no I/O, no threads, nothing fails after the
 //! gallery is built. Correlations are in [-1, 1]; a descriptor with zero
@@ -44,6 +49,7 @@ pub fn standardize(v: &[f32], out: &mut Vec<f32>) -> bool {
     true
 }
 
+use crate::features::int8::{QuantisedQuery, QuantisedRows};
 use crate::features::kernels::dot;
 
 /// A stored descriptor's rank for one query.
@@ -57,20 +63,36 @@ pub struct Match {
     pub score: f32,
 }
 
-/// Standardised stored descriptors with their class indices.
+/// Standardised stored descriptors (int8) with their class indices.
 #[derive(Debug, Clone, Default)]
 pub struct Gallery {
     dim: usize,
-    rows: Vec<f32>,
+    rows: QuantisedRows,
     classes: Vec<u32>,
+}
+
+/// A query's scratch for [`Gallery::correlations`], reused across frames.
+#[derive(Debug, Clone, Default)]
+pub struct QueryScratch {
+    standardised: Vec<f32>,
+    quantised: QuantisedQuery,
 }
 
 impl Gallery {
     pub fn new(dim: usize) -> Gallery {
         Gallery {
             dim,
-            rows: Vec::new(),
+            rows: QuantisedRows::new(dim),
             classes: Vec::new(),
+        }
+    }
+
+    /// An empty gallery with room for `rows` descriptors, allocated once.
+    pub fn with_capacity(dim: usize, rows: usize) -> Gallery {
+        Gallery {
+            dim,
+            rows: QuantisedRows::with_capacity(dim, rows),
+            classes: Vec::with_capacity(rows),
         }
     }
 
@@ -80,8 +102,13 @@ impl Gallery {
         let mut s = Vec::with_capacity(self.dim);
         standardize(descriptor, &mut s);
         s.resize(self.dim, 0.0);
-        self.rows.extend_from_slice(&s);
+        self.rows.push(&s);
         self.classes.push(class);
+    }
+
+    /// Bytes the stored rows take.
+    pub fn bytes(&self) -> usize {
+        self.rows.bytes() + self.classes.len() * 4
     }
 
     pub fn len(&self) -> usize {
@@ -100,29 +127,22 @@ impl Gallery {
         &self.classes
     }
 
-    /// The standardised row `i`.
-    pub fn row(&self, i: usize) -> &[f32] {
-        &self.rows[i * self.dim..(i + 1) * self.dim]
-    }
-
     /// Correlation of `query` with every stored descriptor, in gallery order.
-    pub fn correlations(&self, query: &[f32], scratch: &mut Vec<f32>, out: &mut Vec<f32>) {
+    pub fn correlations(&self, query: &[f32], scratch: &mut QueryScratch, out: &mut Vec<f32>) {
         out.clear();
-        if !standardize(query, scratch) {
+        if query.len() != self.dim || !standardize(query, &mut scratch.standardised) {
             out.resize(self.len(), 0.0);
             return;
         }
-        out.extend(
-            self.rows
-                .chunks_exact(self.dim)
-                .map(|r| dot(r, scratch).clamp(-1.0, 1.0)),
-        );
+        scratch.quantised.set(&scratch.standardised);
+        self.rows.dot_query(&scratch.quantised, out);
+        out.iter_mut().for_each(|c| *c = c.clamp(-1.0, 1.0));
     }
 
     /// All stored descriptors ranked by correlation with `query`, best first
     /// (ties: lower index first, so the order is deterministic).
     pub fn rank(&self, query: &[f32]) -> Vec<Match> {
-        let mut scratch = Vec::new();
+        let mut scratch = QueryScratch::default();
         let mut scores = Vec::new();
         self.correlations(query, &mut scratch, &mut scores);
         rank_scores(&scores, &self.classes)
@@ -248,7 +268,27 @@ mod tests {
         g.push(&[5.0, 1.0, 1.0, 1.0], 2);
         let ranked = g.rank(&[0.0, 2.0, 0.0, 2.0]);
         assert_eq!(ranked[0].class, 1);
-        assert!((ranked[0].score - 1.0).abs() < 1e-6);
+        assert!((ranked[0].score - 1.0).abs() < 1e-3);
+    }
+
+    proptest! {
+        #[test]
+        fn gallery_correlations_are_pearson_within_the_int8_step(
+            rows in proptest::collection::vec(proptest::collection::vec(-1.0f32..1.0, 64), 1..6),
+            query in proptest::collection::vec(-1.0f32..1.0, 64),
+        ) {
+            let mut g = Gallery::new(64);
+            for r in &rows {
+                g.push(r, 0);
+            }
+            let mut out = Vec::new();
+            g.correlations(&query, &mut QueryScratch::default(), &mut out);
+            for (r, got) in rows.iter().zip(&out) {
+                // Half a step of 1/127 of the largest standardised value,
+                // summed over 64 values of a unit query: at most 64^0.5 / 254.
+                prop_assert!((got - pearson(r, &query)).abs() <= 8.0 / 254.0);
+            }
+        }
     }
 
     #[test]

@@ -12,7 +12,7 @@ use std::time::Instant;
 use super::describe::Describer;
 use super::filter::{Decision, DecisionFilter, DecisionSpec, Evidence, Hierarchy};
 use super::landmarks::Site;
-use super::matcher::{Gallery, class_scores};
+use super::matcher::{Gallery, QueryScratch, class_scores};
 use crate::features::dsift::DsiftSpec;
 use crate::frame::Frame;
 use crate::pressure::{PressureSample, height_between};
@@ -60,7 +60,7 @@ pub struct Recognizer {
     filter: DecisionFilter,
     describer: Describer,
     descriptor: Vec<f32>,
-    scratch: Vec<f32>,
+    scratch: QueryScratch,
     scores: Vec<f32>,
     per_place: Vec<f32>,
     /// The barometer's zero: the first reading since the sensor (re)started.
@@ -70,9 +70,12 @@ pub struct Recognizer {
 }
 
 impl Recognizer {
-    pub fn new(site: Site, decision: &DecisionSpec, quality: QualitySpec) -> Recognizer {
+    pub fn new(mut site: Site, decision: &DecisionSpec, quality: QualitySpec) -> Recognizer {
         let scales = site.model.scales();
         let gallery = site.gallery();
+        // Matching needs the gallery alone: the landmarks' f32 descriptors
+        // (4x its size) are not kept beside it.
+        site.landmarks = Vec::new();
         let labels: Vec<&str> = site.places.iter().map(|p| p.label.as_str()).collect();
         // Floors the site knows the height of let a barometer move the floor belief.
         let hierarchy = Hierarchy::from_labels(&labels).with_floor_heights(&site.floor_heights);
@@ -84,7 +87,7 @@ impl Recognizer {
             filter,
             describer: Describer::new(quality),
             descriptor: Vec::new(),
-            scratch: Vec::new(),
+            scratch: QueryScratch::default(),
             scores: Vec::new(),
             per_place: Vec::new(),
             pressure_zero: None,

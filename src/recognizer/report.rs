@@ -11,7 +11,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use super::landmarks::{Level, Site};
-use super::matcher::class_scores;
+use super::matcher::{QueryScratch, class_scores};
 
 /// Below this share of held-out frames named right, a place is weak.
 pub const WEAK: f64 = 0.5;
@@ -69,7 +69,8 @@ pub fn report(site: &Site, clips: &[String]) -> SiteReport {
     }
     let mut tally = vec![Tally::default(); n];
     let mut crossings: BTreeMap<(String, String), usize> = BTreeMap::new();
-    let (mut scratch, mut scores, mut per_class) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut scratch, mut scores, mut per_class) =
+        (QueryScratch::default(), Vec::new(), Vec::new());
     for (i, l) in site.landmarks.iter().enumerate() {
         let p = l.place as usize;
         if clip_sets[p].len() < 2 {
