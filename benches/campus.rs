@@ -57,8 +57,9 @@ fn frames(tmp: &Path) -> (PathBuf, String) {
     (dir, what)
 }
 
-/// (ms per frame, p95, MB peak) from `replay`'s summary line.
-fn replay(site: &Path, frames: &Path) -> (f64, f64, f64) {
+/// (ms per frame, p95, MB peak, ms from start to the first frame) from
+/// `replay`'s summary line.
+fn replay(site: &Path, frames: &Path) -> (f64, f64, f64, f64) {
     let out = Command::new(env!("CARGO_BIN_EXE_roomsense"))
         .args(["replay", "--speed", "max", "--site"])
         .arg(site)
@@ -90,6 +91,7 @@ fn replay(site: &Path, frames: &Path) -> (f64, f64, f64) {
         number_before(" ms per frame"),
         number_before(" ms)"),
         number_before(" MB"),
+        number_before(" ms after start"),
     )
 }
 
@@ -103,9 +105,9 @@ fn main() {
         site.save_landmarks().unwrap();
         let bytes = std::fs::metadata(dir.join("landmarks.bin")).unwrap().len();
         drop(site);
-        let (ms, p95, mb) = replay(&dir, &frames);
+        let (ms, p95, mb, first) = replay(&dir, &frames);
         println!(
-            "{name}: {landmarks} landmarks, {places} places, {ms:.1} ms per frame, {mb:.0} MB peak (p95 {p95:.1} ms; landmarks.bin {:.0} MB)",
+            "{name}: {landmarks} landmarks, {places} places, {ms:.1} ms per frame, {mb:.0} MB peak (p95 {p95:.1} ms; first frame {first:.0} ms after start; landmarks.bin {:.0} MB)",
             bytes as f64 / 1e6
         );
     }

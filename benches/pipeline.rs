@@ -3,7 +3,8 @@
 //! every landmark, per-place scores, temporal decision), keyed by descriptor
 //! and frame size, against a site the size of the benchmark building (2043
 //! landmarks, 102 places). The paper's CMD and the daemon's default run side
-//! by side so the ratio can be read off one report.
+//! by side so the ratio can be read off one report, and the default once
+//! more with the f32 whitening of models written before int8.
 //!
 //! Frames: real ones from `$ROOMSENSE_DATA/ie-tower` (default
 //! `../shared/data`) when present, otherwise a generated texture (printed).
@@ -28,32 +29,35 @@ const LANDMARKS: usize = 2043;
 const PLACES: usize = 102;
 
 mod synthetic;
-use synthetic::{frame_image, site_for};
+use synthetic::{Storage, frame_image, site_stored};
 
 fn bench(c: &mut Criterion) {
     let descriptors = [
         (
             "paper-cmd",
             DescriptorSpec::paper(roomsense::features::descriptor::DescriptorKind::Cmd),
+            Storage::Int8,
         ),
-        ("default", daemon_default()),
+        ("default", daemon_default(), Storage::Int8),
+        // The same with the f32 whitening of models written before int8.
+        ("default-f32-model", daemon_default(), Storage::F32),
     ];
     let mut group = c.benchmark_group("recognize_frame");
     group.measurement_time(Duration::from_secs(5));
     for width in [DEFAULT_PROCESSING_WIDTH, 480] {
         let (gray, what) = frame_image(width);
-        for (name, spec) in &descriptors {
+        for (name, spec, storage) in &descriptors {
             let tmp = tempfile::tempdir().unwrap();
-            let site = site_for(*spec, tmp.path(), LANDMARKS, PLACES);
+            let site = site_stored(*spec, *storage, tmp.path(), LANDMARKS, PLACES);
             let model_bytes = site.model.encoder.codebook().centroids().len() * 4
                 + site
                     .model
                     .encoder
                     .whitening()
                     .map_or(0, |w| w.projection().bytes() + w.mean().len() * 4);
-            let landmark_bytes: usize = site.landmarks.iter().map(|l| l.descriptor.len() * 4).sum();
+            let landmark_bytes = site.gallery().bytes();
             eprintln!(
-                "{name} ({spec}) at {}x{} ({what}): {} values per descriptor; model {:.1} MB, {LANDMARKS} landmarks {:.1} MB",
+                "{name} ({spec}) at {}x{} ({what}): {} values per descriptor; model {:.1} MB, {LANDMARKS} landmarks {:.1} MB in the gallery",
                 gray.width(),
                 gray.height(),
                 site.model.encoder.len(),

@@ -23,6 +23,20 @@ pub mod pressure;
 pub mod recognizer;
 pub mod speech;
 
+static PROCESS_START: std::sync::OnceLock<std::time::Instant> = std::sync::OnceLock::new();
+
+/// Mark the process's start: `main` calls it first, so
+/// [`since_process_start`] counts from there (the exec and the dynamic
+/// loader before it, a few milliseconds, are not seen).
+pub fn mark_process_start() {
+    PROCESS_START.get_or_init(std::time::Instant::now);
+}
+
+/// Time since [`mark_process_start`] (or since this first call).
+pub fn since_process_start() -> std::time::Duration {
+    PROCESS_START.get_or_init(std::time::Instant::now).elapsed()
+}
+
 /// An error and its causes on one line, each said once: "cannot read config
 /// x.toml: No such file or directory (os error 2)". A message that already
 /// quotes its cause (thiserror's `"...: {source}"` beside `#[source]`) is

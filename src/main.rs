@@ -11,6 +11,7 @@ use clap::Parser;
 use commands::logging;
 
 fn main() -> ExitCode {
+    roomsense::mark_process_start();
     let cli = cli::Cli::parse();
     let journal = logging::init(cli.log.as_deref());
     match commands::run(cli.command) {

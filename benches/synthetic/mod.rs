@@ -16,7 +16,7 @@ use roomsense::features::cmd::{CmdBlock, CmdModel};
 use roomsense::features::codebook::Codebook;
 use roomsense::features::descriptor::{DescriptorSpec, Encoder};
 use roomsense::features::dsift::{DESCRIPTOR_LEN, DsiftOptions};
-use roomsense::features::int8::QuantisedRows;
+use roomsense::features::quantised::QuantisedRows;
 use roomsense::features::whiten::{Projection, Whitening};
 use roomsense::frame::resize_to_width;
 use roomsense::recognizer::landmarks::{Site, SiteModel};
@@ -51,9 +51,29 @@ fn random_unit(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
     v.into_iter().map(|x| x / norm).collect()
 }
 
+/// How a synthetic model holds its whitening.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Storage {
+    /// Int8 rows, as every model trained now.
+    Int8,
+    /// F32 rows, as models written before int8 (still read and applied).
+    F32,
+}
+
 /// A site of `landmarks` random landmarks of `places` places (on 25
 /// floors) with a model of `spec`'s shapes, in memory (save it to keep it).
 pub fn site_for(spec: DescriptorSpec, dir: &Path, landmarks: usize, places: usize) -> Site {
+    site_stored(spec, Storage::Int8, dir, landmarks, places)
+}
+
+/// [`site_for`], its whitening held as `storage` says.
+pub fn site_stored(
+    spec: DescriptorSpec,
+    storage: Storage,
+    dir: &Path,
+    landmarks: usize,
+    places: usize,
+) -> Site {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let centroids: Vec<f32> = (0..spec.k)
         .flat_map(|_| random_unit(&mut rng, DESCRIPTOR_LEN))
@@ -62,8 +82,10 @@ pub fn site_for(spec: DescriptorSpec, dir: &Path, landmarks: usize, places: usiz
     let whitening = spec.whiten.map(|d| {
         let len = spec.raw_len(DESCRIPTOR_LEN);
         let projection: Vec<f32> = (0..d).flat_map(|_| random_unit(&mut rng, len)).collect();
-        // Int8, as every model trained now holds it.
-        let projection = Projection::Int8(QuantisedRows::quantise(&projection, len));
+        let projection = match storage {
+            Storage::Int8 => Projection::Int8(QuantisedRows::<i8>::quantise(&projection, len)),
+            Storage::F32 => Projection::F32(projection),
+        };
         Whitening::from_parts(vec![0.0; len], projection, vec![1.0; d]).unwrap()
     });
     // CMD's learned reading: one symmetric block per sub-part (the parts

@@ -6,7 +6,6 @@ use roomsense::config::{self, Config};
 use roomsense::daemon::notify::Notifier;
 use roomsense::daemon::{self, FrameInput, PressureFeed, RunSpec, RunSummary, SiteInput};
 use roomsense::pressure;
-use roomsense::recognizer::landmarks::Site;
 
 use crate::cli::{ReplayArgs, RunArgs, SpeedArg};
 
@@ -51,7 +50,6 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
     if args.keys {
         eprintln!("keys: {} (then Enter)", roomsense::input::terminal::help());
     }
-    let site = Site::load(&args.site)?;
     let source = match (&args.video, &args.frames) {
         (Some(v), _) => SourceKind::Video(v.clone()),
         (None, Some(f)) => SourceKind::from_path(f),
@@ -61,15 +59,9 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         Some(path) => PressureFeed::Track(pressure::read_track(path)?),
         None => PressureFeed::None,
     };
-    if matches!(pressure, PressureFeed::Track(_)) && site.floor_heights.is_empty() {
-        tracing::warn!(
-            site = %site.dir.display(),
-            "the site knows no floor heights (enroll with --pressure): the track is only recorded in the events"
-        );
-    }
     let spec = RunSpec {
         config,
-        site: SiteInput::Loaded(Box::new(site)),
+        site: SiteInput::Required(args.site.clone()),
         source: FrameInput::Kind(source),
         speed: match args.speed {
             SpeedArg::Max => Speed::Max,
@@ -94,8 +86,11 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
 
 pub fn print_summary(s: &RunSummary) -> anyhow::Result<()> {
     let memory = peak_resident_mb().map_or(String::new(), |mb| format!("; peak memory {mb:.0} MB"));
+    let first = s.first_frame_ms.map_or(String::new(), |ms| {
+        format!("; first frame {ms:.0} ms after start")
+    });
     outln!(
-        "{} frames ({} unusable, {} dropped), {} announcements; recognition {:.1} ms per frame (p95 {:.1} ms); {:.1} s{memory}",
+        "{} frames ({} unusable, {} dropped), {} announcements; recognition {:.1} ms per frame (p95 {:.1} ms); {:.1} s{first}{memory}",
         s.frames,
         s.unusable_frames,
         s.dropped_frames,

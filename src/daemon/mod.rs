@@ -97,8 +97,11 @@ impl std::fmt::Debug for FrameInput {
 /// Which site to recognise.
 #[derive(Debug)]
 pub enum SiteInput {
-    /// A site already loaded (replay, demo, tests).
+    /// A site already loaded (demo, tests).
     Loaded(Box<Site>),
+    /// The site in this folder (replay): a site that does not load is an
+    /// error.
+    Required(PathBuf),
     /// The site in this folder (the service): if it is missing or broken
     /// the daemon says so once and waits for it.
     Folder(PathBuf),
@@ -158,6 +161,8 @@ pub struct RunSummary {
     pub mean_ms: f64,
     pub p95_ms: f64,
     pub wall_seconds: f64,
+    /// From the process's start to the first frame recognised (ms).
+    pub first_frame_ms: Option<f64>,
 }
 
 impl RunSummary {
@@ -218,11 +223,31 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
     mut signals: mpsc::Receiver<Signal>,
 ) -> anyhow::Result<RunSummary> {
-    let (mut daemon, site) = Daemon::new(spec)?;
-    let site = match site {
-        SiteInput::Loaded(site) => Ok(*site),
-        SiteInput::Folder(dir) => load_site(&dir).await,
+    // The site loads while the speech engine starts (espeak-ng takes about
+    // 0.1 s): the first frame is recognised that much sooner.
+    let loading = match &spec.site {
+        SiteInput::Loaded(_) => None,
+        SiteInput::Required(dir) | SiteInput::Folder(dir) => Some(load_site(dir.clone())),
     };
+    let with_track = matches!(spec.pressure, PressureFeed::Track(_));
+    let (mut daemon, site) = Daemon::new(spec)?;
+    let site = match (site, loading) {
+        (SiteInput::Loaded(site), _) => Ok(*site),
+        (SiteInput::Required(_), Some(loading)) => Ok(loading.await?),
+        (_, loading) => match loading {
+            Some(loading) => loading.await,
+            None => Err(anyhow::anyhow!("no site to load")),
+        },
+    };
+    if let Ok(site) = &site
+        && with_track
+        && site.floor_heights.is_empty()
+    {
+        tracing::warn!(
+            site = %site.dir.display(),
+            "the site knows no floor heights (enroll with --pressure): the track is only recorded in the events"
+        );
+    }
     match site {
         Ok(site) => {
             daemon.start(site)?;
@@ -282,12 +307,14 @@ impl SiteWait {
 }
 
 /// Load the site at `dir` off the async task (it reads the whole model).
-async fn load_site(dir: &Path) -> anyhow::Result<Site> {
-    let dir = dir.to_owned();
-    let loaded: Result<Site, LandmarkError> = tokio::task::spawn_blocking(move || Site::load(&dir))
-        .await
-        .context("the site loading task failed")?;
-    Ok(loaded?)
+/// Load the site in `dir` on a blocking thread, started now.
+fn load_site(dir: PathBuf) -> impl Future<Output = anyhow::Result<Site>> {
+    let task = tokio::task::spawn_blocking(move || Site::load(&dir));
+    async move {
+        let loaded: Result<Site, LandmarkError> =
+            task.await.context("the site loading task failed")?;
+        Ok(loaded?)
+    }
 }
 
 /// Open the speech sink the spec asks for (with the optional fallback).
@@ -549,7 +576,7 @@ impl Daemon {
         };
         let site_dir = match &spec.site {
             SiteInput::Loaded(site) => site.dir.clone(),
-            SiteInput::Folder(dir) => dir.clone(),
+            SiteInput::Required(dir) | SiteInput::Folder(dir) => dir.clone(),
         };
         let (input_tx, input) = mpsc::channel(INPUT_QUEUE);
         let send = move |msg| input_tx.blocking_send(msg).is_ok();
@@ -812,6 +839,9 @@ impl Daemon {
         height_m: Option<f64>,
     ) -> anyhow::Result<()> {
         self.summary.frames += 1;
+        self.summary
+            .first_frame_ms
+            .get_or_insert_with(|| crate::since_process_start().as_secs_f64() * 1e3);
         if self.camera == CameraState::Starting {
             self.camera = CameraState::Working;
         }
@@ -1060,7 +1090,7 @@ impl Daemon {
         let dir = self.site_dir.clone();
         self.loading = Some(Loading {
             purpose,
-            task: tokio::spawn(async move { load_site(&dir).await }),
+            task: tokio::spawn(async move { load_site(dir).await }),
             again: false,
         });
     }

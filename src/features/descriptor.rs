@@ -48,7 +48,7 @@ use std::str::FromStr;
 use super::cmd::{CmdModel, CmdSpec};
 use super::codebook::Codebook;
 use super::gemm::{Matrix, sgemm};
-use super::int8::QuantisedQuery;
+use super::quantised::QuantisedQuery;
 use super::whiten::Whitening;
 
 /// The descriptor families.

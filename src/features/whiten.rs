@@ -15,7 +15,7 @@
 //! produces.
 //!
 //! The projection is stored as int8, one scale per row, and applied in
-//! integers ([`super::int8`]): 4x smaller than f32 (the default model's
+//! integers ([`super::quantised`]): 4x smaller than f32 (the default model's
 //! 33.5 MB become 8.4 MB) and 2-3x faster per frame, with the same bits on
 //! every CPU. Quantising is a fixed change of the learned linear map, applied
 //! alike to enrolled frames and queries, and measured to keep the accuracy
@@ -30,8 +30,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use super::gemm::{Matrix, product};
-use super::int8::{QuantisedQuery, QuantisedRows};
 use super::kernels::dot;
+use super::quantised::{QuantisedQuery, QuantisedRows};
 
 /// Extra random directions beyond `dims` (Halko et al. suggest 5-10; more
 /// costs little and tightens the smaller components).
@@ -73,7 +73,7 @@ pub struct Whitening {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Projection {
     F32(Vec<f32>),
-    Int8(QuantisedRows),
+    Int8(QuantisedRows<i8>),
 }
 
 impl Projection {
@@ -255,8 +255,7 @@ impl Whitening {
                     .map(|(p, o)| dot(p, x) - o),
             ),
             Projection::Int8(q) => {
-                query.set(x);
-                q.dot_query(query, out);
+                q.dot_query(x, query, out);
                 out.iter_mut().zip(&self.offset).for_each(|(v, o)| *v -= o);
             }
         }

@@ -50,7 +50,7 @@ use crate::features::cmd::{CmdBlock, CmdGain, CmdModel, CmdReading, CmdSpec};
 use crate::features::codebook::{Codebook, Fnv64};
 use crate::features::descriptor::{DescriptorKind, DescriptorSpec, Encoder, LocalSpec};
 use crate::features::dsift::{DsiftOptions, DsiftSpec};
-use crate::features::int8::QuantisedRows;
+use crate::features::quantised::QuantisedRows;
 use crate::features::whiten::{Projection, Whitening};
 use crate::speech::wording::spoken_name;
 
@@ -300,7 +300,7 @@ impl SiteModel {
                     let values = r.i8s().map_err(invalid)?;
                     let scales = r.f32s().map_err(invalid)?;
                     Projection::Int8(
-                        QuantisedRows::from_parts(mean.len(), values, scales)
+                        QuantisedRows::<i8>::from_parts(mean.len(), values, scales)
                             .map_err(|e| invalid(format!("whitening: {e}")))?,
                     )
                 };

@@ -3,11 +3,12 @@
 //!
 //! Each stored descriptor is standardised once (mean removed, unit L2 norm),
 //! so Eq. 7 for a query is one dot product per landmark. The standardised
-//! rows are held as int8 with a scale each ([`crate::features::int8`]): a
-//! quarter of the memory of f32, and the query's pass over every landmark
-//! (memory-bound at f32) 2-3x faster. A correlation moves by about 4e-4
-//! (half a step of 1/127 of a row's largest value, over 512 values) and at
-//! most by 1.3e-2; the accuracy this keeps is measured (README, "Cost").
+//! rows are held as int16 with a scale each ([`crate::features::quantised`]):
+//! half the memory of f32, and the query's pass over every landmark is
+//! exact integer sums. A correlation moves by about 2e-5 (the query's
+//! quantisation; the rows' is 1e-6). Int8 rows (4e-4) changed one of the
+//! ten announcements on the benchmark's second visits; int16 rows change
+//! none (README, "Cost").
 //!
 //! Architecture invariant: no I/O, no threads, nothing fails after the
 //! gallery is built. Correlations are in [-1, 1]; a descriptor with zero
@@ -49,8 +50,8 @@ pub fn standardize(v: &[f32], out: &mut Vec<f32>) -> bool {
     true
 }
 
-use crate::features::int8::{QuantisedQuery, QuantisedRows};
 use crate::features::kernels::dot;
+use crate::features::quantised::{QuantisedQuery, QuantisedRows};
 
 /// A stored descriptor's rank for one query.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -63,11 +64,11 @@ pub struct Match {
     pub score: f32,
 }
 
-/// Standardised stored descriptors (int8) with their class indices.
+/// Standardised stored descriptors (int16) with their class indices.
 #[derive(Debug, Clone, Default)]
 pub struct Gallery {
     dim: usize,
-    rows: QuantisedRows,
+    rows: QuantisedRows<i16>,
     classes: Vec<u32>,
 }
 
@@ -134,8 +135,8 @@ impl Gallery {
             out.resize(self.len(), 0.0);
             return;
         }
-        scratch.quantised.set(&scratch.standardised);
-        self.rows.dot_query(&scratch.quantised, out);
+        self.rows
+            .dot_query(&scratch.standardised, &mut scratch.quantised, out);
         out.iter_mut().for_each(|c| *c = c.clamp(-1.0, 1.0));
     }
 
@@ -268,12 +269,12 @@ mod tests {
         g.push(&[5.0, 1.0, 1.0, 1.0], 2);
         let ranked = g.rank(&[0.0, 2.0, 0.0, 2.0]);
         assert_eq!(ranked[0].class, 1);
-        assert!((ranked[0].score - 1.0).abs() < 1e-3);
+        assert!((ranked[0].score - 1.0).abs() < 1e-4);
     }
 
     proptest! {
         #[test]
-        fn gallery_correlations_are_pearson_within_the_int8_step(
+        fn gallery_correlations_are_pearson_within_the_int16_steps(
             rows in proptest::collection::vec(proptest::collection::vec(-1.0f32..1.0, 64), 1..6),
             query in proptest::collection::vec(-1.0f32..1.0, 64),
         ) {
@@ -284,9 +285,10 @@ mod tests {
             let mut out = Vec::new();
             g.correlations(&query, &mut QueryScratch::default(), &mut out);
             for (r, got) in rows.iter().zip(&out) {
-                // Half a step of 1/127 of the largest standardised value,
-                // summed over 64 values of a unit query: at most 64^0.5 / 254.
-                prop_assert!((got - pearson(r, &query)).abs() <= 8.0 / 254.0);
+                // Half a step of the row (1/32767 of its largest value) and
+                // of the query (1/2047), each over 64 values of unit norm:
+                // at most 8 / 65534 + 8 / 4094.
+                prop_assert!((got - pearson(r, &query)).abs() <= 8.0 / 65534.0 + 8.0 / 4094.0);
             }
         }
     }
