@@ -4,7 +4,11 @@
 //! and frame size, against a site the size of the benchmark building (2043
 //! landmarks, 102 places). The paper's CMD and the daemon's default run side
 //! by side so the ratio can be read off one report, and the default once
-//! more with the f32 whitening of models written before int8.
+//! more with the f32 whitening of models written before int8. In the same
+//! run, VLFeat's `vl_dsift` alone on the same frame (group
+//! `vlfeat_dsift`, when Debian's libvl loads): at one bin size (the grid
+//! of the dense-SIFT bench) and at the default's three, the dense SIFT the
+//! daemon computes.
 //!
 //! Frames: real ones from `$ROOMSENSE_DATA/ie-tower` (default
 //! `../shared/data`) when present, otherwise a generated texture (printed).
@@ -19,6 +23,7 @@ use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use roomsense::features::descriptor::DescriptorSpec;
+use roomsense::features::dsift::DsiftOptions;
 use roomsense::features::{DEFAULT_PROCESSING_WIDTH, daemon_default};
 use roomsense::frame::Frame;
 use roomsense::recognizer::filter::DecisionOptions;
@@ -29,7 +34,13 @@ const LANDMARKS: usize = 2043;
 const PLACES: usize = 102;
 
 mod synthetic;
+
+// The libloading binding to VLFeat, shared with tests/vlfeat_dsift.rs.
+#[allow(dead_code)]
+#[path = "../tests/common/vlfeat.rs"]
+mod vlfeat;
 use synthetic::{Storage, frame_image, site_stored};
+use vlfeat::Vlfeat;
 
 fn bench(c: &mut Criterion) {
     let descriptors = [
@@ -79,6 +90,49 @@ fn bench(c: &mut Criterion) {
                             gray: gray.clone(),
                         };
                         black_box(recognizer.process(black_box(&frame)))
+                    })
+                },
+            );
+        }
+    }
+    group.finish();
+    vlfeat_dsift(c);
+}
+
+/// `vl_dsift` alone on the frames above: one bin size, and the default's
+/// three (flat window, step 8, as the daemon's).
+fn vlfeat_dsift(c: &mut Criterion) {
+    let lib = match Vlfeat::load() {
+        Ok(lib) => lib,
+        Err(e) => {
+            eprintln!("group vlfeat_dsift not run: {e}");
+            return;
+        }
+    };
+    let base = DsiftOptions::default().validate().unwrap();
+    let mut group = c.benchmark_group("vlfeat_dsift");
+    group.measurement_time(Duration::from_secs(5));
+    for width in [DEFAULT_PROCESSING_WIDTH, 480] {
+        let (gray, _) = frame_image(width);
+        let (w, h) = (gray.width(), gray.height());
+        let image: Vec<f32> = gray.pixels().map(|p| f32::from(p.0[0]) / 255.0).collect();
+        for (name, bins) in [
+            ("one-scale", vec![base.bin_size()]),
+            ("default-scales", daemon_default().bins(base.bin_size())),
+        ] {
+            let mut filters: Vec<_> = bins
+                .iter()
+                .map(|&bin| lib.dsift(w, h, base.step(), bin))
+                .collect();
+            group.bench_with_input(
+                BenchmarkId::new(name, format!("{w}x{h}")),
+                &image,
+                |b, image| {
+                    b.iter(|| {
+                        for f in &mut filters {
+                            f.process(black_box(image));
+                            black_box(f.descriptors().len());
+                        }
                     })
                 },
             );

@@ -192,12 +192,48 @@ impl Whitening {
         }
     }
 
+    /// [`Whitening::from_parts`] with `P mean` as stored beside them (an
+    /// int8 model's file holds it: computing it reads every value of the
+    /// projection, the slowest step of loading a site).
+    pub fn from_stored_parts(
+        mean: Vec<f32>,
+        projection: Projection,
+        variances: Vec<f32>,
+        offset: Vec<f32>,
+    ) -> Result<Whitening, WhitenError> {
+        if offset.len() != variances.len() || offset.iter().any(|v| !v.is_finite()) {
+            return Err(WhitenError::Shape(format!(
+                "{} offsets for {} dimensions",
+                offset.len(),
+                variances.len()
+            )));
+        }
+        let input = mean.len();
+        Whitening::check_parts(&mean, &projection, &variances)?;
+        Ok(Whitening {
+            input,
+            mean,
+            projection,
+            variances,
+            offset,
+        })
+    }
+
     /// Rebuild from stored parts, checking their shapes.
     pub fn from_parts(
         mean: Vec<f32>,
         projection: Projection,
         variances: Vec<f32>,
     ) -> Result<Whitening, WhitenError> {
+        Whitening::check_parts(&mean, &projection, &variances)?;
+        Ok(Whitening::assemble(mean, projection, variances))
+    }
+
+    fn check_parts(
+        mean: &[f32],
+        projection: &Projection,
+        variances: &[f32],
+    ) -> Result<(), WhitenError> {
         let input = mean.len();
         let dims = variances.len();
         let (values, cols) = match &projection {
@@ -209,14 +245,14 @@ impl Whitening {
                 "mean {input}, variances {dims}, projection of {values} values in rows of {cols}"
             )));
         }
-        let finite_projection = match &projection {
+        let finite_projection = match projection {
             Projection::F32(p) => p.iter().all(|v| v.is_finite()),
             Projection::Int8(q) => q.scales().iter().all(|v| v.is_finite()),
         };
-        if !finite_projection || mean.iter().chain(&variances).any(|v| !v.is_finite()) {
+        if !finite_projection || mean.iter().chain(variances).any(|v| !v.is_finite()) {
             return Err(WhitenError::Shape("non-finite values".into()));
         }
-        Ok(Whitening::assemble(mean, projection, variances))
+        Ok(())
     }
 
     pub fn dims(&self) -> usize {
@@ -237,6 +273,11 @@ impl Whitening {
 
     pub fn variances(&self) -> &[f32] {
         &self.variances
+    }
+
+    /// `P mean`, subtracted from every projection.
+    pub fn offset(&self) -> &[f32] {
+        &self.offset
     }
 
     /// Whiten one descriptor into `out` (`dims` values, unit L2 or zero);
@@ -396,6 +437,21 @@ mod tests {
         )
         .unwrap();
         assert_eq!(back, w);
+        let stored = Whitening::from_stored_parts(
+            w.mean().to_vec(),
+            w.projection().clone(),
+            w.variances().to_vec(),
+            w.offset().to_vec(),
+        )
+        .unwrap();
+        assert_eq!(stored, w);
+        let offsets = vec![0.0; 3];
+        let parts = (
+            w.mean().to_vec(),
+            w.projection().clone(),
+            w.variances().to_vec(),
+        );
+        assert!(Whitening::from_stored_parts(parts.0, parts.1, parts.2, offsets).is_err());
         let short = Projection::F32(vec![0.0; 5]);
         assert!(Whitening::from_parts(vec![0.0; 6], short, vec![1.0]).is_err());
         let wide = Projection::Int8(QuantisedRows::quantise(&[1.0; 7], 7));

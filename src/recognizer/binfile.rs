@@ -27,6 +27,8 @@ use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use crate::features::codebook::Fnv64;
+
 /// Bytes before the payload.
 pub const HEADER_LEN: usize = 8 + 4 + 2 + 2 + 4 + 4 + 8 + 8;
 
@@ -303,27 +305,57 @@ pub fn remove_stale_temporaries(dir: &Path) {
     }
 }
 
-/// Little-endian payload writer.
+/// Little-endian payload writer: into `buf`, or (made with
+/// [`Writer::hashing`]) only into a running FNV-1a hash of the same bytes,
+/// so a fingerprint of a payload never holds the payload.
 #[derive(Debug, Default)]
 pub struct Writer {
     pub buf: Vec<u8>,
+    hash: Option<Fnv64>,
 }
 
 impl Writer {
+    /// A writer that keeps only the hash of what it is given.
+    pub fn hashing() -> Writer {
+        Writer {
+            buf: Vec::new(),
+            hash: Some(Fnv64::new()),
+        }
+    }
+
+    /// The hash of everything written (of `buf` for a buffering writer).
+    pub fn hash(&self) -> u64 {
+        match &self.hash {
+            Some(h) => h.finish(),
+            None => {
+                let mut h = Fnv64::new();
+                h.write(&self.buf);
+                h.finish()
+            }
+        }
+    }
+
+    fn put(&mut self, bytes: &[u8]) {
+        match &mut self.hash {
+            Some(h) => h.write(bytes),
+            None => self.buf.extend_from_slice(bytes),
+        }
+    }
+
     pub fn u8(&mut self, v: u8) {
-        self.buf.push(v);
+        self.put(&[v]);
     }
     pub fn u16(&mut self, v: u16) {
-        self.buf.extend_from_slice(&v.to_le_bytes());
+        self.put(&v.to_le_bytes());
     }
     pub fn u32(&mut self, v: u32) {
-        self.buf.extend_from_slice(&v.to_le_bytes());
+        self.put(&v.to_le_bytes());
     }
     pub fn u64(&mut self, v: u64) {
-        self.buf.extend_from_slice(&v.to_le_bytes());
+        self.put(&v.to_le_bytes());
     }
     pub fn f32(&mut self, v: f32) {
-        self.buf.extend_from_slice(&v.to_le_bytes());
+        self.put(&v.to_le_bytes());
     }
     pub fn f32s(&mut self, v: &[f32]) {
         self.u64(v.len() as u64);
@@ -333,11 +365,13 @@ impl Writer {
     }
     pub fn i8s(&mut self, v: &[i8]) {
         self.u64(v.len() as u64);
-        self.buf.extend(v.iter().map(|&x| x as u8));
+        for &x in v {
+            self.put(&x.to_le_bytes());
+        }
     }
     pub fn str(&mut self, s: &str) {
         self.u32(s.len() as u32);
-        self.buf.extend_from_slice(s.as_bytes());
+        self.put(s.as_bytes());
     }
 }
 
@@ -438,6 +472,23 @@ mod tests {
             count: 1,
             fingerprint: 0xdead_beef,
         }
+    }
+
+    #[test]
+    fn a_hashing_writer_hashes_what_a_buffering_one_holds() {
+        let (mut buffered, mut hashing) = (Writer::default(), Writer::hashing());
+        for w in [&mut buffered, &mut hashing] {
+            w.u8(7);
+            w.u32(0xdead_beef);
+            w.f32s(&[1.5, -2.0]);
+            w.i8s(&[-3, 4]);
+            w.str("kitchen");
+        }
+        assert!(hashing.buf.is_empty());
+        assert_eq!(hashing.hash(), buffered.hash());
+        let mut h = Fnv64::new();
+        h.write(&buffered.buf);
+        assert_eq!(buffered.hash(), h.finish());
     }
 
     #[test]

@@ -396,11 +396,14 @@ impl Replayed {
     }
 }
 
-/// Apply the journal in `dir` (if any) to the base's places and landmarks.
+/// Apply the journal in `dir` (if any) to the base's places and landmarks;
+/// `fingerprint` is `model`'s, hashed once by the caller (it reads every
+/// value of the model).
 pub fn replay(
     dir: &Path,
     base: Stamp,
     model: &SiteModel,
+    fingerprint: u64,
     places: &mut Vec<Place>,
     landmarks: &mut Vec<Landmark>,
 ) -> Result<Replayed, LandmarkError> {
@@ -456,7 +459,7 @@ pub fn replay(
                 "follows another landmarks file than the records before it".into(),
             ));
         }
-        if header.fingerprint != model.fingerprint()
+        if header.fingerprint != fingerprint
             || header.dim as usize != model.encoder.len()
             || header.kind != model.encoder.kind().code()
         {

@@ -47,7 +47,7 @@ use super::binfile::{self, FileError, Header, Reader, Writer};
 use super::journal::{self, Delta, Snapshot};
 use super::matcher::Gallery;
 use crate::features::cmd::{CmdBlock, CmdGain, CmdModel, CmdReading, CmdSpec};
-use crate::features::codebook::{Codebook, Fnv64};
+use crate::features::codebook::Codebook;
 use crate::features::descriptor::{DescriptorKind, DescriptorSpec, Encoder, LocalSpec};
 use crate::features::dsift::{DsiftOptions, DsiftSpec};
 use crate::features::quantised::QuantisedRows;
@@ -157,13 +157,18 @@ impl SiteModel {
     /// Identifies the model: landmarks are only valid for the model they
     /// were computed with.
     pub fn fingerprint(&self) -> u64 {
-        let mut h = Fnv64::new();
-        h.write(&self.payload());
-        h.finish()
+        let mut w = Writer::hashing();
+        self.write_payload(&mut w);
+        w.hash()
     }
 
     fn payload(&self) -> Vec<u8> {
         let mut w = Writer::default();
+        self.write_payload(&mut w);
+        w.buf
+    }
+
+    fn write_payload(&self, w: &mut Writer) {
         w.u32(self.processing_width);
         w.u32(self.dsift.step());
         w.u32(self.dsift.bin_size());
@@ -193,7 +198,8 @@ impl SiteModel {
             w.f32s(&b.whitening);
         }
         // Whitening flag: 0 none, 1 f32 projection (models written before
-        // int8, kept as they are), 2 int8 projection with row scales.
+        // int8, kept as they are), 2 int8 projection with row scales, and
+        // its offsets `P mean` (so loading need not compute them).
         match self.encoder.whitening() {
             None => w.u8(0),
             Some(wh) => match wh.projection() {
@@ -209,10 +215,10 @@ impl SiteModel {
                     w.i8s(q.values());
                     w.f32s(q.scales());
                     w.f32s(wh.variances());
+                    w.f32s(wh.offset());
                 }
             },
         }
-        w.buf
     }
 
     fn header(&self) -> Header {
@@ -305,10 +311,13 @@ impl SiteModel {
                     )
                 };
                 let variances = r.f32s().map_err(invalid)?;
-                Some(
+                let whitening = if flag == 1 {
                     Whitening::from_parts(mean, projection, variances)
-                        .map_err(|e| invalid(e.to_string()))?,
-                )
+                } else {
+                    let offset = r.f32s().map_err(invalid)?;
+                    Whitening::from_stored_parts(mean, projection, variances, offset)
+                };
+                Some(whitening.map_err(|e| invalid(e.to_string()))?)
             }
             other => return Err(invalid(format!("unknown whitening flag {other}"))),
         };
@@ -715,18 +724,20 @@ impl Site {
         let model_path = model_file(dir, lm_header.fingerprint);
         let (header, payload) = binfile::read(&model_path, MODEL_MAGIC, MODEL_VERSION)?;
         let model = SiteModel::from_file(&model_path, &header, &payload)?;
-        if model.fingerprint() != lm_header.fingerprint {
+        drop(payload);
+        let fingerprint = model.fingerprint();
+        if fingerprint != lm_header.fingerprint {
             return Err(LandmarkError::ModelMismatch {
                 path: lm_path,
                 found: lm_header.fingerprint,
-                expected: model.fingerprint(),
+                expected: fingerprint,
             });
         }
         let (mut places, mut landmarks) =
             parse_landmarks(&lm_path, &lm_header, &lm_payload, &model)?;
         drop(lm_payload);
         let base_landmarks = landmarks.len() as u64;
-        let journal = journal::replay(dir, base, &model, &mut places, &mut landmarks)?;
+        let journal = journal::replay(dir, base, &model, fingerprint, &mut places, &mut landmarks)?;
         let site = Site {
             dir: dir.to_owned(),
             model,
