@@ -35,12 +35,8 @@ const PLACES: usize = 102;
 
 mod synthetic;
 
-// The libloading binding to VLFeat, shared with tests/vlfeat_dsift.rs.
-#[allow(dead_code)]
-#[path = "../tests/common/vlfeat.rs"]
-mod vlfeat;
+use synthetic::common::vlfeat::Vlfeat;
 use synthetic::{Storage, frame_image, site_stored};
-use vlfeat::Vlfeat;
 
 fn bench(c: &mut Criterion) {
     let descriptors = [
