@@ -437,7 +437,63 @@ pub fn compute(
         &mut ws.lower_mag,
         &mut ws.upper_mag,
     );
+    spatial_bins(spec, w, h, (nx, ny), ws, out);
+}
 
+/// Dense SIFT of `image` at each of `specs` in turn, `each` called with
+/// each one's descriptors (in `out`, replaced every time): the same values
+/// as [`compute_gray`] per spec, but the gradients and their orientation
+/// binning, which depend on the image alone, are computed once for all.
+pub fn compute_gray_scales(
+    specs: &[DsiftSpec],
+    image: &image::GrayImage,
+    ws: &mut DsiftWorkspace,
+    out: &mut DenseDescriptors,
+    mut each: impl FnMut(&DenseDescriptors),
+) {
+    let mut gray = std::mem::take(&mut ws.gray);
+    gray.clear();
+    gray.extend(image.as_raw().iter().map(|&p| f32::from(p) / 255.0));
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    let mut oriented = false;
+    for spec in specs {
+        out.clear();
+        let (nx, ny) = spec.grid(image.width(), image.height());
+        out.grid = (nx, ny);
+        if nx > 0 && ny > 0 {
+            // Sizes the orientation buffers by the image alone: a later
+            // spec keeps what they hold.
+            ws.prepare(spec, w, h);
+            if !oriented {
+                orientations(
+                    &gray,
+                    w,
+                    h,
+                    &mut ws.dx,
+                    &mut ws.dy,
+                    &mut ws.lower_bin,
+                    &mut ws.lower_mag,
+                    &mut ws.upper_mag,
+                );
+                oriented = true;
+            }
+            spatial_bins(spec, w, h, (nx, ny), ws, out);
+        }
+        each(out);
+    }
+    ws.gray = gray;
+}
+
+/// The triangle filters over the orientation planes in `ws`, sampled at
+/// `spec`'s bin centres, and the descriptors assembled into `out`.
+fn spatial_bins(
+    spec: &DsiftSpec,
+    w: usize,
+    h: usize,
+    (nx, ny): (u32, u32),
+    ws: &mut DsiftWorkspace,
+    out: &mut DenseDescriptors,
+) {
     let bin = spec.bin_size as usize;
     let layout = &ws.layout;
     let (n_rows, n_cols) = (layout.rows.len(), layout.cols.len());

@@ -7,7 +7,9 @@
 use image::GrayImage;
 
 use super::descriptor::LocalFeatures;
-use super::dsift::{DESCRIPTOR_LEN, DenseDescriptors, DsiftSpec, DsiftWorkspace, compute_gray};
+use super::dsift::{
+    DESCRIPTOR_LEN, DenseDescriptors, DsiftSpec, DsiftWorkspace, compute_gray_scales,
+};
 
 /// One frame's dense SIFT, all scales.
 #[derive(Debug, Clone, Default)]
@@ -59,10 +61,9 @@ pub fn describe(
     out.dense.grid = (0, 0);
     out.width = gray.width();
     out.height = gray.height();
-    for spec in scales {
-        compute_gray(spec, gray, &mut ws.dsift, &mut ws.one);
-        out.extend(&ws.one);
-    }
+    compute_gray_scales(scales, gray, &mut ws.dsift, &mut ws.one, |one| {
+        out.extend(one)
+    });
     if let [single] = scales {
         out.dense.grid = single.grid(out.width, out.height);
     }
@@ -102,5 +103,33 @@ mod tests {
             &both.dense.values[..one.dense.values.len()],
             &one.dense.values[..]
         );
+    }
+
+    #[test]
+    fn shared_gradients_give_each_scale_its_own_pass_bit_for_bit() {
+        use crate::features::dsift::compute_gray;
+        // 40x30: bin 4 and 6 fit, bin 12 does not (its grid is empty).
+        let gray = GrayImage::from_fn(40, 30, |x, y| {
+            image::Luma([((x * x * 3 + y * 17 + x * y) % 253) as u8])
+        });
+        let specs: Vec<DsiftSpec> = [4, 6, 12, 4]
+            .iter()
+            .map(|&bin_size| DsiftOptions { step: 5, bin_size }.validate().unwrap())
+            .collect();
+        let mut shared = Vec::new();
+        let (mut ws, mut one) = (DsiftWorkspace::default(), DenseDescriptors::default());
+        compute_gray_scales(&specs, &gray, &mut ws, &mut one, |d| shared.push(d.clone()));
+        assert_eq!(shared.len(), specs.len());
+        for (spec, got) in specs.iter().zip(&shared) {
+            let (mut alone_ws, mut alone) =
+                (DsiftWorkspace::default(), DenseDescriptors::default());
+            compute_gray(spec, &gray, &mut alone_ws, &mut alone);
+            assert_eq!(got.grid, alone.grid);
+            assert_eq!(got.keypoints, alone.keypoints);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got.values), bits(&alone.values));
+            assert_eq!(bits(&got.norms), bits(&alone.norms));
+        }
+        assert!(shared[2].values.is_empty());
     }
 }
