@@ -233,11 +233,13 @@ pub async fn run(
     let (mut daemon, site) = Daemon::new(spec)?;
     let site = match (site, loading) {
         (SiteInput::Loaded(site), _) => Ok(*site),
+        // A replay's site must load; the service says so and waits.
         (SiteInput::Required(_), Some(loading)) => Ok(loading.await?),
-        (_, loading) => match loading {
-            Some(loading) => loading.await,
-            None => Err(anyhow::anyhow!("no site to load")),
-        },
+        (SiteInput::Folder(_), Some(loading)) => loading.await,
+        // (Started above for both.)
+        (SiteInput::Required(_) | SiteInput::Folder(_), None) => {
+            Err(anyhow::anyhow!("the site was not loaded"))
+        }
     };
     if let Ok(site) = &site
         && with_track
@@ -306,8 +308,8 @@ impl SiteWait {
     }
 }
 
-/// Load the site at `dir` off the async task (it reads the whole model).
-/// Load the site in `dir` on a blocking thread, started now.
+/// Load the site in `dir` off the async task (it reads the whole model), on
+/// a blocking thread started now.
 fn load_site(dir: PathBuf) -> impl Future<Output = anyhow::Result<Site>> {
     let task = tokio::task::spawn_blocking(move || Site::load(&dir));
     async move {
