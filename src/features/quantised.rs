@@ -6,8 +6,10 @@
 //! said on a second visit, see README "Cost").
 //!
 //! The products are exact integer sums (`i16` pairs summed in i32 SIMD
-//! lanes through `wide`: SSE2 `pmaddwd` on x86-64, NEON on arm64, scalar
-//! elsewhere), so every CPU gives the same bits, like [`super::kernels`].
+//! lanes through `wide`: SSE2 `pmaddwd` on x86-64, NEON `smull` on arm64,
+//! where widening int8 to i16 is plain code for the compiler to vectorise;
+//! scalar elsewhere), so every CPU gives the same bits, like
+//! [`super::kernels`].
 //! Quantisation: a row is scaled so its largest magnitude is [`Value::ROW_MAX`],
 //! a query so its largest is [`Value::QUERY_MAX`]; the error is at most
 //! half a step of each.
