@@ -567,11 +567,7 @@ pub fn compute_gray(
     ws: &mut DsiftWorkspace,
     out: &mut DenseDescriptors,
 ) {
-    let mut gray = std::mem::take(&mut ws.gray);
-    gray.clear();
-    gray.extend(image.as_raw().iter().map(|&p| f32::from(p) / 255.0));
-    compute(spec, &gray, image.width(), image.height(), ws, out);
-    ws.gray = gray;
+    compute_gray_scales(std::slice::from_ref(spec), image, ws, out, |_| {});
 }
 
 /// Gradient, magnitude and orientation binning of every pixel (the first loop

@@ -107,7 +107,7 @@ mod tests {
 
     #[test]
     fn shared_gradients_give_each_scale_its_own_pass_bit_for_bit() {
-        use crate::features::dsift::compute_gray;
+        use crate::features::dsift::compute;
         // 40x30: bin 4 and 6 fit, bin 12 does not (its grid is empty).
         let gray = GrayImage::from_fn(40, 30, |x, y| {
             image::Luma([((x * x * 3 + y * 17 + x * y) % 253) as u8])
@@ -123,7 +123,13 @@ mod tests {
         for (spec, got) in specs.iter().zip(&shared) {
             let (mut alone_ws, mut alone) =
                 (DsiftWorkspace::default(), DenseDescriptors::default());
-            compute_gray(spec, &gray, &mut alone_ws, &mut alone);
+            // `compute` on the f32 image: a pass of its own, gradients included.
+            let image: Vec<f32> = gray
+                .as_raw()
+                .iter()
+                .map(|&p| f32::from(p) / 255.0)
+                .collect();
+            compute(spec, &image, 40, 30, &mut alone_ws, &mut alone);
             assert_eq!(got.grid, alone.grid);
             assert_eq!(got.keypoints, alone.keypoints);
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();

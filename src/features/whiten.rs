@@ -236,7 +236,7 @@ impl Whitening {
     ) -> Result<(), WhitenError> {
         let input = mean.len();
         let dims = variances.len();
-        let (values, cols) = match &projection {
+        let (values, cols) = match projection {
             Projection::F32(p) => (p.len(), input),
             Projection::Int8(q) => (q.values().len(), q.cols()),
         };
