@@ -311,7 +311,7 @@ impl SiteWait {
 /// Load the site in `dir` off the async task (it reads the whole model), on
 /// a blocking thread started now.
 fn load_site(dir: PathBuf) -> impl Future<Output = anyhow::Result<Site>> {
-    let task = tokio::task::spawn_blocking(move || Site::load(&dir));
+    let task = tokio::task::spawn_blocking(move || Site::load_for_matching(&dir));
     async move {
         let loaded: Result<Site, LandmarkError> =
             task.await.context("the site loading task failed")?;

@@ -287,7 +287,7 @@ impl Worker {
         while !self.stop.load(Ordering::Relaxed) {
             self.beat();
             if let Some(site) = self.reloads.take() {
-                let (places, landmarks) = (site.places.len(), site.landmarks.len());
+                let (places, landmarks) = (site.places.len(), site.landmark_count());
                 self.recognizer.replace_site(site, &self.decision);
                 if !self.send(RecognizerMsg::Reloaded { places, landmarks }) {
                     return;
@@ -428,6 +428,7 @@ mod tests {
             landmarks: Vec::new(),
             floor_heights: Default::default(),
             names: Default::default(),
+            matching: None,
         }
     }
 

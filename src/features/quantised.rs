@@ -126,6 +126,23 @@ impl<T: Value> QuantisedRows<T> {
         self.scales.push(scale);
     }
 
+    /// Keep, in order, the rows `r` for which `keep(r)` is true.
+    pub fn retain(&mut self, mut keep: impl FnMut(usize) -> bool) {
+        let cols = self.cols;
+        let mut to = 0;
+        for r in 0..self.rows() {
+            if keep(r) {
+                if to != r {
+                    self.values.copy_within(r * cols..(r + 1) * cols, to * cols);
+                    self.scales[to] = self.scales[r];
+                }
+                to += 1;
+            }
+        }
+        self.values.truncate(to * cols);
+        self.scales.truncate(to);
+    }
+
     /// Rebuild from stored parts, checking their shapes.
     pub fn from_parts(cols: usize, values: Vec<T>, scales: Vec<f32>) -> Result<Self, String> {
         if cols == 0 || values.len() != cols * scales.len() {
@@ -348,5 +365,17 @@ mod tests {
         assert!(QuantisedRows::<i8>::from_parts(2, vec![0; 4], vec![1.0, 1.0]).is_ok());
         assert!(QuantisedRows::<i8>::from_parts(2, vec![0; 3], vec![1.0, 1.0]).is_err());
         assert!(QuantisedRows::<i8>::from_parts(2, vec![0; 4], vec![1.0, f32::NAN]).is_err());
+    }
+
+    #[test]
+    fn retain_keeps_the_rows_asked_for_in_order() {
+        let rows: Vec<f32> = (0..10).map(|v| v as f32 + 1.0).collect();
+        let mut q = QuantisedRows::<i16>::quantise(&rows, 2);
+        q.retain(|r| r != 1 && r != 4);
+        let kept: Vec<Vec<f32>> = (0..q.rows()).map(|r| q.row(r)).collect();
+        let want = QuantisedRows::<i16>::quantise(&[1.0, 2.0, 5.0, 6.0, 7.0, 8.0], 2);
+        assert_eq!(q, want, "{kept:?}");
+        q.retain(|_| false);
+        assert_eq!((q.rows(), q.values().len()), (0, 0));
     }
 }

@@ -24,7 +24,7 @@
 //! leaves either the old file or the new one, never a half-written one.
 
 use std::fs::File;
-use std::io::Write;
+use std::io::{BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 
 use crate::features::codebook::Fnv64;
@@ -108,14 +108,40 @@ pub fn decode<'a>(
     magic: &[u8; 8],
     version: u32,
 ) -> Result<(Header, &'a [u8]), FileError> {
+    let (header, payload_len) = check_header(path, bytes, bytes.len(), magic, version)?;
+    let body = &bytes[..HEADER_LEN + payload_len];
+    let mut stored = [0u8; 4];
+    stored.copy_from_slice(&bytes[HEADER_LEN + payload_len..]);
+    let (stored, computed) = (u32::from_le_bytes(stored), crc32fast::hash(body));
+    if stored != computed {
+        return Err(FileError::Checksum {
+            path: path.to_owned(),
+            found: stored,
+            expected: computed,
+        });
+    }
+    Ok((header, &body[HEADER_LEN..]))
+}
+
+/// Check, in order, size, magic and version of the header at the start of
+/// `head` (at least [`HEADER_LEN`] bytes when the file has them), and that
+/// the file, `file_len` bytes, is exactly as long as the header says; the
+/// header and the payload's length.
+fn check_header(
+    path: &Path,
+    head: &[u8],
+    file_len: usize,
+    magic: &[u8; 8],
+    version: u32,
+) -> Result<(Header, usize), FileError> {
     let truncated = |expected| FileError::Truncated {
         path: path.to_owned(),
-        len: bytes.len(),
+        len: file_len,
         expected,
     };
-    if bytes.len() < 8 || &bytes[..8] != magic {
-        let found = String::from_utf8_lossy(&bytes[..bytes.len().min(8)]).into_owned();
-        if bytes.len() < 8 && magic.starts_with(&bytes[..bytes.len()]) {
+    if head.len() < 8 || &head[..8] != magic {
+        let found = String::from_utf8_lossy(&head[..head.len().min(8)]).into_owned();
+        if head.len() < 8 && magic.starts_with(head) {
             return Err(truncated(HEADER_LEN + 4));
         }
         return Err(FileError::Magic {
@@ -124,10 +150,10 @@ pub fn decode<'a>(
             found,
         });
     }
-    if bytes.len() < HEADER_LEN + 4 {
+    if file_len < HEADER_LEN + 4 || head.len() < HEADER_LEN {
         return Err(truncated(HEADER_LEN + 4));
     }
-    let mut r = Reader::new(&bytes[8..HEADER_LEN]);
+    let mut r = Reader::new(&head[8..HEADER_LEN]);
     // The header slice is exactly HEADER_LEN - 8 bytes, so these reads succeed.
     let found_version = r.u32().unwrap_or(0);
     let kind = r.u16().unwrap_or(0);
@@ -147,31 +173,16 @@ pub fn decode<'a>(
         .ok()
         .and_then(|p| p.checked_add(HEADER_LEN + 4))
         .unwrap_or(usize::MAX);
-    if bytes.len() < expected_len {
+    if file_len < expected_len {
         return Err(truncated(expected_len));
     }
-    if bytes.len() > expected_len {
+    if file_len > expected_len {
         return Err(FileError::Payload {
             path: path.to_owned(),
             reason: format!(
                 "{} bytes after the end of the data",
-                bytes.len() - expected_len
+                file_len - expected_len
             ),
-        });
-    }
-    let body = &bytes[..expected_len - 4];
-    let stored = u32::from_le_bytes([
-        bytes[expected_len - 4],
-        bytes[expected_len - 3],
-        bytes[expected_len - 2],
-        bytes[expected_len - 1],
-    ]);
-    let computed = crc32fast::hash(body);
-    if stored != computed {
-        return Err(FileError::Checksum {
-            path: path.to_owned(),
-            found: stored,
-            expected: computed,
         });
     }
     let header = Header {
@@ -182,7 +193,7 @@ pub fn decode<'a>(
         count,
         fingerprint,
     };
-    Ok((header, &body[HEADER_LEN..]))
+    Ok((header, expected_len - HEADER_LEN - 4))
 }
 
 /// Which version of a file was read: its length and stored checksum. What
@@ -245,6 +256,122 @@ pub fn read_stamped(
     bytes.truncate(HEADER_LEN + len);
     bytes.drain(..HEADER_LEN);
     Ok((h, bytes, stamp))
+}
+
+/// [`read_stamped`] for a file too large to hold whole beside what it is
+/// parsed into (a campus's landmarks are 200 MB): `parse` reads the payload
+/// in pieces from a [`StreamReader`], which computes the checksum as it
+/// goes. The checksum is checked before anything parsed is returned, and a
+/// parse that failed on a corrupt file is reported as the corruption (as
+/// [`read`] reports it), not as what the parse tripped on.
+pub fn read_streamed<T, E: From<FileError>>(
+    path: &Path,
+    magic: &[u8; 8],
+    version: u32,
+    parse: impl FnOnce(&Header, &mut StreamReader) -> Result<T, E>,
+) -> Result<(Header, T, Stamp), E> {
+    let read_error = |source| FileError::Read {
+        path: path.to_owned(),
+        source,
+    };
+    let file = File::open(path).map_err(read_error)?;
+    let file_len = file.metadata().map_err(read_error)?.len();
+    let file_len = usize::try_from(file_len).unwrap_or(usize::MAX);
+    let mut file = BufReader::with_capacity(1 << 16, file);
+    let mut head = Vec::with_capacity(HEADER_LEN);
+    (&mut file)
+        .take(HEADER_LEN as u64)
+        .read_to_end(&mut head)
+        .map_err(read_error)?;
+    let (header, payload_len) = check_header(path, &head, file_len, magic, version)?;
+    let mut crc = crc32fast::Hasher::new();
+    crc.update(&head);
+    let mut r = StreamReader {
+        file,
+        left: payload_len,
+        piece: Vec::new(),
+        crc,
+        failed: None,
+    };
+    let parsed = parse(&header, &mut r);
+    // What the parse left unread (all of it after a failure) is read too:
+    // the checksum covers the whole file.
+    let drained = r.drain();
+    if let Some(e) = r.failed.take() {
+        return Err(read_error(e).into());
+    }
+    drained.map_err(read_error)?;
+    let mut stored = [0u8; 4];
+    r.file.read_exact(&mut stored).map_err(read_error)?;
+    let (stored, computed) = (u32::from_le_bytes(stored), r.crc.finalize());
+    if stored != computed {
+        return Err(FileError::Checksum {
+            path: path.to_owned(),
+            found: stored,
+            expected: computed,
+        }
+        .into());
+    }
+    let stamp = Stamp {
+        len: file_len as u64,
+        crc: stored,
+    };
+    Ok((header, parsed?, stamp))
+}
+
+/// A file's payload read in pieces, hashed as it is read (see
+/// [`read_streamed`]). A read error is kept for [`read_streamed`] to report
+/// as one; the parse sees it as running out of bytes.
+#[derive(Debug)]
+pub struct StreamReader {
+    file: BufReader<File>,
+    /// Payload bytes not read yet.
+    left: usize,
+    /// The last piece taken.
+    piece: Vec<u8>,
+    crc: crc32fast::Hasher,
+    failed: Option<std::io::Error>,
+}
+
+impl StreamReader {
+    /// Read and hash the rest of the payload.
+    fn drain(&mut self) -> std::io::Result<()> {
+        while self.left > 0 && self.failed.is_none() {
+            let n = self.left.min(1 << 16);
+            if let Err(e) = self.take(n) {
+                return Err(self
+                    .failed
+                    .take()
+                    .unwrap_or_else(|| std::io::Error::other(e)));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Decode for StreamReader {
+    fn take(&mut self, n: usize) -> Result<&[u8], String> {
+        if n > self.left {
+            return Err(format!(
+                "needs {n} more bytes, the payload has {} left",
+                self.left
+            ));
+        }
+        // `n` is at most what the file holds (its length was checked).
+        self.piece.resize(n, 0);
+        if let Err(e) = self.file.read_exact(&mut self.piece) {
+            let reason = format!("cannot read: {e}");
+            self.failed = Some(e);
+            return Err(reason);
+        }
+        self.crc.update(&self.piece);
+        self.left -= n;
+        Ok(&self.piece)
+    }
+
+    fn remaining(&self) -> usize {
+        self.left
+    }
 }
 
 /// Replace `path` with `bytes` atomically (temp file, fsync, rename, fsync dir).
@@ -375,7 +502,60 @@ impl Writer {
     }
 }
 
-/// Little-endian payload reader; every read says what it ran out of.
+/// Little-endian reads of a payload, each saying what it ran out of: from
+/// bytes in memory ([`Reader`]) or from a file in pieces ([`StreamReader`]).
+pub trait Decode {
+    /// The next `n` bytes.
+    fn take(&mut self, n: usize) -> Result<&[u8], String>;
+    /// Bytes not read yet: the most any declared count can still cover.
+    fn remaining(&self) -> usize;
+
+    fn u8(&mut self) -> Result<u8, String> {
+        Ok(self.take(1)?[0])
+    }
+    fn u16(&mut self) -> Result<u16, String> {
+        let b = self.take(2)?;
+        Ok(u16::from_le_bytes([b[0], b[1]]))
+    }
+    fn u32(&mut self) -> Result<u32, String> {
+        let b = self.take(4)?;
+        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+    fn u64(&mut self) -> Result<u64, String> {
+        let b = self.take(8)?;
+        let mut a = [0u8; 8];
+        a.copy_from_slice(b);
+        Ok(u64::from_le_bytes(a))
+    }
+    fn f32(&mut self) -> Result<f32, String> {
+        Ok(f32::from_bits(self.u32()?))
+    }
+    fn f32s(&mut self) -> Result<Vec<f32>, String> {
+        let n = usize::try_from(self.u64()?).map_err(|e| e.to_string())?;
+        let bytes = self.take(n.checked_mul(4).ok_or("array length overflows")?)?;
+        Ok(bytes
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect())
+    }
+    fn i8s(&mut self) -> Result<Vec<i8>, String> {
+        let n = usize::try_from(self.u64()?).map_err(|e| e.to_string())?;
+        Ok(self.take(n)?.iter().map(|&b| b as i8).collect())
+    }
+    fn str(&mut self) -> Result<String, String> {
+        let n = self.u32()? as usize;
+        let b = self.take(n)?;
+        String::from_utf8(b.to_vec()).map_err(|e| format!("text is not UTF-8: {e}"))
+    }
+    fn finish(&self) -> Result<(), String> {
+        match self.remaining() {
+            0 => Ok(()),
+            n => Err(format!("{n} unread bytes at the end")),
+        }
+    }
+}
+
+/// [`Decode`] over bytes in memory.
 #[derive(Debug)]
 pub struct Reader<'a> {
     buf: &'a [u8],
@@ -386,8 +566,10 @@ impl<'a> Reader<'a> {
     pub fn new(buf: &'a [u8]) -> Reader<'a> {
         Reader { buf, pos: 0 }
     }
+}
 
-    fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+impl Decode for Reader<'_> {
+    fn take(&mut self, n: usize) -> Result<&[u8], String> {
         let end = self
             .pos
             .checked_add(n)
@@ -404,56 +586,8 @@ impl<'a> Reader<'a> {
         Ok(s)
     }
 
-    pub fn u8(&mut self) -> Result<u8, String> {
-        Ok(self.take(1)?[0])
-    }
-    pub fn u16(&mut self) -> Result<u16, String> {
-        let b = self.take(2)?;
-        Ok(u16::from_le_bytes([b[0], b[1]]))
-    }
-    pub fn u32(&mut self) -> Result<u32, String> {
-        let b = self.take(4)?;
-        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-    }
-    pub fn u64(&mut self) -> Result<u64, String> {
-        let b = self.take(8)?;
-        let mut a = [0u8; 8];
-        a.copy_from_slice(b);
-        Ok(u64::from_le_bytes(a))
-    }
-    pub fn f32(&mut self) -> Result<f32, String> {
-        Ok(f32::from_bits(self.u32()?))
-    }
-    pub fn f32s(&mut self) -> Result<Vec<f32>, String> {
-        let n = usize::try_from(self.u64()?).map_err(|e| e.to_string())?;
-        let bytes = self.take(n.checked_mul(4).ok_or("array length overflows")?)?;
-        Ok(bytes
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect())
-    }
-    pub fn i8s(&mut self) -> Result<Vec<i8>, String> {
-        let n = usize::try_from(self.u64()?).map_err(|e| e.to_string())?;
-        Ok(self.take(n)?.iter().map(|&b| b as i8).collect())
-    }
-    pub fn str(&mut self) -> Result<String, String> {
-        let n = self.u32()? as usize;
-        let b = self.take(n)?;
-        String::from_utf8(b.to_vec()).map_err(|e| format!("text is not UTF-8: {e}"))
-    }
-    /// Bytes not read yet: the most any declared count can still cover.
-    pub fn remaining(&self) -> usize {
+    fn remaining(&self) -> usize {
         self.buf.len() - self.pos
-    }
-    pub fn finish(&self) -> Result<(), String> {
-        if self.pos == self.buf.len() {
-            Ok(())
-        } else {
-            Err(format!(
-                "{} unread bytes at the end",
-                self.buf.len() - self.pos
-            ))
-        }
     }
 }
 
@@ -537,6 +671,72 @@ mod tests {
             decode(Path::new("x"), &bytes, b"RSOTHER1", 3),
             Err(FileError::Magic { .. })
         ));
+    }
+
+    /// A parse that takes the whole payload.
+    fn take_all(h: &Header, r: &mut StreamReader) -> Result<(Header, Vec<u8>), FileError> {
+        let all = r.remaining();
+        let bytes = r.take(all).map_err(|reason| FileError::Payload {
+            path: "x".into(),
+            reason,
+        })?;
+        Ok((*h, bytes.to_vec()))
+    }
+
+    #[test]
+    fn a_streamed_read_reads_and_refuses_what_a_whole_read_does() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("x.bin");
+        let bytes = encode(&header(), b"payload bytes");
+        std::fs::write(&path, &bytes).unwrap();
+        let (h, (parsed_h, payload), stamp) = read_streamed(&path, MAGIC, 3, take_all).unwrap();
+        assert_eq!((h, parsed_h), (header(), header()));
+        assert_eq!(payload, b"payload bytes");
+        assert_eq!(stamp, Stamp::of(&bytes));
+        let mut damaged: Vec<Vec<u8>> = (0..bytes.len()).map(|n| bytes[..n].to_vec()).collect();
+        damaged.extend((0..bytes.len() * 8).map(|i| {
+            let mut b = bytes.clone();
+            b[i / 8] ^= 1 << (i % 8);
+            b
+        }));
+        let mut longer = bytes.clone();
+        longer.push(0);
+        damaged.push(longer);
+        for (i, b) in damaged.iter().enumerate() {
+            std::fs::write(&path, b).unwrap();
+            let whole = read(&path, MAGIC, 3).unwrap_err().to_string();
+            let streamed = read_streamed(&path, MAGIC, 3, take_all)
+                .unwrap_err()
+                .to_string();
+            assert_eq!(whole, streamed, "case {i}");
+        }
+    }
+
+    #[test]
+    fn a_parse_tripping_on_a_corrupt_payload_is_reported_as_the_corruption() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("x.bin");
+        let mut bytes = encode(&header(), b"payload bytes");
+        let trip = |_: &Header, r: &mut StreamReader| -> Result<(), FileError> {
+            r.u8().map_err(|reason| FileError::Payload {
+                path: "x".into(),
+                reason,
+            })?;
+            Err(FileError::Payload {
+                path: "x".into(),
+                reason: "tripped".into(),
+            })
+        };
+        std::fs::write(&path, &bytes).unwrap();
+        let sound = read_streamed(&path, MAGIC, 3, trip).unwrap_err();
+        assert!(sound.to_string().contains("tripped"), "{sound}");
+        bytes[HEADER_LEN + 5] ^= 4;
+        std::fs::write(&path, &bytes).unwrap();
+        let corrupt = read_streamed(&path, MAGIC, 3, trip).unwrap_err();
+        assert!(matches!(corrupt, FileError::Checksum { .. }), "{corrupt}");
+        // A parse that stops early is checked all the same.
+        let early = read_streamed(&path, MAGIC, 3, |_, _| Ok::<_, FileError>(())).unwrap_err();
+        assert!(matches!(early, FileError::Checksum { .. }), "{early}");
     }
 
     #[test]

@@ -38,9 +38,9 @@
 use std::io::{Seek, SeekFrom, Write};
 use std::path::Path;
 
-use super::binfile::{self, FileError, Reader, Stamp, Writer};
+use super::binfile::{self, Decode, FileError, Reader, Stamp, Writer};
 use super::landmarks::{
-    Landmark, LandmarkError, Place, Site, SiteModel, check_label, check_spoken,
+    Landmark, LandmarkError, LandmarkSink, Place, Site, SiteModel, check_label, check_spoken,
 };
 
 pub const JOURNAL_FILE: &str = "landmarks.journal";
@@ -282,20 +282,20 @@ impl Delta {
 
     /// Apply to the state it was computed from; an inconsistent delta is
     /// refused (and the site then fails to load, saying where).
-    pub fn apply(
+    pub(super) fn apply(
         self,
         places: &mut Vec<Place>,
-        landmarks: &mut Vec<Landmark>,
+        landmarks: &mut impl LandmarkSink,
     ) -> Result<(), String> {
         if places.len() != self.before_places as usize
-            || landmarks.len() != self.before_landmarks as usize
+            || landmarks.count() != self.before_landmarks as usize
         {
             return Err(format!(
                 "follows {} places and {} landmarks, the site has {} and {}",
                 self.before_places,
                 self.before_landmarks,
                 places.len(),
-                landmarks.len()
+                landmarks.count()
             ));
         }
         let after = self.after_places as usize;
@@ -348,18 +348,7 @@ impl Delta {
         {
             return Err("removed landmarks out of order or range".into());
         }
-        let mut removed = self.removed.iter().peekable();
-        let mut kept = Vec::with_capacity(landmarks.len() - self.removed.len() + self.added.len());
-        for (i, mut l) in std::mem::take(landmarks).into_iter().enumerate() {
-            if removed.next_if(|&&r| r as usize == i).is_some() {
-                continue;
-            }
-            l.place = map(l.place as usize);
-            if l.place == GONE {
-                return Err(format!("landmark {i} stays in a removed place"));
-            }
-            kept.push(l);
-        }
+        landmarks.keep(&self.removed, &|p| map(p as usize), GONE)?;
         for l in self.added {
             if l.place as usize >= after {
                 return Err(format!(
@@ -367,9 +356,8 @@ impl Delta {
                     l.place
                 ));
             }
-            kept.push(l);
+            landmarks.push(l);
         }
-        *landmarks = kept;
         Ok(())
     }
 }
@@ -399,13 +387,13 @@ impl Replayed {
 /// Apply the journal in `dir` (if any) to the base's places and landmarks;
 /// `fingerprint` is `model`'s, hashed once by the caller (it reads every
 /// value of the model).
-pub fn replay(
+pub(super) fn replay(
     dir: &Path,
     base: Stamp,
     model: &SiteModel,
     fingerprint: u64,
     places: &mut Vec<Place>,
-    landmarks: &mut Vec<Landmark>,
+    landmarks: &mut impl LandmarkSink,
 ) -> Result<Replayed, LandmarkError> {
     let path = dir.join(JOURNAL_FILE);
     let bytes = match std::fs::read(&path) {
@@ -556,7 +544,8 @@ pub fn remove(dir: &Path) -> Result<(), FileError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::recognizer::landmarks::{LANDMARKS_FILE, Level, tests::tiny_model};
+    use crate::recognizer::landmarks::tests::{assert_loads_alike, tiny_model};
+    use crate::recognizer::landmarks::{LANDMARKS_FILE, Level};
     use proptest::prelude::*;
     use std::os::unix::fs::MetadataExt;
 
@@ -889,6 +878,7 @@ mod tests {
                 let want = states.last().unwrap();
                 prop_assert_eq!(&loaded.places, &want.places);
                 prop_assert_eq!(&loaded.landmarks, &want.landmarks);
+                assert_loads_alike(dir.path());
             }
         }
     }
@@ -903,6 +893,7 @@ mod tests {
             if let Ok(loaded) = Site::load(dir.path()) {
                 prop_assert!(loaded.landmarks.iter().all(|l| (l.place as usize) < loaded.places.len()));
             }
+            assert_loads_alike(dir.path());
             drop(s);
         }
     }

@@ -43,7 +43,7 @@ use std::time::{Duration, Instant};
 
 use rustix::fs::{FlockOperation, flock};
 
-use super::binfile::{self, FileError, Header, Reader, Writer};
+use super::binfile::{self, Decode, FileError, Header, Reader, Writer};
 use super::journal::{self, Delta, Snapshot};
 use super::matcher::Gallery;
 use crate::features::cmd::{CmdBlock, CmdGain, CmdModel, CmdReading, CmdSpec};
@@ -388,7 +388,7 @@ impl Landmark {
     }
 
     /// One record, its descriptor checked: `dim` finite values.
-    pub(super) fn read(r: &mut Reader, dim: u32) -> Result<Landmark, String> {
+    pub(super) fn read(r: &mut impl Decode, dim: u32) -> Result<Landmark, String> {
         let place = r.u32()?;
         let source = r.str()?;
         let descriptor = r.f32s()?;
@@ -488,6 +488,79 @@ pub struct Site {
     pub floor_heights: BTreeMap<String, f64>,
     /// The places' names per language (`names.toml`, see [`super::names`]).
     pub names: super::names::SpokenNames,
+    /// Set by [`Site::load_for_matching`]: the landmarks as the matcher's
+    /// gallery alone, and `landmarks` empty. Such a site is for recognising,
+    /// not for editing: it refuses to be saved.
+    pub matching: Option<Gallery>,
+}
+
+/// Where a site's landmarks are loaded into: the list of them (every
+/// descriptor and source, to edit) or the matcher's gallery alone (to
+/// recognise: int16 rows, half the f32 descriptors, no sources). The base
+/// file and each edit in the journal are applied through these three steps.
+pub(super) trait LandmarkSink {
+    fn count(&self) -> usize;
+    fn push(&mut self, landmark: Landmark);
+    /// Drop the landmarks at `removed` (increasing indices) and move each
+    /// kept one's place through `map`; a kept landmark mapped to `gone` is
+    /// an error naming it.
+    fn keep(&mut self, removed: &[u32], map: &dyn Fn(u32) -> u32, gone: u32) -> Result<(), String>;
+}
+
+impl LandmarkSink for Vec<Landmark> {
+    fn count(&self) -> usize {
+        self.len()
+    }
+
+    fn push(&mut self, landmark: Landmark) {
+        Vec::push(self, landmark);
+    }
+
+    fn keep(&mut self, removed: &[u32], map: &dyn Fn(u32) -> u32, gone: u32) -> Result<(), String> {
+        let mut removed = removed.iter().peekable();
+        let mut kept = Vec::with_capacity(self.len() - removed.len());
+        for (i, mut l) in std::mem::take(self).into_iter().enumerate() {
+            if removed.next_if(|&&r| r as usize == i).is_some() {
+                continue;
+            }
+            l.place = map(l.place);
+            if l.place == gone {
+                return Err(format!("landmark {i} stays in a removed place"));
+            }
+            kept.push(l);
+        }
+        *self = kept;
+        Ok(())
+    }
+}
+
+impl LandmarkSink for Gallery {
+    fn count(&self) -> usize {
+        self.len()
+    }
+
+    fn push(&mut self, landmark: Landmark) {
+        Gallery::push(self, &landmark.descriptor, landmark.place);
+    }
+
+    fn keep(&mut self, removed: &[u32], map: &dyn Fn(u32) -> u32, gone: u32) -> Result<(), String> {
+        let mut removed = removed.iter().peekable();
+        let mut stays_in_removed_place = None;
+        self.retain(|i, class| {
+            if removed.next_if(|&&r| r as usize == i).is_some() {
+                return false;
+            }
+            *class = map(*class);
+            if *class == gone {
+                stays_in_removed_place.get_or_insert(i);
+            }
+            true
+        });
+        match stays_in_removed_place {
+            Some(i) => Err(format!("landmark {i} stays in a removed place")),
+            None => Ok(()),
+        }
+    }
 }
 
 /// What a loaded site found on disk: the base's stamp and its journal.
@@ -571,6 +644,7 @@ impl Site {
             // Heights are physical and names are words: a new model keeps them.
             floor_heights: super::floors::FloorHeights::load(dir)?.heights(),
             names: super::names::SpokenNames::load(dir)?,
+            matching: None,
         };
         let model_path = model_file(dir, site.model.fingerprint());
         binfile::write_atomic(
@@ -710,6 +784,19 @@ impl Site {
         Site::load_unlocked(dir)
     }
 
+    /// [`Site::load`] for recognising: the landmarks go straight into the
+    /// matcher's gallery as the file is read ([`Site::matching`]), so their
+    /// f32 descriptors and the file's bytes are never held whole. A campus
+    /// of 100 000 landmarks then peaks at its gallery (100 MB) instead of
+    /// file, descriptors and gallery at once (500 MB).
+    pub fn load_for_matching(dir: &Path) -> Result<Site, LandmarkError> {
+        Site::require_site(dir)?;
+        let _lock = SiteLock::shared(dir)?;
+        let (mut site, gallery, _) = Site::load_into(dir, Gallery::with_capacity)?;
+        site.matching = Some(gallery);
+        Ok(site)
+    }
+
     fn load_unlocked(dir: &Path) -> Result<Site, LandmarkError> {
         Site::load_stored(dir).map(|(site, _)| site)
     }
@@ -717,10 +804,25 @@ impl Site {
     /// The base and its journal applied, and what was found on disk (for
     /// the next write).
     fn load_stored(dir: &Path) -> Result<(Site, Stored), LandmarkError> {
+        let (mut site, landmarks, stored) =
+            Site::load_into(dir, |_, count| Vec::with_capacity(count))?;
+        site.landmarks = landmarks;
+        Ok((site, stored))
+    }
+
+    /// The site without its landmarks, which go into the sink `make` gives
+    /// (for the descriptors' length and the base's landmark count) as the
+    /// base file is read, then through the journal's edits.
+    fn load_into<S: LandmarkSink>(
+        dir: &Path,
+        make: impl FnOnce(usize, usize) -> S,
+    ) -> Result<(Site, S, Stored), LandmarkError> {
         let lm_path = dir.join(LANDMARKS_FILE);
         Site::require_site(dir)?;
-        let (lm_header, lm_payload, base) =
-            binfile::read_stamped(&lm_path, LANDMARKS_MAGIC, LANDMARKS_VERSION)?;
+        let (lm_header, (mut places, mut landmarks), base) =
+            binfile::read_streamed(&lm_path, LANDMARKS_MAGIC, LANDMARKS_VERSION, |header, r| {
+                parse_landmarks(&lm_path, header, r, make)
+            })?;
         let model_path = model_file(dir, lm_header.fingerprint);
         let (header, payload) = binfile::read(&model_path, MODEL_MAGIC, MODEL_VERSION)?;
         let model = SiteModel::from_file(&model_path, &header, &payload)?;
@@ -733,27 +835,37 @@ impl Site {
                 expected: fingerprint,
             });
         }
-        let (mut places, mut landmarks) =
-            parse_landmarks(&lm_path, &lm_header, &lm_payload, &model)?;
-        drop(lm_payload);
-        let base_landmarks = landmarks.len() as u64;
+        if lm_header.dim as usize != model.encoder.len()
+            || lm_header.kind != model.encoder.kind().code()
+        {
+            return Err(LandmarkError::Invalid {
+                path: lm_path,
+                reason: format!(
+                    "descriptors of kind {} and length {}, the model makes kind {} of length {}",
+                    lm_header.kind,
+                    lm_header.dim,
+                    model.encoder.kind().code(),
+                    model.encoder.len()
+                ),
+            });
+        }
+        let base_landmarks = landmarks.count() as u64;
         let journal = journal::replay(dir, base, &model, fingerprint, &mut places, &mut landmarks)?;
         let site = Site {
             dir: dir.to_owned(),
             model,
             places,
-            landmarks,
+            landmarks: Vec::new(),
             floor_heights: super::floors::FloorHeights::load(dir)?.heights(),
             names: super::names::SpokenNames::load(dir)?,
+            matching: None,
         };
-        Ok((
-            site,
-            Stored {
-                base,
-                base_landmarks,
-                journal,
-            },
-        ))
+        let stored = Stored {
+            base,
+            base_landmarks,
+            journal,
+        };
+        Ok((site, landmarks, stored))
     }
 
     /// Write what an edit changed since `before` (the site as loaded, with
@@ -829,6 +941,14 @@ impl Site {
 
     /// Write the landmarks atomically, whole: a new base, and no journal.
     pub fn save_landmarks(&self) -> Result<(), LandmarkError> {
+        if self.matching.is_some() {
+            // Its landmarks are int16 rows without sources: saving would
+            // lose them.
+            return Err(LandmarkError::Invalid {
+                path: self.dir.join(LANDMARKS_FILE),
+                reason: "a site loaded for matching cannot be saved".into(),
+            });
+        }
         let mut w = Writer::default();
         w.u32(self.places.len() as u32);
         for p in &self.places {
@@ -1018,11 +1138,33 @@ impl Site {
 
     /// The matcher's gallery: one row per landmark, class = place index.
     pub fn gallery(&self) -> Gallery {
+        if let Some(loaded) = &self.matching {
+            return loaded.clone();
+        }
         let mut g = Gallery::with_capacity(self.model.encoder.len(), self.landmarks.len());
         for l in &self.landmarks {
             g.push(&l.descriptor, l.place);
         }
         g
+    }
+
+    /// [`Site::gallery`], moved out of a site loaded for matching rather
+    /// than copied, and the landmarks' f32 descriptors dropped: what
+    /// matching keeps of the landmarks is the gallery alone.
+    pub fn take_gallery(&mut self) -> Gallery {
+        let gallery = match self.matching.take() {
+            Some(loaded) => loaded,
+            None => self.gallery(),
+        };
+        self.landmarks = Vec::new();
+        gallery
+    }
+
+    /// Landmarks enrolled, in whichever form they were loaded.
+    pub fn landmark_count(&self) -> usize {
+        self.matching
+            .as_ref()
+            .map_or(self.landmarks.len(), Gallery::len)
     }
 }
 
@@ -1035,26 +1177,18 @@ pub fn model_file(dir: &Path, fingerprint: u64) -> PathBuf {
 /// source length (u32), descriptor length (u64).
 const LANDMARK_MIN_LEN: usize = 4 + 4 + 8;
 
-fn parse_landmarks(
+/// The places and landmarks of `landmarks.bin`'s payload, the landmarks
+/// into the sink `make` gives for (descriptor length, count).
+fn parse_landmarks<S: LandmarkSink>(
     path: &Path,
     header: &Header,
-    payload: &[u8],
-    model: &SiteModel,
-) -> Result<(Vec<Place>, Vec<Landmark>), LandmarkError> {
+    r: &mut impl Decode,
+    make: impl FnOnce(usize, usize) -> S,
+) -> Result<(Vec<Place>, S), LandmarkError> {
     let invalid = |reason: String| LandmarkError::Invalid {
         path: path.to_owned(),
         reason,
     };
-    if header.dim as usize != model.encoder.len() || header.kind != model.encoder.kind().code() {
-        return Err(invalid(format!(
-            "descriptors of kind {} and length {}, the model makes kind {} of length {}",
-            header.kind,
-            header.dim,
-            model.encoder.kind().code(),
-            model.encoder.len()
-        )));
-    }
-    let mut r = Reader::new(payload);
     let n_places = r.u32().map_err(invalid)?;
     let mut places = Vec::new();
     for _ in 0..n_places {
@@ -1078,10 +1212,9 @@ fn parse_landmarks(
             r.remaining()
         )));
     }
-    let mut landmarks = Vec::with_capacity(header.count as usize);
+    let mut landmarks = make(header.dim as usize, header.count as usize);
     for i in 0..header.count {
-        let l = Landmark::read(&mut r, header.dim)
-            .map_err(|e| invalid(format!("landmark {i}: {e}")))?;
+        let l = Landmark::read(r, header.dim).map_err(|e| invalid(format!("landmark {i}: {e}")))?;
         if l.place >= n_places {
             return Err(invalid(format!(
                 "landmark {i} names place {} of {n_places}",
@@ -1588,11 +1721,61 @@ pub(crate) mod tests {
             return;
         };
         let _ = model.scales();
-        if let Ok((lh, lp)) = binfile::decode(p, landmarks, LANDMARKS_MAGIC, LANDMARKS_VERSION)
-            && let Ok((places, lms)) = parse_landmarks(p, &lh, lp, &model)
-        {
-            assert!(lms.iter().all(|l| (l.place as usize) < places.len()));
+        let Ok((lh, lp)) = binfile::decode(p, landmarks, LANDMARKS_MAGIC, LANDMARKS_VERSION) else {
+            return;
+        };
+        // Into the list and into the gallery alike: the same places, the
+        // same rows, or the same refusal.
+        let listed = parse_landmarks(p, &lh, &mut Reader::new(lp), |_, n| Vec::with_capacity(n));
+        let matched = parse_landmarks(p, &lh, &mut Reader::new(lp), Gallery::with_capacity);
+        match (listed, matched) {
+            (Ok((places, lms)), Ok((matched_places, gallery))) => {
+                assert!(lms.iter().all(|l| (l.place as usize) < places.len()));
+                assert_eq!(places, matched_places);
+                let mut from_list = Gallery::with_capacity(lh.dim as usize, lms.len());
+                lms.into_iter()
+                    .for_each(|l| LandmarkSink::push(&mut from_list, l));
+                assert_eq!(from_list, gallery);
+            }
+            (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string()),
+            (a, b) => panic!("listed {:?}, matched {:?}", a.err(), b.err()),
         }
+    }
+
+    /// What a site loaded to edit and one loaded to recognise hold alike.
+    pub(crate) fn assert_loads_alike(dir: &Path) {
+        match (Site::load(dir), Site::load_for_matching(dir)) {
+            (Ok(listed), Ok(matched)) => {
+                assert_eq!(listed.places, matched.places);
+                assert!(matched.landmarks.is_empty());
+                assert_eq!(matched.landmark_count(), listed.landmarks.len());
+                assert_eq!(matched.matching.as_ref(), Some(&listed.gallery()));
+            }
+            (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string()),
+            (a, b) => panic!("load {:?}, load_for_matching {:?}", a.err(), b.err()),
+        }
+    }
+
+    #[test]
+    fn a_site_loaded_for_matching_holds_the_gallery_and_refuses_to_be_saved() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut site = Site::create(dir.path(), tiny_model(), false).unwrap();
+        for (i, label) in ["floor1__kitchen", "floor2__hallway", "floor1__kitchen"]
+            .into_iter()
+            .enumerate()
+        {
+            let d = vec![i as f32, 1.0, -2.0 * i as f32, 0.5];
+            site.add(label, None, format!("walk.mp4#{i}"), d).unwrap();
+        }
+        site.save_landmarks().unwrap();
+        assert_loads_alike(dir.path());
+        let mut matched = Site::load_for_matching(dir.path()).unwrap();
+        assert_eq!(matched.landmark_count(), 3);
+        let err = matched.save_landmarks().unwrap_err().to_string();
+        assert!(err.contains("loaded for matching"), "{err}");
+        // Taking the gallery moves it out, as built from the landmarks.
+        assert_eq!(matched.take_gallery(), site.gallery());
+        assert_eq!(Site::load(dir.path()).unwrap().landmarks, site.landmarks);
     }
 
     proptest::proptest! {

@@ -65,7 +65,7 @@ pub struct Match {
 }
 
 /// Standardised stored descriptors (int16) with their class indices.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Gallery {
     dim: usize,
     rows: QuantisedRows<i16>,
@@ -105,6 +105,20 @@ impl Gallery {
         s.resize(self.dim, 0.0);
         self.rows.push(&s);
         self.classes.push(class);
+    }
+
+    /// Keep, in order, the rows for which `keep(index, &mut class)` is true
+    /// (it may change the class): a site's edit applied to its gallery.
+    pub fn retain(&mut self, mut keep: impl FnMut(usize, &mut u32) -> bool) {
+        let mut kept = Vec::with_capacity(self.classes.len());
+        let mut index = 0;
+        self.classes.retain_mut(|class| {
+            let k = keep(index, class);
+            index += 1;
+            kept.push(k);
+            k
+        });
+        self.rows.retain(|r| kept[r]);
     }
 
     /// Bytes the stored rows take.

@@ -72,10 +72,9 @@ pub struct Recognizer {
 impl Recognizer {
     pub fn new(mut site: Site, decision: &DecisionSpec, quality: QualitySpec) -> Recognizer {
         let scales = site.model.scales();
-        let gallery = site.gallery();
         // Matching needs the gallery alone: the landmarks' f32 descriptors
-        // (4x its size) are not kept beside it.
-        site.landmarks = Vec::new();
+        // (2x its size) are not kept beside it.
+        let gallery = site.take_gallery();
         let labels: Vec<&str> = site.places.iter().map(|p| p.label.as_str()).collect();
         // Floors the site knows the height of let a barometer move the floor belief.
         let hierarchy = Hierarchy::from_labels(&labels).with_floor_heights(&site.floor_heights);
