@@ -44,7 +44,7 @@ impl Value for i8 {
     // 128 products per lane of at most 127 * 32767: 5.3e8.
     const FLUSH: usize = 1024;
     fn from_f32(v: f32) -> i8 {
-        v.round().clamp(-Self::ROW_MAX, Self::ROW_MAX) as i8
+        round(v.clamp(-Self::ROW_MAX, Self::ROW_MAX)) as i8
     }
     fn to_f32(self) -> f32 {
         f32::from(self)
@@ -62,7 +62,7 @@ impl Value for i16 {
     // 16 products per lane of at most 32767 * 2047: 1.07e9.
     const FLUSH: usize = 128;
     fn from_f32(v: f32) -> i16 {
-        v.round().clamp(-Self::ROW_MAX, Self::ROW_MAX) as i16
+        round(v.clamp(-Self::ROW_MAX, Self::ROW_MAX)) as i16
     }
     fn to_f32(self) -> f32 {
         f32::from(self)
@@ -70,6 +70,15 @@ impl Value for i16 {
     fn widen(values: &[i16]) -> i16x16 {
         i16x16::new(values.try_into().unwrap_or([0; LANES]))
     }
+}
+
+/// `v.round()` (half away from zero) for `|v| < 2^23`, without the libm
+/// call `round` is on x86-64's baseline (a quarter of loading a site went
+/// there): `v - trunc(v)` is exact in that range.
+fn round(v: f32) -> i32 {
+    let t = v as i32;
+    let frac = v - t as f32;
+    t + i32::from(frac >= 0.5) - i32::from(frac <= -0.5)
 }
 
 /// `rows x cols` integers, row-major, row `r` standing for
@@ -365,6 +374,31 @@ mod tests {
         assert!(QuantisedRows::<i8>::from_parts(2, vec![0; 4], vec![1.0, 1.0]).is_ok());
         assert!(QuantisedRows::<i8>::from_parts(2, vec![0; 3], vec![1.0, 1.0]).is_err());
         assert!(QuantisedRows::<i8>::from_parts(2, vec![0; 4], vec![1.0, f32::NAN]).is_err());
+    }
+
+    proptest! {
+        #[test]
+        fn round_is_f32_round(v in -40000f32..40000f32, bits in proptest::num::u32::ANY) {
+            prop_assert_eq!(round(v), v.round() as i32);
+            // Every representable magnitude up to the rows' largest, halves included.
+            let w = f32::from_bits(bits & 0x807f_ffff | 0x3f00_0000) * 32767.0;
+            prop_assert_eq!(round(w), w.round() as i32);
+        }
+    }
+
+    #[test]
+    fn round_takes_halves_away_from_zero() {
+        for (v, want) in [
+            (0.5, 1),
+            (-0.5, -1),
+            (1.5, 2),
+            (2.5, 3),
+            (-2.5, -3),
+            (0.49999997, 0),
+        ] {
+            assert_eq!(round(v), want, "{v}");
+            assert_eq!(round(v), v.round() as i32, "{v}");
+        }
     }
 
     #[test]

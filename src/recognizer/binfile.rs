@@ -492,8 +492,14 @@ impl Writer {
     }
     pub fn i8s(&mut self, v: &[i8]) {
         self.u64(v.len() as u64);
-        for &x in v {
-            self.put(&x.to_le_bytes());
+        // A piece at a time, not a call per byte: a model's projection is
+        // 8 MB of them, hashed at every load.
+        let mut piece = [0u8; 4096];
+        for chunk in v.chunks(piece.len()) {
+            for (b, &x) in piece.iter_mut().zip(chunk) {
+                *b = x as u8;
+            }
+            self.put(&piece[..chunk.len()]);
         }
     }
     pub fn str(&mut self, s: &str) {
