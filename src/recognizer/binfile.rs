@@ -112,15 +112,20 @@ pub fn decode<'a>(
     let body = &bytes[..HEADER_LEN + payload_len];
     let mut stored = [0u8; 4];
     stored.copy_from_slice(&bytes[HEADER_LEN + payload_len..]);
-    let (stored, computed) = (u32::from_le_bytes(stored), crc32fast::hash(body));
-    if stored != computed {
-        return Err(FileError::Checksum {
-            path: path.to_owned(),
-            found: stored,
-            expected: computed,
-        });
-    }
+    check_crc(path, u32::from_le_bytes(stored), crc32fast::hash(body))?;
     Ok((header, &body[HEADER_LEN..]))
+}
+
+/// The stored checksum against the one computed over the file.
+fn check_crc(path: &Path, stored: u32, computed: u32) -> Result<(), FileError> {
+    if stored == computed {
+        return Ok(());
+    }
+    Err(FileError::Checksum {
+        path: path.to_owned(),
+        found: stored,
+        expected: computed,
+    })
 }
 
 /// Check, in order, size, magic and version of the header at the start of
@@ -234,20 +239,10 @@ pub fn record_len(bytes: &[u8]) -> Option<usize> {
 
 /// Read and check a whole file.
 pub fn read(path: &Path, magic: &[u8; 8], version: u32) -> Result<(Header, Vec<u8>), FileError> {
-    read_stamped(path, magic, version).map(|(h, payload, _)| (h, payload))
-}
-
-/// [`read`], and the [`Stamp`] of what was read.
-pub fn read_stamped(
-    path: &Path,
-    magic: &[u8; 8],
-    version: u32,
-) -> Result<(Header, Vec<u8>, Stamp), FileError> {
     let bytes = std::fs::read(path).map_err(|source| FileError::Read {
         path: path.to_owned(),
         source,
     })?;
-    let stamp = Stamp::of(&bytes);
     let (h, payload) = decode(path, &bytes, magic, version)?;
     let len = payload.len();
     // In place, not a copy: a site's model is tens of MB, and a reload
@@ -255,10 +250,10 @@ pub fn read_stamped(
     let mut bytes = bytes;
     bytes.truncate(HEADER_LEN + len);
     bytes.drain(..HEADER_LEN);
-    Ok((h, bytes, stamp))
+    Ok((h, bytes))
 }
 
-/// [`read_stamped`] for a file too large to hold whole beside what it is
+/// [`read`] for a file too large to hold whole beside what it is
 /// parsed into (a campus's landmarks are 200 MB): `parse` reads the payload
 /// in pieces from a [`StreamReader`], which computes the checksum as it
 /// goes. The checksum is checked before anything parsed is returned, and a
@@ -270,6 +265,8 @@ pub fn read_streamed<T, E: From<FileError>>(
     version: u32,
     parse: impl FnOnce(&Header, &mut StreamReader) -> Result<T, E>,
 ) -> Result<(Header, T, Stamp), E> {
+    // The file's Stamp (its length and stored checksum) is returned too: what
+    // the journal appends names the base it follows.
     let read_error = |source| FileError::Read {
         path: path.to_owned(),
         source,
@@ -303,15 +300,8 @@ pub fn read_streamed<T, E: From<FileError>>(
     drained.map_err(read_error)?;
     let mut stored = [0u8; 4];
     r.file.read_exact(&mut stored).map_err(read_error)?;
-    let (stored, computed) = (u32::from_le_bytes(stored), r.crc.finalize());
-    if stored != computed {
-        return Err(FileError::Checksum {
-            path: path.to_owned(),
-            found: stored,
-            expected: computed,
-        }
-        .into());
-    }
+    let stored = u32::from_le_bytes(stored);
+    check_crc(path, stored, r.crc.finalize())?;
     let stamp = Stamp {
         len: file_len as u64,
         crc: stored,

@@ -517,20 +517,14 @@ impl LandmarkSink for Vec<Landmark> {
     }
 
     fn keep(&mut self, removed: &[u32], map: &dyn Fn(u32) -> u32, gone: u32) -> Result<(), String> {
-        let mut removed = removed.iter().peekable();
-        let mut kept = Vec::with_capacity(self.len() - removed.len());
-        for (i, mut l) in std::mem::take(self).into_iter().enumerate() {
-            if removed.next_if(|&&r| r as usize == i).is_some() {
-                continue;
-            }
-            l.place = map(l.place);
-            if l.place == gone {
-                return Err(format!("landmark {i} stays in a removed place"));
-            }
-            kept.push(l);
-        }
-        *self = kept;
-        Ok(())
+        keep_landmarks(removed, map, gone, |keep| {
+            let mut index = 0;
+            self.retain_mut(|l| {
+                let k = keep(index, &mut l.place);
+                index += 1;
+                k
+            });
+        })
     }
 }
 
@@ -544,22 +538,33 @@ impl LandmarkSink for Gallery {
     }
 
     fn keep(&mut self, removed: &[u32], map: &dyn Fn(u32) -> u32, gone: u32) -> Result<(), String> {
-        let mut removed = removed.iter().peekable();
-        let mut stays_in_removed_place = None;
-        self.retain(|i, class| {
-            if removed.next_if(|&&r| r as usize == i).is_some() {
-                return false;
-            }
-            *class = map(*class);
-            if *class == gone {
-                stays_in_removed_place.get_or_insert(i);
-            }
-            true
-        });
-        match stays_in_removed_place {
-            Some(i) => Err(format!("landmark {i} stays in a removed place")),
-            None => Ok(()),
+        keep_landmarks(removed, map, gone, |keep| self.retain(keep))
+    }
+}
+
+/// [`LandmarkSink::keep`] for a sink that `retain`s its landmarks in order
+/// by a `keep(index, &mut place)` it is given.
+fn keep_landmarks(
+    removed: &[u32],
+    map: &dyn Fn(u32) -> u32,
+    gone: u32,
+    retain: impl FnOnce(&mut dyn FnMut(usize, &mut u32) -> bool),
+) -> Result<(), String> {
+    let mut removed = removed.iter().peekable();
+    let mut stays_in_removed_place = None;
+    retain(&mut |i, place| {
+        if removed.next_if(|&&r| r as usize == i).is_some() {
+            return false;
         }
+        *place = map(*place);
+        if *place == gone {
+            stays_in_removed_place.get_or_insert(i);
+        }
+        true
+    });
+    match stays_in_removed_place {
+        Some(i) => Err(format!("landmark {i} stays in a removed place")),
+        None => Ok(()),
     }
 }
 
