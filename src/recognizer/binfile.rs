@@ -253,6 +253,23 @@ pub fn read(path: &Path, magic: &[u8; 8], version: u32) -> Result<(Header, Vec<u
     Ok((h, bytes))
 }
 
+/// The header alone, checked as [`read`] checks it (the payload and its
+/// checksum are not read).
+pub fn read_header(path: &Path, magic: &[u8; 8], version: u32) -> Result<Header, FileError> {
+    let read_error = |source| FileError::Read {
+        path: path.to_owned(),
+        source,
+    };
+    let file = File::open(path).map_err(read_error)?;
+    let file_len = file.metadata().map_err(read_error)?.len();
+    let mut head = Vec::with_capacity(HEADER_LEN);
+    file.take(HEADER_LEN as u64)
+        .read_to_end(&mut head)
+        .map_err(read_error)?;
+    let file_len = usize::try_from(file_len).unwrap_or(usize::MAX);
+    Ok(check_header(path, &head, file_len, magic, version)?.0)
+}
+
 /// [`read`] for a file too large to hold whole beside what it is
 /// parsed into (a campus's landmarks are 200 MB): `parse` reads the payload
 /// in pieces from a [`StreamReader`], which computes the checksum as it
@@ -357,6 +374,26 @@ impl Decode for StreamReader {
         self.crc.update(&self.piece);
         self.left -= n;
         Ok(&self.piece)
+    }
+
+    /// Read straight into the buffer returned, not through `piece`: a
+    /// model's 8 MB projection is then held once while it loads, not twice.
+    fn take_owned(&mut self, n: usize) -> Result<Vec<u8>, String> {
+        if n > self.left {
+            return Err(format!(
+                "needs {n} more bytes, the payload has {} left",
+                self.left
+            ));
+        }
+        let mut owned = vec![0; n];
+        if let Err(e) = self.file.read_exact(&mut owned) {
+            let reason = format!("cannot read: {e}");
+            self.failed = Some(e);
+            return Err(reason);
+        }
+        self.crc.update(&owned);
+        self.left -= n;
+        Ok(owned)
     }
 
     fn remaining(&self) -> usize {
@@ -534,9 +571,14 @@ pub trait Decode {
             .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
             .collect())
     }
+    /// The next `n` bytes, owned.
+    fn take_owned(&mut self, n: usize) -> Result<Vec<u8>, String> {
+        self.take(n).map(<[u8]>::to_vec)
+    }
     fn i8s(&mut self) -> Result<Vec<i8>, String> {
         let n = usize::try_from(self.u64()?).map_err(|e| e.to_string())?;
-        Ok(self.take(n)?.iter().map(|&b| b as i8).collect())
+        // Collected in place: same size and alignment, no second buffer.
+        Ok(self.take_owned(n)?.into_iter().map(|b| b as i8).collect())
     }
     fn str(&mut self) -> Result<String, String> {
         let n = self.u32()? as usize;
@@ -706,6 +748,34 @@ mod tests {
                 .to_string();
             assert_eq!(whole, streamed, "case {i}");
         }
+    }
+
+    #[test]
+    fn arrays_read_from_a_stream_are_those_read_from_memory() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("x.bin");
+        let mut w = Writer::default();
+        w.i8s(&[-128, -1, 0, 1, 127]);
+        w.f32s(&[0.5, -2.0]);
+        w.i8s(&[]);
+        w.u64(1 << 40); // an array's length beyond the payload
+        std::fs::write(&path, encode(&header(), &w.buf)).unwrap();
+        fn arrays(r: &mut impl Decode) -> (Vec<i8>, Vec<f32>, Vec<i8>, String) {
+            let a = r.i8s().unwrap();
+            let b = r.f32s().unwrap();
+            let c = r.i8s().unwrap();
+            (a, b, c, r.i8s().unwrap_err())
+        }
+        let (_, streamed, _) =
+            read_streamed(&path, MAGIC, 3, |_, r| Ok::<_, FileError>(arrays(r))).unwrap();
+        let in_memory = arrays(&mut Reader::new(&w.buf));
+        assert_eq!(streamed.0, vec![-128, -1, 0, 1, 127]);
+        assert_eq!(
+            (&streamed.0, &streamed.1, &streamed.2),
+            (&in_memory.0, &in_memory.1, &in_memory.2)
+        );
+        assert!(streamed.3.contains("more bytes"), "{}", streamed.3);
+        assert!(in_memory.3.contains("more bytes"), "{}", in_memory.3);
     }
 
     #[test]

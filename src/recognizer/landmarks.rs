@@ -43,7 +43,7 @@ use std::time::{Duration, Instant};
 
 use rustix::fs::{FlockOperation, flock};
 
-use super::binfile::{self, Decode, FileError, Header, Reader, Writer};
+use super::binfile::{self, Decode, FileError, Header, Writer};
 use super::journal::{self, Delta, Snapshot};
 use super::matcher::Gallery;
 use crate::features::cmd::{CmdBlock, CmdGain, CmdModel, CmdReading, CmdSpec};
@@ -232,7 +232,11 @@ impl SiteModel {
         }
     }
 
-    fn from_file(path: &Path, header: &Header, payload: &[u8]) -> Result<SiteModel, LandmarkError> {
+    fn from_file(
+        path: &Path,
+        header: &Header,
+        r: &mut impl Decode,
+    ) -> Result<SiteModel, LandmarkError> {
         let invalid = |reason: String| LandmarkError::Invalid {
             path: path.to_owned(),
             reason,
@@ -241,7 +245,6 @@ impl SiteModel {
             path: path.to_owned(),
             code: header.kind,
         })?;
-        let mut r = Reader::new(payload);
         let processing_width = r.u32().map_err(invalid)?;
         let step = r.u32().map_err(invalid)?;
         let bin_size = r.u32().map_err(invalid)?;
@@ -824,15 +827,62 @@ impl Site {
     ) -> Result<(Site, S, Stored), LandmarkError> {
         let lm_path = dir.join(LANDMARKS_FILE);
         Site::require_site(dir)?;
-        let (lm_header, (mut places, mut landmarks), base) =
+        let read_landmarks = |make| {
             binfile::read_streamed(&lm_path, LANDMARKS_MAGIC, LANDMARKS_VERSION, |header, r| {
                 parse_landmarks(&lm_path, header, r, make)
-            })?;
-        let model_path = model_file(dir, lm_header.fingerprint);
-        let (header, payload) = binfile::read(&model_path, MODEL_MAGIC, MODEL_VERSION)?;
-        let model = SiteModel::from_file(&model_path, &header, &payload)?;
-        drop(payload);
-        let fingerprint = model.fingerprint();
+            })
+        };
+        // The model the landmarks name is read first, so its fingerprint
+        // (a hash of all its bytes, 8 MB: a tenth of the daemon's start to
+        // its first frame) is computed on a thread of its own while the
+        // landmarks and the journal load.
+        // Errors are reported as if read in turn: the landmarks file's
+        // own, then the model's, its fingerprint, its shape, the journal's.
+        let named = binfile::read_header(&lm_path, LANDMARKS_MAGIC, LANDMARKS_VERSION)?;
+        let model_path = model_file(dir, named.fingerprint);
+        // Streamed too: each array is read straight into what holds it.
+        let model = match binfile::read_streamed(&model_path, MODEL_MAGIC, MODEL_VERSION, |h, r| {
+            SiteModel::from_file(&model_path, h, r)
+        }) {
+            Ok((_, model, _)) => model,
+            Err(model_error) => {
+                read_landmarks(make)?;
+                return Err(model_error);
+            }
+        };
+        let (loaded, fingerprint) = std::thread::scope(|scope| {
+            // Without a thread to spare, it is hashed here, after.
+            let hashing = std::thread::Builder::new()
+                .name("fingerprint".into())
+                .spawn_scoped(scope, || model.fingerprint())
+                .ok();
+            let loaded =
+                read_landmarks(make).map(|(lm_header, (mut places, mut landmarks), base)| {
+                    let shaped = lm_header.dim as usize == model.encoder.len()
+                        && lm_header.kind == model.encoder.kind().code();
+                    let base_landmarks = landmarks.count() as u64;
+                    // Checked against the model's own fingerprint below.
+                    let journal = shaped.then(|| {
+                        journal::replay(
+                            dir,
+                            base,
+                            &model,
+                            lm_header.fingerprint,
+                            &mut places,
+                            &mut landmarks,
+                        )
+                    });
+                    (lm_header, places, landmarks, base, base_landmarks, journal)
+                });
+            let fingerprint = match hashing {
+                Some(thread) => thread
+                    .join()
+                    .unwrap_or_else(|p| std::panic::resume_unwind(p)),
+                None => model.fingerprint(),
+            };
+            (loaded, fingerprint)
+        });
+        let (lm_header, places, landmarks, base, base_landmarks, journal) = loaded?;
         if fingerprint != lm_header.fingerprint {
             return Err(LandmarkError::ModelMismatch {
                 path: lm_path,
@@ -840,9 +890,7 @@ impl Site {
                 expected: fingerprint,
             });
         }
-        if lm_header.dim as usize != model.encoder.len()
-            || lm_header.kind != model.encoder.kind().code()
-        {
+        let Some(journal) = journal else {
             return Err(LandmarkError::Invalid {
                 path: lm_path,
                 reason: format!(
@@ -853,9 +901,8 @@ impl Site {
                     model.encoder.len()
                 ),
             });
-        }
-        let base_landmarks = landmarks.count() as u64;
-        let journal = journal::replay(dir, base, &model, fingerprint, &mut places, &mut landmarks)?;
+        };
+        let journal = journal?;
         let site = Site {
             dir: dir.to_owned(),
             model,
@@ -1267,6 +1314,7 @@ pub fn source_matches(source: &str, wanted: &str) -> bool {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::recognizer::binfile::Reader;
 
     pub(crate) fn tiny_model() -> SiteModel {
         let cb =
@@ -1387,6 +1435,55 @@ pub(crate) mod tests {
         std::fs::remove_file(model_file(dir.path(), site.model.fingerprint())).unwrap();
         let err = Site::load(dir.path()).unwrap_err().to_string();
         assert!(err.contains("model-"), "{err}");
+    }
+
+    #[test]
+    fn load_errors_come_in_the_order_of_the_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut site = Site::create(dir.path(), tiny_model(), false).unwrap();
+        site.add("a", None, "x".into(), vec![0.0, 1.0, 2.0, 3.0])
+            .unwrap();
+        site.save_landmarks().unwrap();
+        let lm_path = dir.path().join(LANDMARKS_FILE);
+        let model_path = model_file(dir.path(), site.model.fingerprint());
+        let (lm_bytes, model_bytes) = (
+            std::fs::read(&lm_path).unwrap(),
+            std::fs::read(&model_path).unwrap(),
+        );
+        let load = || Site::load(dir.path()).unwrap_err();
+        let load_matching = || Site::load_for_matching(dir.path()).unwrap_err();
+        // A corrupt landmarks file before a missing model.
+        let mut corrupt = lm_bytes.clone();
+        let last = corrupt.len() - 5;
+        corrupt[last] ^= 1;
+        std::fs::write(&lm_path, &corrupt).unwrap();
+        std::fs::remove_file(&model_path).unwrap();
+        for err in [load(), load_matching()] {
+            assert!(
+                matches!(err, LandmarkError::File(FileError::Checksum { .. })),
+                "{err}"
+            );
+        }
+        std::fs::write(&lm_path, &lm_bytes).unwrap();
+        assert!(load().to_string().contains("model-"));
+        // A model whose bytes are another model's (same name): the mismatch,
+        // though its descriptors' length differs too.
+        let mut other = tiny_model();
+        other.encoder = Encoder::untrained(
+            DescriptorKind::Mdt,
+            Codebook::from_centroids(128, vec![0.5; 128 * 6]).unwrap(),
+        );
+        assert_ne!(other.encoder.len(), site.model.encoder.len());
+        std::fs::write(
+            &model_path,
+            binfile::encode(&other.header(), &other.payload()),
+        )
+        .unwrap();
+        for err in [load(), load_matching()] {
+            assert!(matches!(err, LandmarkError::ModelMismatch { .. }), "{err}");
+        }
+        std::fs::write(&model_path, &model_bytes).unwrap();
+        assert_eq!(Site::load(dir.path()).unwrap().landmarks.len(), 1);
     }
 
     #[test]
@@ -1722,7 +1819,7 @@ pub(crate) mod tests {
         let Ok((mh, mp)) = binfile::decode(p, model, MODEL_MAGIC, MODEL_VERSION) else {
             return;
         };
-        let Ok(model) = SiteModel::from_file(p, &mh, mp) else {
+        let Ok(model) = SiteModel::from_file(p, &mh, &mut Reader::new(mp)) else {
             return;
         };
         let _ = model.scales();
