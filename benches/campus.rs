@@ -16,57 +16,25 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
-use roomsense::features::{DEFAULT_PROCESSING_WIDTH, daemon_default};
-use roomsense::frame::resize_to_width;
+use roomsense::features::daemon_default;
 
 mod synthetic;
 
 const SITES: [(&str, usize, usize); 2] = [("building", 2043, 102), ("campus", 100_000, 5000)];
 
-/// The frames to replay, written at the processing width (as the pipeline
-/// bench feeds them: the cost measured is recognition, not shrinking a
-/// phone's frame): a benchmark place's frames, or generated ones.
-fn frames(tmp: &Path) -> (PathBuf, String) {
-    let dir = tmp.join("frames");
-    std::fs::create_dir_all(&dir).unwrap();
-    let place = synthetic::common::find_data_dir()
-        .map(|d| d.join("ie-tower/gallery/floor10__hallway"))
-        .and_then(|d| std::fs::read_dir(d).ok());
-    let Some(entries) = place else {
-        let (image, _) = synthetic::frame_image(DEFAULT_PROCESSING_WIDTH);
-        for i in 0..30 {
-            image.save(dir.join(format!("{i:03}.png"))).unwrap();
-        }
-        return (dir, "30 generated frames (no benchmark data found)".into());
-    };
-    let mut paths: Vec<PathBuf> = entries.flatten().map(|e| e.path()).collect();
-    paths.sort();
-    for (i, p) in paths.iter().enumerate() {
-        let gray = roomsense::capture::still::decode_gray_file(p).unwrap();
-        resize_to_width(&gray, DEFAULT_PROCESSING_WIDTH)
-            .save(dir.join(format!("{i:03}.png")))
-            .unwrap();
-    }
-    let what = format!(
-        "{} frames of floor10__hallway at {DEFAULT_PROCESSING_WIDTH} px wide",
-        paths.len()
-    );
-    (dir, what)
-}
-
 /// (ms per frame, p95, MB peak, ms from start to the first frame) from
 /// `replay`'s summary line.
 fn replay(site: &Path, frames: &Path) -> (f64, f64, f64, f64) {
-    let out = Command::new(env!("CARGO_BIN_EXE_roomsense"))
-        .args(["replay", "--speed", "max", "--site"])
-        .arg(site)
-        .arg("--frames")
-        .arg(frames)
-        .output()
-        .unwrap();
+    let out = synthetic::replay_args(
+        &mut Command::new(env!("CARGO_BIN_EXE_roomsense")),
+        site,
+        frames,
+    )
+    .output()
+    .unwrap();
     let text = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(
         out.status.success(),
@@ -97,7 +65,7 @@ fn replay(site: &Path, frames: &Path) -> (f64, f64, f64, f64) {
 
 fn main() {
     let tmp = tempfile::tempdir().unwrap();
-    let (frames, what) = frames(tmp.path());
+    let (frames, what) = synthetic::replay_frames(tmp.path(), usize::MAX);
     println!("replaying {what}, one recognizer thread, default descriptor");
     for (name, landmarks, places) in SITES {
         let dir = tmp.path().join(name);

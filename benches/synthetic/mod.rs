@@ -6,7 +6,7 @@
 
 #![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use image::GrayImage;
 use rand::{RngExt, SeedableRng};
@@ -130,4 +130,55 @@ pub fn site_stored(
         .unwrap();
     }
     site
+}
+
+/// At most `count` frames to replay in `tmp/frames-<count>`, written at the
+/// processing width (as the pipeline bench feeds them: the cost measured is
+/// recognition, not shrinking a phone's frame): a benchmark place's
+/// frames, or generated ones; and what they are.
+pub fn replay_frames(tmp: &Path, count: usize) -> (PathBuf, String) {
+    let dir = tmp.join(format!("frames-{count}"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let place = common::find_data_dir()
+        .map(|d| d.join("ie-tower/gallery/floor10__hallway"))
+        .and_then(|d| std::fs::read_dir(d).ok());
+    let Some(entries) = place else {
+        let (image, _) = frame_image(DEFAULT_PROCESSING_WIDTH);
+        let n = count.min(30);
+        for i in 0..n {
+            image.save(dir.join(format!("{i:03}.png"))).unwrap();
+        }
+        return (
+            dir,
+            format!("{n} generated frames (no benchmark data found)"),
+        );
+    };
+    let mut paths: Vec<PathBuf> = entries.flatten().map(|e| e.path()).collect();
+    paths.sort();
+    paths.truncate(count);
+    for (i, p) in paths.iter().enumerate() {
+        let gray = roomsense::capture::still::decode_gray_file(p).unwrap();
+        resize_to_width(&gray, DEFAULT_PROCESSING_WIDTH)
+            .save(dir.join(format!("{i:03}.png")))
+            .unwrap();
+    }
+    let what = format!(
+        "{} frames of floor10__hallway at {DEFAULT_PROCESSING_WIDTH} px wide",
+        paths.len()
+    );
+    (dir, what)
+}
+
+/// `replay --speed max --site <site> --frames <frames>`, the arguments of
+/// the daemon's replay as the benches run it, appended to `command`.
+pub fn replay_args<'c>(
+    command: &'c mut std::process::Command,
+    site: &Path,
+    frames: &Path,
+) -> &'c mut std::process::Command {
+    command
+        .args(["replay", "--speed", "max", "--site"])
+        .arg(site)
+        .arg("--frames")
+        .arg(frames)
 }
