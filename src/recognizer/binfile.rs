@@ -256,18 +256,41 @@ pub fn read(path: &Path, magic: &[u8; 8], version: u32) -> Result<(Header, Vec<u
 /// The header alone, checked as [`read`] checks it (the payload and its
 /// checksum are not read).
 pub fn read_header(path: &Path, magic: &[u8; 8], version: u32) -> Result<Header, FileError> {
+    open_checked(path, magic, version).map(|(header, _, _)| header)
+}
+
+/// `path` opened, its header read and checked as [`read`] checks it: the
+/// header, a [`StreamReader`] at the start of the payload (the header
+/// already in its checksum), and the file's length.
+fn open_checked(
+    path: &Path,
+    magic: &[u8; 8],
+    version: u32,
+) -> Result<(Header, StreamReader, usize), FileError> {
     let read_error = |source| FileError::Read {
         path: path.to_owned(),
         source,
     };
     let file = File::open(path).map_err(read_error)?;
     let file_len = file.metadata().map_err(read_error)?.len();
+    let file_len = usize::try_from(file_len).unwrap_or(usize::MAX);
+    let mut file = BufReader::with_capacity(1 << 16, file);
     let mut head = Vec::with_capacity(HEADER_LEN);
-    file.take(HEADER_LEN as u64)
+    (&mut file)
+        .take(HEADER_LEN as u64)
         .read_to_end(&mut head)
         .map_err(read_error)?;
-    let file_len = usize::try_from(file_len).unwrap_or(usize::MAX);
-    Ok(check_header(path, &head, file_len, magic, version)?.0)
+    let (header, payload_len) = check_header(path, &head, file_len, magic, version)?;
+    let mut crc = crc32fast::Hasher::new();
+    crc.update(&head);
+    let r = StreamReader {
+        file,
+        left: payload_len,
+        piece: Vec::new(),
+        crc,
+        failed: None,
+    };
+    Ok((header, r, file_len))
 }
 
 /// [`read`] for a file too large to hold whole beside what it is
@@ -288,25 +311,7 @@ pub fn read_streamed<T, E: From<FileError>>(
         path: path.to_owned(),
         source,
     };
-    let file = File::open(path).map_err(read_error)?;
-    let file_len = file.metadata().map_err(read_error)?.len();
-    let file_len = usize::try_from(file_len).unwrap_or(usize::MAX);
-    let mut file = BufReader::with_capacity(1 << 16, file);
-    let mut head = Vec::with_capacity(HEADER_LEN);
-    (&mut file)
-        .take(HEADER_LEN as u64)
-        .read_to_end(&mut head)
-        .map_err(read_error)?;
-    let (header, payload_len) = check_header(path, &head, file_len, magic, version)?;
-    let mut crc = crc32fast::Hasher::new();
-    crc.update(&head);
-    let mut r = StreamReader {
-        file,
-        left: payload_len,
-        piece: Vec::new(),
-        crc,
-        failed: None,
-    };
+    let (header, mut r, file_len) = open_checked(path, magic, version)?;
     let parsed = parse(&header, &mut r);
     // What the parse left unread (all of it after a failure) is read too:
     // the checksum covers the whole file.
@@ -354,45 +359,51 @@ impl StreamReader {
         }
         Ok(())
     }
-}
 
-impl Decode for StreamReader {
-    fn take(&mut self, n: usize) -> Result<&[u8], String> {
+    /// Fill `buf` with the next `buf.len()` payload bytes (at most what
+    /// [`StreamReader::check_left`] allows), hashed.
+    fn fill(&mut self, buf: &mut [u8]) -> Result<(), String> {
+        if let Err(e) = self.file.read_exact(buf) {
+            let reason = format!("cannot read: {e}");
+            self.failed = Some(e);
+            return Err(reason);
+        }
+        self.crc.update(buf);
+        self.left -= buf.len();
+        Ok(())
+    }
+
+    /// Refuse `n` bytes past the payload's end, before anything is
+    /// allocated for them.
+    fn check_left(&self, n: usize) -> Result<(), String> {
         if n > self.left {
             return Err(format!(
                 "needs {n} more bytes, the payload has {} left",
                 self.left
             ));
         }
+        Ok(())
+    }
+}
+
+impl Decode for StreamReader {
+    fn take(&mut self, n: usize) -> Result<&[u8], String> {
+        self.check_left(n)?;
         // `n` is at most what the file holds (its length was checked).
-        self.piece.resize(n, 0);
-        if let Err(e) = self.file.read_exact(&mut self.piece) {
-            let reason = format!("cannot read: {e}");
-            self.failed = Some(e);
-            return Err(reason);
-        }
-        self.crc.update(&self.piece);
-        self.left -= n;
+        let mut piece = std::mem::take(&mut self.piece);
+        piece.resize(n, 0);
+        let filled = self.fill(&mut piece);
+        self.piece = piece;
+        filled?;
         Ok(&self.piece)
     }
 
     /// Read straight into the buffer returned, not through `piece`: a
     /// model's 8 MB projection is then held once while it loads, not twice.
     fn take_owned(&mut self, n: usize) -> Result<Vec<u8>, String> {
-        if n > self.left {
-            return Err(format!(
-                "needs {n} more bytes, the payload has {} left",
-                self.left
-            ));
-        }
+        self.check_left(n)?;
         let mut owned = vec![0; n];
-        if let Err(e) = self.file.read_exact(&mut owned) {
-            let reason = format!("cannot read: {e}");
-            self.failed = Some(e);
-            return Err(reason);
-        }
-        self.crc.update(&owned);
-        self.left -= n;
+        self.fill(&mut owned)?;
         Ok(owned)
     }
 
