@@ -457,6 +457,21 @@ pub struct EvalArgs {
     /// into this folder, for offline analysis.
     #[arg(long, value_name = "DIR")]
     pub dump_scores: Option<PathBuf>,
+    /// An experiment (not what the daemon does): average each frame's
+    /// descriptor with those of the same clip in the seconds before it, on
+    /// the queries and the gallery, before matching (table and sequence
+    /// protocols; frames are one second apart). Raises per-frame top-1 on
+    /// second visits but makes wrong matches persist: see the README.
+    #[arg(
+        long,
+        value_name = "SECONDS",
+        value_parser = parse_seconds,
+        conflicts_with_all = ["site", "scores"]
+    )]
+    pub window_seconds: Option<f64>,
+    /// With --window-seconds: average the queries only, not the gallery.
+    #[arg(long, requires = "window_seconds")]
+    pub window_queries_only: bool,
     /// Write the results as JSON.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -556,6 +571,24 @@ mod tests {
             ])
             .is_ok()
         );
+    }
+
+    #[test]
+    fn the_eval_window_is_a_sane_duration_over_descriptors_it_computes() {
+        let eval = |extra: &[&str]| {
+            let mut args = vec!["roomsense", "eval", "--data", "labels.csv"];
+            args.extend_from_slice(extra);
+            Cli::try_parse_from(args)
+        };
+        for bad in ["NaN", "0", "-3", "1e300"] {
+            let window = format!("--window-seconds={bad}");
+            assert!(eval(&[&window]).is_err(), "--window-seconds {bad} accepted");
+        }
+        assert!(eval(&["--window-seconds", "9", "--window-queries-only"]).is_ok());
+        // Scores from dumps and enrolled sites have no descriptors to average.
+        assert!(eval(&["--window-seconds", "9", "--scores", "s.json"]).is_err());
+        assert!(eval(&["--window-seconds", "9", "--site", "s"]).is_err());
+        assert!(eval(&["--window-queries-only"]).is_err());
     }
 
     #[test]

@@ -6,6 +6,7 @@ use anyhow::{Context, anyhow, bail};
 use roomsense::dataset::Dataset;
 use roomsense::eval::protocol::Protocol;
 use roomsense::eval::report::{JsonReport, render};
+use roomsense::eval::window::TemporalWindow;
 use roomsense::eval::{Classifier, DescriptorChoice, EvalData, EvalSpec, plots};
 use roomsense::features::cmd::{CmdGain, CmdReading, CmdSpec};
 use roomsense::features::codebook::KmeansOptions;
@@ -32,6 +33,17 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     } else {
         roomsense::eval::run_from_scores(&spec, &args.scores)?
     };
+    if let Some(w) = &spec.window {
+        println!(
+            "Experiment: each frame's descriptor averaged over the {} s before it ({}), not what the daemon does",
+            w.seconds,
+            if w.gallery {
+                "queries and gallery"
+            } else {
+                "queries only"
+            }
+        );
+    }
     print!("{}", render(&out));
     if let Some(floor) = args
         .site
@@ -176,6 +188,11 @@ fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
     codebook
         .validate()
         .map_err(|e| anyhow!("--codebook-k {}", e.problem))?;
+    // Checked by clap: positive, finite, and not with --site or --scores.
+    let window = args.window_seconds.map(|seconds| TemporalWindow {
+        seconds,
+        gallery: !args.window_queries_only,
+    });
     // The shipped config's [capture.quality] is the default, so eval's
     // numbers are the same with or without it.
     let config = args
@@ -208,5 +225,6 @@ fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
         target_precision: args.target_precision,
         dump_scores: args.dump_scores.clone(),
         pressure_sim: args.pressure_sim,
+        window,
     })
 }

@@ -19,7 +19,9 @@ pub mod report;
 pub mod sequence;
 pub mod site;
 pub mod walks;
+pub mod window;
 
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -41,6 +43,7 @@ use crate::recognizer::quality::QualitySpec;
 use crate::recognizer::svm::{LinearSvm, SvmSpec};
 use metrics::{Confusion, mean_std, precision_at};
 use protocol::{Plan, Protocol, ProtocolError, WalkKind};
+use window::TemporalWindow;
 
 /// The N of precision at N reported.
 pub const PRECISION_AT: [usize; 3] = [1, 5, 10];
@@ -122,6 +125,9 @@ pub struct EvalSpec {
     /// Sequence protocol: write each clip's per-frame place scores (JSON)
     /// into this folder, for offline analysis of the decision.
     pub dump_scores: Option<PathBuf>,
+    /// An experiment: descriptors averaged over the seconds before each
+    /// frame (`--window-seconds`), which the daemon does not do.
+    pub window: Option<TemporalWindow>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -487,6 +493,7 @@ fn run_table(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, Eva
                     spec,
                     seed,
                     choice.spec.verify.map(|n| (n, keypoints.as_slice())),
+                    spec.window.as_ref().map(|w| (w, dataset.frames.as_slice())),
                 );
                 let per_query = t.elapsed().as_secs_f64() / outcomes.len().max(1) as f64;
                 if classifier == Classifier::Knn {
@@ -607,6 +614,7 @@ fn run_sequences(
                     &descriptors,
                     dim,
                     &usable,
+                    spec.window.as_ref(),
                 ));
             }
             if let Some(dir) = &spec.dump_scores {
@@ -796,11 +804,22 @@ fn classify(
     spec: &EvalSpec,
     seed: u64,
     verify: Option<(usize, &[KeypointSet])>,
+    window: Option<(&TemporalWindow, &[LabelledFrame])>,
 ) -> Vec<QueryOutcome> {
-    let row = |i: usize| &descriptors[i * dim..(i + 1) * dim];
     let top_n = PRECISION_AT[PRECISION_AT.len() - 1];
     let mut outcomes = Vec::new();
     for fold in &plan.folds {
+        let rows: Cow<'_, [f32]> = match window {
+            Some((w, frames)) => Cow::Owned(w.apply(
+                frames,
+                descriptors,
+                dim,
+                (&fold.gallery, &fold.queries),
+                None,
+            )),
+            None => Cow::Borrowed(descriptors),
+        };
+        let row = |i: usize| &rows[i * dim..(i + 1) * dim];
         match classifier {
             Classifier::Knn => {
                 let mut gallery = Gallery::new(dim);

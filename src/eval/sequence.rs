@@ -20,6 +20,7 @@
 //! target precision is kept, and it is applied to the held-out clip. The
 //! reported numbers are therefore for parameters that never saw the clip.
 
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
@@ -29,6 +30,7 @@ use crate::recognizer::filter::{DecisionFilter, DecisionOptions, Evidence, Hiera
 use crate::recognizer::matcher::{Gallery, QueryScratch, class_scores};
 
 use super::protocol::{Plan, WalkKind};
+use super::window::TemporalWindow;
 
 /// Seconds between two frames of a clip.
 pub const FRAME_INTERVAL: f64 = 1.0;
@@ -77,7 +79,9 @@ pub(super) fn truth_in(h: &Hierarchy, places: &[String], label: &str) -> Truth {
 /// frame order, scored against the fold's gallery, over the places that
 /// gallery holds. Frames are [`FRAME_INTERVAL`] times their index apart
 /// (every fifth frame of the source split is 5 s after the previous
-/// query). `usable[i]` says whether frame i passed the quality gate.
+/// query). `usable[i]` says whether frame i passed the quality gate;
+/// `window`, the experiment of [`super::window`].
+#[allow(clippy::too_many_arguments)]
 pub fn clip_scores(
     plan: &Plan,
     frames: &[LabelledFrame],
@@ -86,10 +90,21 @@ pub fn clip_scores(
     descriptors: &[f32],
     dim: usize,
     usable: &[bool],
+    window: Option<&TemporalWindow>,
 ) -> Vec<ClipScores> {
-    let row = |i: usize| &descriptors[i * dim..(i + 1) * dim];
     let mut out = Vec::new();
     for fold in &plan.folds {
+        let rows: Cow<'_, [f32]> = match window {
+            Some(w) => Cow::Owned(w.apply(
+                frames,
+                descriptors,
+                dim,
+                (&fold.gallery, &fold.queries),
+                Some(usable),
+            )),
+            None => Cow::Borrowed(descriptors),
+        };
+        let row = |i: usize| &rows[i * dim..(i + 1) * dim];
         // The fold's site: the places its gallery holds, in global order.
         let mut enrolled: Vec<u32> = fold.gallery.iter().map(|&i| place_of[i]).collect();
         enrolled.sort_unstable();
