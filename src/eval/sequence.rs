@@ -75,6 +75,22 @@ pub(super) fn truth_in(h: &Hierarchy, places: &[String], label: &str) -> Truth {
     }
 }
 
+/// The frames `indices` (into `frames`) grouped by clip, each clip's in
+/// frame order.
+pub(super) fn clips_in_order(
+    frames: &[LabelledFrame],
+    indices: impl IntoIterator<Item = usize>,
+) -> BTreeMap<String, Vec<usize>> {
+    let mut by_clip: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+    for i in indices {
+        by_clip.entry(frames[i].clip()).or_default().push(i);
+    }
+    for order in by_clip.values_mut() {
+        order.sort_by_key(|&i| frames[i].frame_index());
+    }
+    by_clip
+}
+
 /// Build the clips of every fold: each fold's queries grouped by clip, in
 /// frame order, scored against the fold's gallery, over the places that
 /// gallery holds. Frames are [`FRAME_INTERVAL`] times their index apart
@@ -122,14 +138,9 @@ pub fn clip_scores(
         for &i in &fold.gallery {
             gallery.push(row(i), local[place_of[i] as usize]);
         }
-        let mut by_clip: BTreeMap<String, Vec<usize>> = BTreeMap::new();
-        for &i in &fold.queries {
-            by_clip.entry(frames[i].clip()).or_default().push(i);
-        }
         let (mut scratch, mut scores, mut per_place) =
             (QueryScratch::default(), Vec::new(), Vec::new());
-        for (clip, mut order) in by_clip {
-            order.sort_by_key(|&i| frames[i].frame_index());
+        for (clip, order) in clips_in_order(frames, fold.queries.iter().copied()) {
             let first = order.first().map_or(0, |&i| frames[i].frame_index());
             let scored = order
                 .iter()

@@ -20,7 +20,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use super::protocol::WalkKind;
-use super::sequence::{ClipScores, FRAME_INTERVAL, truth_in};
+use super::sequence::{ClipScores, FRAME_INTERVAL, clips_in_order, truth_in};
 use super::{
     CellResult, Classifier, EvalError, EvalOutput, EvalSpec, Progress, QueryOutcome, Timing,
     sequence_result,
@@ -137,14 +137,9 @@ pub fn run_on_site(
     };
 
     let sources = landmark_rows(site);
-    let mut by_clip: BTreeMap<String, Vec<usize>> = BTreeMap::new();
-    for (i, f) in queries.frames.iter().enumerate() {
-        by_clip.entry(f.clip()).or_default().push(i);
-    }
-    let clips: Vec<ClipScores> = by_clip
+    let clips: Vec<ClipScores> = clips_in_order(&queries.frames, 0..queries.frames.len())
         .into_iter()
-        .map(|(clip, mut order)| {
-            order.sort_by_key(|&i| queries.frames[i].frame_index());
+        .map(|(clip, order)| {
             let first = queries.frames[order[0]].frame_index();
             let label = queries.frames[order[0]]
                 .get("place")

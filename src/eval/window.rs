@@ -14,11 +14,9 @@
 //! have to be; windows never cross clips; a frame the quality gate
 //! refused neither gets nor gives a window.
 
-use std::collections::BTreeMap;
-
 use crate::dataset::LabelledFrame;
 
-use super::sequence::FRAME_INTERVAL;
+use super::sequence::{FRAME_INTERVAL, clips_in_order};
 
 /// Which descriptors are averaged, over how many seconds.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -64,13 +62,9 @@ impl TemporalWindow {
         out: &mut [f32],
     ) {
         let usable = |i: usize| usable.is_none_or(|u| u[i]);
-        let mut by_clip: BTreeMap<String, Vec<usize>> = BTreeMap::new();
-        for &i in set.iter().filter(|&&i| usable(i)) {
-            by_clip.entry(frames[i].clip()).or_default().push(i);
-        }
         let time = |i: usize| frames[i].frame_index() as f64 * FRAME_INTERVAL;
-        for order in by_clip.values_mut() {
-            order.sort_by_key(|&i| frames[i].frame_index());
+        let set = set.iter().copied().filter(|&i| usable(i));
+        for order in clips_in_order(frames, set).values() {
             for (k, &i) in order.iter().enumerate() {
                 let row = &mut out[i * dim..(i + 1) * dim];
                 row.fill(0.0);
