@@ -15,6 +15,7 @@ use roomsense::enroll::{TrainSpec, enroll_labels, train_model};
 use roomsense::features::DescriptorSpec;
 use roomsense::features::codebook::KmeansOptions;
 use roomsense::features::dsift::DsiftOptions;
+use roomsense::recognizer::landmarks::Level;
 use roomsense::recognizer::landmarks::Site;
 
 use super::run::print_summary;
@@ -121,8 +122,8 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         let t = truth.get(frame as usize).copied().unwrap_or("");
         named += 1;
         right += usize::from(match place.split_once(':') {
-            Some(("floor", f)) => t.split("__").next() == Some(f),
-            Some(("area", a)) => t.rsplit("__").next() == Some(a),
+            Some(("floor", f)) => Level::Floor.of(t) == f,
+            Some(("area", a)) => Level::Area.of(t) == a,
             _ => place == t,
         });
     }

@@ -6,6 +6,8 @@ use std::collections::BTreeSet;
 use std::path::PathBuf;
 use std::time::Duration;
 
+use crate::recognizer::landmarks::Level;
+
 /// The kinds of room the generator can draw; each has its own furniture.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum RoomKind {
@@ -203,12 +205,12 @@ fn check_label(label: &str) -> Result<(), DemoError> {
 /// The floor of a `floor__area` label (its first level), as the decision
 /// logic reads it.
 pub fn floor_of(label: &str) -> &str {
-    label.split("__").next().unwrap_or(label)
+    Level::Floor.of(label)
 }
 
 /// The area of a `floor__area` label (its last level).
 pub fn area_of(label: &str) -> &str {
-    label.rsplit("__").next().unwrap_or(label)
+    Level::Area.of(label)
 }
 
 #[cfg(test)]

@@ -24,6 +24,7 @@ use std::fmt;
 use std::str::FromStr;
 
 use crate::dataset::{Dataset, LabelledFrame, SPLIT_COLUMN};
+use crate::recognizer::landmarks::Level;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Protocol {
@@ -229,7 +230,7 @@ pub fn cross_clip(
 pub fn open_set(data: &Dataset, place_column: &str) -> Result<Vec<Plan>, ProtocolError> {
     let floor_of = |f: &LabelledFrame| -> String {
         let place = f.get(place_column).unwrap_or("");
-        place.split("__").next().unwrap_or(place).to_owned()
+        Level::Floor.of(place).to_owned()
     };
     let mut floors: Vec<String> = data.frames.iter().map(floor_of).collect();
     floors.sort_by(|a, b| crate::dataset::natural_cmp(a, b));

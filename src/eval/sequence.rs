@@ -27,6 +27,7 @@ use std::sync::Arc;
 
 use crate::dataset::LabelledFrame;
 use crate::recognizer::filter::{DecisionFilter, DecisionOptions, Evidence, Hierarchy, Target};
+use crate::recognizer::landmarks::Level;
 use crate::recognizer::matcher::{Gallery, QueryScratch, class_scores};
 
 use super::protocol::{Plan, WalkKind};
@@ -65,8 +66,7 @@ pub struct ClipScores {
 
 /// `label`'s place, floor and kind of area in `h` (by name).
 pub(super) fn truth_in(h: &Hierarchy, places: &[String], label: &str) -> Truth {
-    let floor = label.split("__").next().unwrap_or(label);
-    let area = label.rsplit("__").next().unwrap_or(label);
+    let (floor, area) = (Level::Floor.of(label), Level::Area.of(label));
     let find = |list: &[String], name: &str| list.iter().position(|x| x == name).map(|i| i as u32);
     Truth {
         place: find(places, label),

@@ -37,6 +37,7 @@ use crate::pressure::sim::{
 };
 use crate::pressure::{PressureSample, height_between};
 use crate::recognizer::filter::{DecisionFilter, DecisionOptions, Evidence, Hierarchy, Target};
+use crate::recognizer::landmarks::Level;
 
 /// Error of an enrolled floor height (m): one enrolment session's relative
 /// accuracy, as the simulated sensor's ±0.12 hPa (±1 m) difference bound
@@ -92,7 +93,7 @@ pub fn walks(clips: &[ClipScores]) -> Vec<[usize; 3]> {
         .into_iter()
         .filter(|&i| clips[i].frames.len() >= MIN_ROUTE_FRAMES)
         .collect();
-    let floor = |i: usize| clips[i].label.split("__").next().unwrap_or("").to_owned();
+    let floor = |i: usize| Level::Floor.of(&clips[i].label).to_owned();
     let mut out = Vec::new();
     for (k, &visit) in visits.iter().enumerate() {
         // A route on another floor, spread over the routes deterministically.
@@ -126,10 +127,8 @@ pub fn enrolled_heights(h: &Hierarchy, seed: u64) -> BTreeMap<String, f64> {
 /// Where each clip of a walk starts on the walk's clock, and the pressure
 /// track along it.
 fn timeline(parts: &[&ClipScores; 3], seed: u64) -> ([f64; 3], Vec<PressureSample>) {
-    let height = |c: &ClipScores| {
-        let floor = c.label.split("__").next().unwrap_or("");
-        floor_height_m(floor_level(floor).unwrap_or(0))
-    };
+    let height =
+        |c: &ClipScores| floor_height_m(floor_level(Level::Floor.of(&c.label)).unwrap_or(0));
     let duration = |c: &ClipScores| c.frames.last().map_or(0.0, |f| f.0) + 1.0;
     let mut walk = Walk::new(height(parts[0])).stay(duration(parts[0]) + WALK_TO_RIDE_SECONDS);
     let mut here = height(parts[0]);
@@ -470,8 +469,8 @@ mod tests {
         for [route, visit, next] in &w {
             assert!(clips[*route].frames.len() >= MIN_ROUTE_FRAMES);
             assert_ne!(
-                clips[*route].label.split("__").next(),
-                clips[*visit].label.split("__").next()
+                Level::Floor.of(&clips[*route].label),
+                Level::Floor.of(&clips[*visit].label)
             );
             assert_ne!(visit, next);
         }

@@ -33,6 +33,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use crate::options::InvalidValue;
+use crate::recognizer::landmarks::Level;
 
 // The defaults below are the calibration of `roomsense eval --protocol
 // sequence-all --descriptor default` on ie-tower: the setting with the best
@@ -432,8 +433,7 @@ impl Hierarchy {
         };
         for l in labels {
             let l = l.as_ref();
-            let floor = l.split("__").next().unwrap_or(l);
-            let area = l.rsplit("__").next().unwrap_or(l);
+            let (floor, area) = (Level::Floor.of(l), Level::Area.of(l));
             let f = index(&mut floors, floor);
             let a = index(&mut areas, area);
             of_place.push((f, a));

@@ -983,14 +983,14 @@ fn english_article(name: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::recognizer::landmarks::Level;
     use Language::{De, En, Es, Fr};
 
     /// `(language, label, spoken name, floor phrase of the first part, area
     /// phrase of the last part)`.
     fn check(lang: Language, label: &str, spoken: &str, floor: &str, area: &str) {
         assert_eq!(lang.spoken_name(label), spoken, "{lang} {label}");
-        let first = label.split("__").next().unwrap_or(label);
-        let last = label.rsplit("__").next().unwrap_or(label);
+        let (first, last) = (Level::Floor.of(label), Level::Area.of(label));
         assert_eq!(lang.floor_phrase(first), floor, "{lang} {label}");
         assert_eq!(lang.area_phrase(last), area, "{lang} {label}");
     }
