@@ -529,9 +529,13 @@ fn spatial_bins(
                 &mut ws.scratch,
                 load_plane_row,
                 &layout.rows,
+                // Row by row, not `plane[(x0 + x) * n_rows + k]`: the release
+                // build checks each such index's arithmetic for overflow, a
+                // sixth of this function's instructions.
                 |k, values| {
-                    for (x, &v) in values.iter().enumerate() {
-                        plane[(x0 + x) * n_rows + k] = v;
+                    let rows = plane[x0 * n_rows..].chunks_exact_mut(n_rows);
+                    for (row, &v) in rows.zip(values) {
+                        row[k] = v;
                     }
                 },
             );
@@ -550,8 +554,9 @@ fn spatial_bins(
             |x, dst| dst.copy_from_slice(&plane[x * n_rows..(x + 1) * n_rows]),
             &layout.cols,
             |k, values| {
-                for (r, &v) in values.iter().enumerate() {
-                    centres[(r * n_cols + k) * NUM_ORIENTATIONS + t] = v;
+                let rows = centres.chunks_exact_mut(n_cols * NUM_ORIENTATIONS);
+                for (row, &v) in rows.zip(values) {
+                    row[k * NUM_ORIENTATIONS + t] = v;
                 }
             },
         );

@@ -74,11 +74,14 @@ impl Value for i16 {
 
 /// `v.round()` (half away from zero) for `|v| < 2^23`, without the libm
 /// call `round` is on x86-64's baseline (a quarter of loading a site went
-/// there): `v - trunc(v)` is exact in that range.
+/// there): `v - trunc(v)` is exact in that range. The adds wrap because
+/// they cannot overflow there (`|t| < 2^23`): the release build's overflow
+/// checks would otherwise keep the loops that quantise a row scalar.
 fn round(v: f32) -> i32 {
     let t = v as i32;
     let frac = v - t as f32;
-    t + i32::from(frac >= 0.5) - i32::from(frac <= -0.5)
+    t.wrapping_add(i32::from(frac >= 0.5))
+        .wrapping_sub(i32::from(frac <= -0.5))
 }
 
 /// `rows x cols` integers, row-major, row `r` standing for
