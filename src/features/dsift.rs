@@ -355,18 +355,19 @@ impl DsiftWorkspace {
         let (rows, frame_rows) = bin_centres(h, ny as usize, step, bin);
         let (cols, frame_cols) = bin_centres(w, nx as usize, step, bin);
         let lanes = w.min(STRIP).max(rows.len());
-        self.lower_bin.resize(w * h, 0);
-        self.lower_mag.resize(w * h, 0.0);
-        self.upper_mag.resize(w * h, 0.0);
-        self.dx.resize(w, 0.0);
-        self.dy.resize(w, 0.0);
-        self.column_sums.resize((h + bin) * w.min(STRIP), 0.0);
-        self.columns_done
-            .resize(NUM_ORIENTATIONS * w * rows.len(), 0.0);
-        self.row_sums.resize((w + bin) * rows.len(), 0.0);
-        self.scratch.resize(3 * lanes, 0.0);
-        self.centres
-            .resize(rows.len() * cols.len() * NUM_ORIENTATIONS, 0.0);
+        at_least(&mut self.lower_bin, w * h);
+        at_least(&mut self.lower_mag, w * h);
+        at_least(&mut self.upper_mag, w * h);
+        at_least(&mut self.dx, w);
+        at_least(&mut self.dy, w);
+        at_least(&mut self.column_sums, (h + bin) * w.min(STRIP));
+        at_least(&mut self.columns_done, NUM_ORIENTATIONS * w * rows.len());
+        at_least(&mut self.row_sums, (w + bin) * rows.len());
+        at_least(&mut self.scratch, 3 * lanes);
+        at_least(
+            &mut self.centres,
+            rows.len() * cols.len() * NUM_ORIENTATIONS,
+        );
         self.layout = Layout {
             key,
             rows,
@@ -374,6 +375,17 @@ impl DsiftWorkspace {
             cols,
             frame_cols,
         };
+    }
+}
+
+/// Grow `v` to at least `n` values, never shrink it: a frame's bin sizes
+/// take turns with one workspace, and shrinking then growing again zeroed
+/// the regrown part at every turn (megabytes per frame). Nothing relies on
+/// the zeros: every buffer is written before it is read, and each use
+/// slices what it needs by the layout, not by the buffer's length.
+fn at_least<T: Copy + Default>(v: &mut Vec<T>, n: usize) {
+    if v.len() < n {
+        v.resize(n, T::default());
     }
 }
 
@@ -1265,6 +1277,9 @@ mod tests {
         assert_eq!(out, run(&s, &a, 50, 40));
         compute(&spec(3, 8), &b, 97, 61, &mut ws, &mut out);
         assert_eq!(out, run(&spec(3, 8), &b, 97, 61));
+        // Buffers only grow: a smaller image and bin after larger ones.
+        compute(&spec(5, 6), &a, 50, 40, &mut ws, &mut out);
+        assert_eq!(out, run(&spec(5, 6), &a, 50, 40));
     }
 
     #[test]
