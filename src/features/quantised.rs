@@ -72,16 +72,23 @@ impl Value for i16 {
     }
 }
 
-/// `v.round()` (half away from zero) for `|v| < 2^23`, without the libm
+/// `v.round()` (half away from zero) for `|v| < 2^22`, without the libm
 /// call `round` is on x86-64's baseline (a quarter of loading a site went
-/// there): `v - trunc(v)` is exact in that range. The adds wrap because
-/// they cannot overflow there (`|t| < 2^23`): the release build's overflow
-/// checks would otherwise keep the loops that quantise a row scalar.
+/// there) and without a float-to-int conversion, which saturates in Rust
+/// and kept the loops that quantise a row scalar: adding 1.5 * 2^23 rounds
+/// `v` to an integer (half to even) held in the sum's low mantissa bits,
+/// exactly in that range; a tie that went towards zero then steps away.
+/// Checked against `f32::round` on every f32 of magnitude up to 32767 (the
+/// largest a row value is clamped to), and by a proptest below.
 fn round(v: f32) -> i32 {
-    let t = v as i32;
-    let frac = v - t as f32;
-    t.wrapping_add(i32::from(frac >= 0.5))
-        .wrapping_sub(i32::from(frac <= -0.5))
+    const MAGIC: f32 = 12_582_912.0;
+    let sum = v + MAGIC;
+    let rest = v - (sum - MAGIC);
+    // The bit patterns of `sum` and `MAGIC` differ by the integer.
+    let whole = (sum.to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32);
+    whole
+        .wrapping_add(i32::from((rest == 0.5) & (v > 0.0)))
+        .wrapping_sub(i32::from((rest == -0.5) & (v < 0.0)))
 }
 
 /// `rows x cols` integers, row-major, row `r` standing for
