@@ -109,10 +109,13 @@ def main():
         })
     if not spoken:
         fail("the journal says nothing was spoken")
-    # Each announcement to the stretch of speech nearest where the journal
-    # puts it. Two announcements in a row ("You are in ..." then "Camera
-    # back" a quarter second after it) are one stretch: the pause between
+    # Each announcement to the stretch of speech that overlaps most where
+    # the journal puts it, else the nearest. Two announcements in a row
+    # ("You are in ..." then "Camera back" a quarter second after it, or a
+    # key's "Louder" half a second after) are one stretch: the pause between
     # them is shorter than the pauses between words that bursts() bridges.
+    # Nearest start alone gave the second of such a pair to the next
+    # stretch when that one began closer to it.
     groups = {}
     for s in spoken:
         near = [i for i, (t0, t1) in enumerate(heard) if t0 < s["end"] + PLACE_SLACK and t1 > s["start"] - PLACE_SLACK]
@@ -120,7 +123,11 @@ def main():
         if not near:
             fail(f"{s['text']!r} ({s['delivery']}) spoken at {where} by the journal: no speech in the recording there "
                  f"(speech at {[f'{a:.1f}-{b:.1f}' for a, b in heard]})")
-        i = min(near, key=lambda i: abs(heard[i][0] - s["start"]))
+
+        def overlap(i):
+            return max(0.0, min(heard[i][1], s["end"]) - max(heard[i][0], s["start"]))
+
+        i = min(near, key=lambda i: (-overlap(i), abs(heard[i][0] - s["start"])))
         groups.setdefault(i, []).append(s)
         print(f"check-systemd: {s['text']!r} ({s['delivery']}): journal {where}, "
               f"in the recording's {heard[i][0]:.1f}-{heard[i][1]:.1f} s")
