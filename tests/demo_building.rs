@@ -18,6 +18,7 @@ use roomsense::demo::{
 };
 use roomsense::features::DEFAULT_PROCESSING_WIDTH;
 use roomsense::frame::resize_to_width;
+use roomsense::recognizer::landmarks::Level;
 use roomsense::recognizer::quality::{DEFAULT_DARK_MEAN, FrameQuality, QualitySpec, assess};
 
 /// The default building, generated once for all tests of this file.
@@ -91,10 +92,7 @@ fn the_default_building_has_two_hallways_on_two_floors() {
         .collect();
     assert!(labels.len() >= 5, "{labels:?}");
     assert!(labels.contains(&"floor1__hallway") && labels.contains(&"floor2__hallway"));
-    let floors: BTreeSet<&str> = labels
-        .iter()
-        .map(|l| roomsense::demo::floor_of(l))
-        .collect();
+    let floors: BTreeSet<&str> = labels.iter().map(|l| Level::Floor.of(l)).collect();
     assert_eq!(floors.len(), 2, "{floors:?}");
 }
 

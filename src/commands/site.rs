@@ -11,7 +11,7 @@ use roomsense::config::Config;
 use roomsense::dataset::Dataset;
 use roomsense::enroll::retrain::{TrainingRecord, retrain};
 use roomsense::enroll::{
-    EnrollError, ImageFrames, SourceFrames, TrainSpec, enroll_labels, enroll_walk, floor_of_label,
+    EnrollError, ImageFrames, SourceFrames, TrainSpec, enroll_labels, enroll_walk,
     labels_floor_spans, record_floor_heights, record_floor_reading, train_model_on,
 };
 use roomsense::eval::plots;
@@ -276,7 +276,7 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
             );
             return Ok(());
         }
-        let floor = floor_of_label(place);
+        let floor = Level::Floor.of(place);
         if let Some(samples) = &track {
             // One place, one floor: the whole track is on it.
             let span = FloorSpan {

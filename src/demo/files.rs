@@ -11,7 +11,8 @@ use image::{ExtendedColorType, GrayImage, ImageEncoder};
 use rayon::prelude::*;
 
 use super::Building;
-use super::spec::{DemoError, area_of, floor_of};
+use super::spec::DemoError;
+use crate::recognizer::landmarks::Level;
 
 /// JPEG quality of the written frames (a webcam's MJPEG is around 80-90).
 const JPEG_QUALITY: u8 = 90;
@@ -154,8 +155,8 @@ fn write_csv(path: &Path, rows: &[Row<'_>]) -> Result<(), DemoError> {
         w.write_record([
             r.rel.as_str(),
             r.place,
-            floor_of(r.place),
-            area_of(r.place),
+            Level::Floor.of(r.place),
+            Level::Area.of(r.place),
             r.clip,
             &frame,
             covered,

@@ -61,7 +61,7 @@ mod spec;
 mod walk;
 
 pub use files::{DemoFiles, write};
-pub use spec::{BuildingSpec, DemoError, RoomKind, RoomSpec, area_of, floor_of};
+pub use spec::{BuildingSpec, DemoError, RoomKind, RoomSpec};
 
 use std::time::Duration;
 

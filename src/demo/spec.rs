@@ -6,8 +6,6 @@ use std::collections::BTreeSet;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use crate::recognizer::landmarks::Level;
-
 /// The kinds of room the generator can draw; each has its own furniture.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum RoomKind {
@@ -202,17 +200,6 @@ fn check_label(label: &str) -> Result<(), DemoError> {
     Ok(())
 }
 
-/// The floor of a `floor__area` label (its first level), as the decision
-/// logic reads it.
-pub fn floor_of(label: &str) -> &str {
-    Level::Floor.of(label)
-}
-
-/// The area of a `floor__area` label (its last level).
-pub fn area_of(label: &str) -> &str {
-    Level::Area.of(label)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -246,13 +233,5 @@ mod tests {
         check_invalid(|s| s.enroll_views_per_room = 0, "enroll_views_per_room");
         check_invalid(|s| s.walk_frames_per_room = 0, "walk_frames_per_room");
         check_invalid(|s| s.frame_interval = Duration::ZERO, "frame_interval");
-    }
-
-    #[test]
-    fn floor_and_area_split_like_the_decision_logic() {
-        assert_eq!(floor_of("floor2__printer_room"), "floor2");
-        assert_eq!(area_of("floor2__printer_room"), "printer_room");
-        assert_eq!(floor_of("kitchen"), "kitchen");
-        assert_eq!(area_of("kitchen"), "kitchen");
     }
 }

@@ -248,12 +248,6 @@ pub fn enroll_walk(
     Ok(report)
 }
 
-/// The floor of a place label: its first `__` level (`floor10__hallway` ->
-/// `floor10`), as the decision filter groups places.
-pub fn floor_of_label(label: &str) -> &str {
-    Level::Floor.of(label)
-}
-
 /// When each floor is on screen in a labels enrolment replayed as a walk
 /// (rows in walk order, one every `interval`, as `replay --frames` plays
 /// them): the clock a sidecar pressure track of that walk is on.
@@ -264,7 +258,7 @@ pub fn labels_floor_spans(dataset: &Dataset, label: &str, interval: Duration) ->
         .iter()
         .enumerate()
         .filter_map(|(i, row)| {
-            let floor = floor_of_label(row.get(label)?);
+            let floor = Level::Floor.of(row.get(label)?);
             let start = i as f64 * step;
             Some(FloorSpan {
                 floor: floor.to_owned(),
