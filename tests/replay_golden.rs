@@ -144,59 +144,25 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
 
     let paths: Vec<&Path> = walk.iter().map(|f| f.path.as_path()).collect();
     let video = common::encode_mp4(&paths, &tmp.path().join("walk.mp4"));
-    let mut config = common::replay_config();
-    // Real espeak-ng synthesis into WAV files; no sound card needed.
-    config.speech.audio_device = "null".into();
-    let events = tmp.path().join("events.jsonl");
-    let wav_dir = tmp.path().join("wav");
-    // espeak-ng's state is per process: one daemon speaks at a time.
-    let speech = SPEECH.lock().unwrap_or_else(|e| e.into_inner());
-    let summary = run_blocking(RunSpec {
-        config,
-        site: roomsense::daemon::SiteInput::Loaded(Box::new(site)),
-        source: FrameInput::Kind(SourceKind::Video(video)),
-        speed: Speed::Max,
-        events: Some(events.clone()),
-        wav_dir: Some(wav_dir.clone()),
-        echo: false,
-        speech_fallback: false,
-        pressure: roomsense::daemon::PressureFeed::None,
-        notifier: roomsense::daemon::notify::Notifier::disabled(),
-        start_cue: false,
-        terminal_keys: false,
-    })
-    .unwrap();
-    drop(speech);
+    let (summary, lines) = replay(
+        site,
+        SourceKind::Video(video),
+        common::replay_config(),
+        &tmp.path().join("mp4"),
+    );
     assert_eq!(
         summary.frames as usize,
         walk.len(),
         "every frame of the walk is recognised"
     );
-
-    // The announcements, as decided (deterministic), one JSON object a line.
-    let text = std::fs::read_to_string(&events).unwrap();
-    let lines: Vec<serde_json::Value> = text
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
-    let said: Vec<serde_json::Value> = lines
-        .iter()
-        .filter(|l| l["type"] == "utterance")
-        .map(|l| serde_json::json!({"frame": l["frame"], "place": l["place"], "text": l["text"]}))
-        .collect();
+    let said = utterances(&lines);
     let recognitions = lines.iter().filter(|l| l["type"] == "recognition").count();
     assert_eq!(recognitions, walk.len());
+    same_when_every_picture_comes_twice(&tmp.path().join("site"), &paths, tmp.path());
 
     // What the walk's truth makes of them (printed for the notes).
     let truth: Vec<&str> = walk.iter().map(|f| f.get("place").unwrap()).collect();
     report(&lines, &truth);
-
-    let spoken = lines
-        .iter()
-        .filter(|l| l["type"] == "speech" && l["outcome"] == "spoken")
-        .count();
-    let wavs = std::fs::read_dir(&wav_dir).map(|d| d.count()).unwrap_or(0);
-    assert_eq!(wavs, spoken, "one WAV per spoken announcement");
 
     let golden = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/data/replay")
@@ -215,6 +181,114 @@ fn replay_case(case: &Case) -> Vec<serde_json::Value> {
         golden.display()
     );
     said
+}
+
+/// Replays `source` against `site` through the daemon (real espeak-ng
+/// synthesis into WAV files under `out`; no sound card needed); returns the
+/// summary and the events, one JSON object a line.
+fn replay(
+    site: Site,
+    source: SourceKind,
+    mut config: roomsense::config::Config,
+    out: &Path,
+) -> (roomsense::daemon::RunSummary, Vec<serde_json::Value>) {
+    config.speech.audio_device = "null".into();
+    std::fs::create_dir_all(out).unwrap();
+    let events = out.join("events.jsonl");
+    let wav_dir = out.join("wav");
+    // espeak-ng's state is per process: one daemon speaks at a time.
+    let speech = SPEECH.lock().unwrap_or_else(|e| e.into_inner());
+    let summary = run_blocking(RunSpec {
+        config,
+        site: roomsense::daemon::SiteInput::Loaded(Box::new(site)),
+        source: FrameInput::Kind(source),
+        speed: Speed::Max,
+        events: Some(events.clone()),
+        wav_dir: Some(wav_dir.clone()),
+        echo: false,
+        speech_fallback: false,
+        pressure: roomsense::daemon::PressureFeed::None,
+        notifier: roomsense::daemon::notify::Notifier::disabled(),
+        start_cue: false,
+        terminal_keys: false,
+    })
+    .unwrap();
+    drop(speech);
+    let text = std::fs::read_to_string(&events).unwrap();
+    let lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let spoken = lines
+        .iter()
+        .filter(|l| l["type"] == "speech" && l["outcome"] == "spoken")
+        .count();
+    let wavs = std::fs::read_dir(&wav_dir).map(|d| d.count()).unwrap_or(0);
+    assert_eq!(wavs, spoken, "one WAV per spoken announcement");
+    (summary, lines)
+}
+
+/// The announcements, as decided (deterministic).
+fn utterances(lines: &[serde_json::Value]) -> Vec<serde_json::Value> {
+    lines
+        .iter()
+        .filter(|l| l["type"] == "utterance")
+        .map(|l| serde_json::json!({"frame": l["frame"], "place": l["place"], "text": l["text"]}))
+        .collect()
+}
+
+/// A camera faster than recognition, a stalled sensor or an emulated board
+/// hands the recognizer the same picture again. Each walk picture twice,
+/// a second apart, must say what each once, two seconds apart, says: the
+/// repeat is no observation. (Counted as two, it named floor 10 during
+/// floor 22 on arm64 under emulation.)
+fn same_when_every_picture_comes_twice(site_dir: &Path, pictures: &[&Path], tmp: &Path) {
+    let folder = |name: &str, copies: usize| {
+        let dir = tmp.join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        for (i, p) in pictures.iter().enumerate() {
+            for c in 0..copies {
+                std::os::unix::fs::symlink(p, dir.join(format!("{:05}.jpg", i * copies + c)))
+                    .unwrap();
+            }
+        }
+        SourceKind::Folder(dir)
+    };
+    // Two seconds a picture: the emulated board took 1-4.5 s a frame.
+    let mut config = common::replay_config();
+    config.capture.image_interval = std::time::Duration::from_secs(2);
+    let (once, once_lines) = replay(
+        Site::load(site_dir).unwrap(),
+        folder("once", 1),
+        config.clone(),
+        &tmp.join("once-out"),
+    );
+    config.capture.image_interval = std::time::Duration::from_secs(1);
+    let (twice, twice_lines) = replay(
+        Site::load(site_dir).unwrap(),
+        folder("twice", 2),
+        config,
+        &tmp.join("twice-out"),
+    );
+    assert_eq!(once.repeated_frames, 0);
+    assert_eq!(twice.repeated_frames as usize, pictures.len());
+    let said = |lines: &[serde_json::Value], copies: u64| -> Vec<serde_json::Value> {
+        utterances(lines)
+            .into_iter()
+            .map(|mut u| {
+                if let Some(f) = u["frame"].as_u64() {
+                    u["frame"] = (f / copies).into();
+                }
+                u
+            })
+            .collect()
+    };
+    let (once_said, twice_said) = (said(&once_lines, 1), said(&twice_lines, 2));
+    assert!(!once_said.is_empty());
+    assert_eq!(
+        twice_said, once_said,
+        "each picture twice said otherwise than once"
+    );
 }
 
 /// Print how right the announcements were: counted per announcement and per

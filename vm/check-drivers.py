@@ -132,9 +132,9 @@ def main():
     # 1. The file-based replay's answers: never a place or group it did not
     # name, in its order, ending on its last. Not every one of them: the walk
     # steps a frame per recognition, and a recognition that started before
-    # the step sees the frame before again (arm64 under TCG: one clip frame
-    # recognised twice), which can keep one announcement's certainty from
-    # holding. The exact list on exact frames is tests/replay_golden.rs's.
+    # the step sees the frame before again (a repeat: no observation, see
+    # src/recognizer/recognize.rs), so the belief moves at other times than
+    # the replay's. The exact list on exact frames is tests/replay_golden.rs's.
     said_places, replay_places = collapse(places), collapse(expected)
     rest = iter(replay_places)
     in_order = all(any(p == q for q in rest) for p in said_places)

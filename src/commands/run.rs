@@ -90,9 +90,10 @@ pub fn print_summary(s: &RunSummary) -> anyhow::Result<()> {
         format!("; first frame {ms:.0} ms after start")
     });
     outln!(
-        "{} frames ({} unusable, {} dropped), {} announcements; recognition {:.1} ms per frame (p95 {:.1} ms); {:.1} s{first}{memory}",
+        "{} frames ({} unusable, {} repeated, {} dropped), {} announcements; recognition {:.1} ms per frame (p95 {:.1} ms); {:.1} s{first}{memory}",
         s.frames,
         s.unusable_frames,
+        s.repeated_frames,
         s.dropped_frames,
         s.said_total,
         s.mean_ms,

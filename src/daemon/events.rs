@@ -25,12 +25,14 @@ pub enum EventRecord {
     Recognition {
         frame: u64,
         t: f64,
-        /// This frame's best-correlated place (null: unusable frame).
+        /// This frame's best-correlated place (null: unusable frame; a
+        /// repeat's is the picture before's).
         place: Option<String>,
         score: Option<f32>,
         runner_up: Option<String>,
         runner_up_score: Option<f32>,
-        /// ok, dark, covered or blurred.
+        /// ok, dark, covered, blurred, or repeat (the picture before again,
+        /// pixel for pixel: no new evidence).
         quality: String,
         /// The temporal filter's most probable place and its posterior.
         belief: Option<String>,

@@ -50,6 +50,7 @@ use crate::config::Config;
 use crate::input::{Action, InputMsg};
 use crate::recognizer::filter::Target;
 use crate::recognizer::landmarks::{LandmarkError, Site};
+use crate::recognizer::quality::FrameQuality;
 use crate::recognizer::recognize::{Recognition, Recognizer};
 use crate::speech::{self, Speaker, SpeechOutcome, SpeechReport, SpeechSpec, Utterance};
 use announce::Announcer;
@@ -152,6 +153,8 @@ pub const SAID_KEPT: usize = 1024;
 pub struct RunSummary {
     pub frames: u64,
     pub unusable_frames: u64,
+    /// Frames that repeated the picture before, pixel for pixel.
+    pub repeated_frames: u64,
     pub dropped_frames: u64,
     /// The first [`SAID_KEPT`] announcements.
     pub said: Vec<Said>,
@@ -847,12 +850,17 @@ impl Daemon {
         if self.camera == CameraState::Starting {
             self.camera = CameraState::Working;
         }
-        if !r.quality.is_ok() {
-            self.summary.unusable_frames += 1;
+        match r.quality {
+            FrameQuality::Ok => {}
+            FrameQuality::Repeat => self.summary.repeated_frames += 1,
+            _ => self.summary.unusable_frames += 1,
         }
         let ms = r.timings.total() * 1e3;
-        self.window.add(ms);
-        self.latencies.add(ms);
+        // A repeat costs one comparison: it would flatter the cost of a frame.
+        if r.quality != FrameQuality::Repeat {
+            self.window.add(ms);
+            self.latencies.add(ms);
+        }
         self.last.frame = Some(r.seq);
         self.last.t = r.t;
         self.last.height_m = height_m;

@@ -20,7 +20,9 @@
 //!    towards "anywhere";
 //! 3. names a place only when its posterior has stayed at or above
 //!    `announce_probability` for `stable_seconds`, and otherwise falls back
-//!    to what is certain: the floor, else the kind of area;
+//!    to what is certain: the floor, else the kind of area. A repeat of the
+//!    picture before ([`DecisionFilter::hold`]) is no observation at all,
+//!    and holds nothing longer;
 //! 4. speaks on change only, never twice within `min_interval_seconds`, and
 //!    says it is unsure (if configured) when nothing has been certain for
 //!    `unsure_after_seconds`, at most every `unsure_repeat_seconds`.
@@ -766,6 +768,7 @@ pub struct DecisionFilter {
     floors: Belief,
     areas: Belief,
     last_t: Option<f64>,
+    /// What is certain now and since when.
     candidate: Option<(Target, f64)>,
     announced: Option<Target>,
     last_announcement_t: Option<f64>,
@@ -1067,6 +1070,22 @@ impl DecisionFilter {
                 &mut self.floors,
             );
         }
+        self.decide(t)
+    }
+
+    /// Time `t` passes without a new observation: the camera sent the
+    /// picture before again, pixel for pixel (a stalled sensor, a looping
+    /// source, a recognition that finished before the next frame came).
+    /// The same picture twice is one observation, so nothing moves: not the
+    /// belief (the next frame's prediction covers the whole time since the
+    /// last observation), not how long what is certain has held: it holds
+    /// from its first observation to its last. Only what is due by the clock
+    /// is: saying "not sure".
+    pub fn hold(&mut self, t: f64) -> Decision {
+        self.decide(t)
+    }
+
+    fn decide(&mut self, t: f64) -> Decision {
         let (best, probability, runner_up_probability) = self.places.top_two();
         let certain = self.certain_target(best, probability);
         let announce = self.policy(t, &certain);
@@ -1110,6 +1129,8 @@ impl DecisionFilter {
             _ => self.candidate = Some((certain.clone(), t)),
         }
         let since = self.candidate.as_ref().map_or(t, |c| c.1);
+        // Held until the last observation: repeats of it add no time.
+        let observed = self.last_t.unwrap_or(t);
         if *certain == Target::Unsure {
             let start = *self.uncertain_since.get_or_insert(t);
             if self.spec.unsure == UnsurePolicy::Silent
@@ -1127,7 +1148,7 @@ impl DecisionFilter {
             return Some(self.say(t, Target::Unsure));
         }
         self.uncertain_since = None;
-        if t - since < self.spec.stable_seconds
+        if observed - since < self.spec.stable_seconds
             || self.announced.as_ref() == Some(certain)
             || !self.interval_ok(t)
         {
@@ -1202,6 +1223,39 @@ mod tests {
             *t >= DEFAULT_STABLE_SECONDS && *t <= DEFAULT_STABLE_SECONDS + 1.0,
             "{t}"
         );
+    }
+
+    #[test]
+    fn holding_the_picture_before_is_no_observation() {
+        let mut f = filter(DecisionOptions::default());
+        let first = f.update(0.0, Evidence::Scores(&scores(2, 0.9, 0.4)));
+        assert_eq!(first.certain, Target::Place(2));
+        // The camera repeats that picture for a minute: the belief stands,
+        // and it never becomes stable enough to be said.
+        for i in 1..=60 {
+            let d = f.hold(f64::from(i));
+            assert_eq!(d.announce, None, "at {i} s");
+            assert_eq!(d.probability, first.probability);
+        }
+        // The next real frame predicts over the whole minute.
+        let d = f.update(61.0, Evidence::Scores(&scores(1, 0.9, 0.4)));
+        assert_eq!(d.certain, Target::Place(1));
+        assert_eq!(d.announce, None);
+    }
+
+    #[test]
+    fn a_held_picture_of_nowhere_still_says_unsure_on_time() {
+        let opts = DecisionOptions {
+            unsure: UnsurePolicy::Say,
+            ..DecisionOptions::default()
+        };
+        let after = opts.unsure_after_seconds;
+        let mut f = filter(opts);
+        f.update(0.0, Evidence::Scores(&[0.3; 4]));
+        let said: Vec<_> = (1..=(after as i32 + 1))
+            .filter_map(|i| f.hold(f64::from(i)).announce)
+            .collect();
+        assert_eq!(said, vec![Target::Unsure]);
     }
 
     #[test]

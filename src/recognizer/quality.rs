@@ -146,6 +146,12 @@ pub enum FrameQuality {
     Blurred {
         sharpness: f32,
     },
+    /// The usable picture before again, pixel for pixel: a stalled sensor, a
+    /// looping source, or a recognition that finished before the camera's
+    /// next frame. Not a new observation (no camera's noise repeats). Set by
+    /// the recognizer, never by [`assess`]; an unusable picture's repeat is
+    /// unusable again.
+    Repeat,
 }
 
 impl FrameQuality {
@@ -153,13 +159,14 @@ impl FrameQuality {
         matches!(self, FrameQuality::Ok)
     }
 
-    /// Stable lower-case name: ok, dark, covered, blurred.
+    /// Stable lower-case name: ok, dark, covered, blurred, repeat.
     pub fn name(&self) -> &'static str {
         match self {
             FrameQuality::Ok => "ok",
             FrameQuality::Dark { .. } => "dark",
             FrameQuality::Covered { .. } => "covered",
             FrameQuality::Blurred { .. } => "blurred",
+            FrameQuality::Repeat => "repeat",
         }
     }
 }

@@ -63,6 +63,8 @@ pub struct Recognizer {
     scratch: QueryScratch,
     scores: Vec<f32>,
     per_place: Vec<f32>,
+    /// The last frame's picture and what it matched, to know a repeat.
+    previous: Option<Previous>,
     /// The barometer's zero: the first reading since the sensor (re)started.
     pressure_zero: Option<f64>,
     /// The last height relative to that zero (m).
@@ -89,6 +91,7 @@ impl Recognizer {
             scratch: QueryScratch::default(),
             scores: Vec::new(),
             per_place: Vec::new(),
+            previous: None,
             pressure_zero: None,
             height_m: None,
         }
@@ -137,12 +140,35 @@ impl Recognizer {
     /// Forget the temporal belief (after the camera was lost).
     pub fn reset(&mut self) {
         self.filter.reset();
+        // After a loss the same picture is news to the fresh belief.
+        self.previous = None;
     }
 
     /// Recognise one frame.
     pub fn process(&mut self, frame: &Frame) -> Recognition {
         let t = frame.captured_at.as_secs_f64();
         let t0 = Instant::now();
+        // The same picture seen twice is one observation: counted twice, a
+        // view that looks like another floor became certain (arm64 under
+        // emulation recognised frames twice while the camera showed one).
+        if let Some(previous) = &self.previous
+            && previous.is(frame)
+        {
+            let (best, runner_up) = (previous.best, previous.runner_up);
+            let decision = self.filter.hold(t);
+            return Recognition {
+                seq: frame.seq,
+                t,
+                quality: FrameQuality::Repeat,
+                best,
+                runner_up,
+                decision,
+                timings: FrameTimings {
+                    quality: t0.elapsed().as_secs_f64(),
+                    ..FrameTimings::default()
+                },
+            };
+        }
         let quality = self.describer.assess(&frame.gray);
         let t1 = Instant::now();
         let mut timings = FrameTimings {
@@ -152,6 +178,9 @@ impl Recognizer {
         if !quality.is_ok() || self.gallery.is_empty() {
             let decision = self.filter.update(t, Evidence::Unusable);
             timings.matching = t1.elapsed().as_secs_f64();
+            // A covered lens repeats its black exactly, and the belief must
+            // go on fading: only a usable picture's repeat is held.
+            self.previous = None;
             return Recognition {
                 seq: frame.seq,
                 t,
@@ -181,6 +210,7 @@ impl Recognizer {
         let decision = self.filter.update(t, Evidence::Scores(&self.per_place));
         timings.describe = (t2 - t1).as_secs_f64();
         timings.matching = t2.elapsed().as_secs_f64();
+        self.remember(frame, best, runner_up);
         Recognition {
             seq: frame.seq,
             t,
@@ -190,6 +220,31 @@ impl Recognizer {
             decision,
             timings,
         }
+    }
+
+    /// Keeps the frame's picture (in the buffer of the one before) to know
+    /// a repeat of it.
+    fn remember(&mut self, frame: &Frame, best: Option<Scored>, runner_up: Option<Scored>) {
+        let p = self.previous.get_or_insert_with(Previous::default);
+        p.dimensions = frame.gray.dimensions();
+        p.pixels.clone_from(frame.gray.as_raw());
+        (p.best, p.runner_up) = (best, runner_up);
+    }
+}
+
+/// The last frame's picture and what it matched.
+#[derive(Debug, Default)]
+struct Previous {
+    dimensions: (u32, u32),
+    pixels: Vec<u8>,
+    best: Option<Scored>,
+    runner_up: Option<Scored>,
+}
+
+impl Previous {
+    /// Whether `frame` shows this picture again, pixel for pixel.
+    fn is(&self, frame: &Frame) -> bool {
+        self.dimensions == frame.gray.dimensions() && self.pixels == *frame.gray.as_raw()
     }
 }
 
@@ -293,6 +348,50 @@ mod tests {
         assert!(!r.filter.follows_height());
         // The height is still known (for the events file).
         assert!(r.height_m().is_some());
+    }
+
+    fn textured_frame(seq: u64, t: f64, salt: u32) -> Frame {
+        let mut x = 0x9e37_79b9_u32 ^ salt;
+        let gray = image::GrayImage::from_fn(320, 180, |_, _| {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            image::Luma([(x >> 24) as u8])
+        });
+        Frame {
+            seq,
+            captured_at: std::time::Duration::from_secs_f64(t),
+            gray,
+        }
+    }
+
+    #[test]
+    fn the_picture_before_again_is_a_repeat_and_no_observation() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = two_floor_recognizer(dir.path());
+        let first = r.process(&textured_frame(0, 0.0, 1));
+        assert_eq!(first.quality, FrameQuality::Ok);
+        let again = r.process(&textured_frame(1, 1.0, 1));
+        assert_eq!(again.quality, FrameQuality::Repeat);
+        // The same picture matches the same, and the belief did not move.
+        assert_eq!((again.best, again.runner_up), (first.best, first.runner_up));
+        assert_eq!(again.decision.probability, first.decision.probability);
+        let other = r.process(&textured_frame(2, 2.0, 2));
+        assert_eq!(other.quality, FrameQuality::Ok);
+        // A black frame again and again is unusable each time: the belief fades.
+        let black = |seq, t| Frame {
+            seq,
+            captured_at: std::time::Duration::from_secs_f64(t),
+            gray: image::GrayImage::new(320, 180),
+        };
+        let dark = r.process(&black(10, 10.0));
+        let darker = r.process(&black(11, 20.0));
+        assert!(matches!(darker.quality, FrameQuality::Dark { .. }));
+        assert!(darker.decision.probability <= dark.decision.probability);
+        // After a loss the belief starts afresh, and the picture is news to it.
+        r.reset();
+        let back = r.process(&textured_frame(3, 3.0, 2));
+        assert_eq!(back.quality, FrameQuality::Ok);
     }
 
     #[test]
