@@ -74,16 +74,18 @@ fn bench(c: &mut Criterion) {
             let options = DecisionOptions::default().validate().unwrap();
             let mut recognizer = Recognizer::new(site, &options, QualitySpec::default());
             let mut seq = 0u64;
+            // Two pictures in turn: a repeat of the one before is skipped.
+            let pictures = [gray.clone(), synthetic::panned(&gray, 3)];
             group.bench_with_input(
                 BenchmarkId::new(*name, format!("{}x{}", gray.width(), gray.height())),
-                &gray,
-                |b, gray| {
+                &pictures,
+                |b, pictures| {
                     b.iter(|| {
                         seq += 1;
                         let frame = Frame {
                             seq,
                             captured_at: Duration::from_millis(seq * 66),
-                            gray: gray.clone(),
+                            gray: pictures[(seq % 2) as usize].clone(),
                         };
                         black_box(recognizer.process(black_box(&frame)))
                     })

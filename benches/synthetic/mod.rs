@@ -45,6 +45,14 @@ pub fn frame_image(width: u32) -> (GrayImage, &'static str) {
     (img, "generated texture (no benchmark data found)")
 }
 
+/// `image` panned `dx` columns (wrapping): another picture of the same
+/// cost. The recognizer skips a repeat of the picture before, so a bench
+/// that showed it one picture again and again would time the skip.
+pub fn panned(image: &GrayImage, dx: u32) -> GrayImage {
+    let w = image.width();
+    GrayImage::from_fn(w, image.height(), |x, y| *image.get_pixel((x + dx) % w, y))
+}
+
 fn random_unit(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
     let v: Vec<f32> = (0..n).map(|_| rng.random::<f32>() - 0.5).collect();
     let norm = v.iter().map(|x| x * x).sum::<f32>().sqrt();
@@ -146,7 +154,9 @@ pub fn replay_frames(tmp: &Path, count: usize) -> (PathBuf, String) {
         let (image, _) = frame_image(DEFAULT_PROCESSING_WIDTH);
         let n = count.min(30);
         for i in 0..n {
-            image.save(dir.join(format!("{i:03}.png"))).unwrap();
+            panned(&image, 3 * i as u32)
+                .save(dir.join(format!("{i:03}.png")))
+                .unwrap();
         }
         return (
             dir,
