@@ -49,6 +49,15 @@ LENGTH_SLACK = (drivers.LENGTH_SLACK[0], 1.0)
 PRESS_LATENCY_MAX = 10.0
 
 
+def event(message):
+    """The event a log line reports, without its level and fields:
+    " WARN camera lost cause=..." -> "camera lost". A field may quote the
+    same words (the status line's place="camera lost; waiting for it", at
+    info), and is not that event."""
+    text = re.sub(r"^\s*(ERROR|WARN|INFO|DEBUG|TRACE)\s+", "", str(message))
+    return re.split(r"\s\w+=", text, maxsplit=1)[0].strip()
+
+
 def fail(msg):
     print(f"check-systemd: FAILED: {msg}", file=sys.stderr)
     sys.exit(1)
@@ -75,7 +84,7 @@ def main():
     if prefixed:
         fail(f"journald kept the priority prefix of {len(prefixed)} lines, e.g. {prefixed[0]!r}")
     for needle in ("no places are enrolled", "camera lost"):
-        found = [e for e in daemon if needle in str(e.get("MESSAGE", ""))]
+        found = [e for e in daemon if event(e.get("MESSAGE", "")).startswith(needle)]
         if not found:
             fail(f"no journal line says {needle!r}")
         prios = sorted({e.get("PRIORITY") for e in found})
