@@ -3,6 +3,9 @@
 //! Debian's libvl (group "vlfeat") when it loads, so the ratio can be read
 //! off one report. Both at step 8, bin 4, flat window; both reuse their
 //! buffers across iterations (our workspace, VLFeat's filter object).
+//! Group "roomsense_default_scales": the three bin sizes the default
+//! descriptor computes (4, 6, 8) in one call, as the daemon does, on the
+//! same image as 8-bit grey.
 
 // Bench code: a failed unwrap is the report.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -10,6 +13,7 @@
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use roomsense::features::daemon_default;
 use roomsense::features::dsift::{self, DenseDescriptors, DsiftOptions, DsiftWorkspace};
 
 // The libloading binding to VLFeat, shared with tests/vlfeat_dsift.rs.
@@ -58,6 +62,44 @@ fn bench(c: &mut Criterion) {
                 b.iter(|| {
                     dsift::compute(&spec, black_box(img), *w, *h, &mut ws, &mut out);
                     black_box(out.values.len())
+                })
+            },
+        );
+    }
+    group.finish();
+
+    let scales: Vec<_> = daemon_default()
+        .bins(spec.bin_size())
+        .into_iter()
+        .map(|bin_size| {
+            DsiftOptions {
+                step: spec.step(),
+                bin_size,
+            }
+            .validate()
+            .unwrap()
+        })
+        .collect();
+    let mut group = c.benchmark_group("roomsense_default_scales");
+    for (w, h, img) in &images {
+        let gray = image::GrayImage::from_vec(
+            *w,
+            *h,
+            img.iter().map(|&v| (v * 255.0).round() as u8).collect(),
+        )
+        .unwrap();
+        let mut ws = DsiftWorkspace::new();
+        let mut out = DenseDescriptors::new();
+        group.bench_with_input(
+            BenchmarkId::from_parameter(format!("{w}x{h}")),
+            &gray,
+            |b, gray| {
+                b.iter(|| {
+                    let mut values = 0;
+                    dsift::compute_gray_scales(&scales, black_box(gray), &mut ws, &mut out, |d| {
+                        values += d.values.len();
+                    });
+                    black_box(values)
                 })
             },
         );

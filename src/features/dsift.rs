@@ -16,7 +16,7 @@
 //! | `_vl_dsift_update_buffers`: frame grid            | [`DsiftSpec::grid`], [`DsiftSpec::frame_size`] |
 //! | `vl_dsift_process`, gradient loop                 | `orientations` with `bin_gradient` |
 //! | `vl_fast_sqrt_f`, `vl_fast_atan2_f`, `vl_mod_2pi_f` | `fast_sqrt`, `fast_atan2`, `mod_two_pi` |
-//! | `_vl_dsift_with_flat_window`: `vl_imconvcoltri_f` down the columns, then along the rows | `triangle_filter`, called twice per orientation in [`compute`] |
+//! | `_vl_dsift_with_flat_window`: `vl_imconvcoltri_f` down the columns, then along the rows | `integrate_backward` then `filter_forward`, in `column_passes` and `row_pass` |
 //! | `_vl_dsift_get_bin_window_mean` x `binSize`       | `window_mean`, folded into [`DsiftSpec`]'s bin weights |
 //! | sampling `descrs[bint + binx*T + biny*X*T]`       | `assemble` |
 //! | keypoint `x`, `y`, `norm` (the "mass")            | `assemble` |
@@ -292,10 +292,11 @@ impl DenseDescriptors {
 
 /// Per-frame scratch, reused across calls: the orientation planes and the
 /// running-sum buffers. Sized for the last image; reallocated only when the
-/// image size or the spec changes.
+/// image size or the specs change.
 #[derive(Debug, Default)]
 pub struct DsiftWorkspace {
-    layout: Layout,
+    /// Per spec of the last call, in order.
+    scales: Vec<Scale>,
     /// Per pixel: the lower orientation bin and the magnitude it gets, and
     /// the magnitude of the next bin (the two non-zero planes of VLFeat's
     /// `grads[bint]`).
@@ -305,14 +306,15 @@ pub struct DsiftWorkspace {
     /// x and y derivative of one image row.
     dx: Vec<f32>,
     dy: Vec<f32>,
-    /// Running sums of the column pass over one strip, `(height + bin) * STRIP`.
+    /// Backward running sums of the column pass over one strip, `(height +
+    /// largest bin) * STRIP`: they do not depend on the bin size, so every
+    /// spec's column pass starts from the same ones.
     column_sums: Vec<f32>,
-    /// Column pass output at the bin-centre rows, transposed per plane:
-    /// `[orientation][x][row]`, `8 * width * rows`.
-    columns_done: Vec<f32>,
-    /// Running sums of the row pass, `(width + bin) * rows`.
+    /// Backward running sums of the row pass, `(width + bin) * rows`.
     row_sums: Vec<f32>,
-    /// Three rows of the widest pass.
+    /// Forward running sums of either pass, for one bin size at a time.
+    forward: Vec<f32>,
+    /// Two rows of the widest pass.
     scratch: Vec<f32>,
     /// Filtered planes at the bin centres: `rows * cols * 8`, orientation last.
     centres: Vec<f32>,
@@ -325,6 +327,18 @@ pub struct DsiftWorkspace {
 /// across the 8 planes; measured on 640x360 this is 10% faster than whole
 /// rows, and 64 or 256 are no better.
 const STRIP: usize = 128;
+
+/// One spec's share of the workspace.
+#[derive(Debug, Default)]
+struct Scale {
+    layout: Layout,
+    /// Whether its grid has keypoints (the image holds one of its frames).
+    live: bool,
+    bin: usize,
+    /// Column pass output at the bin-centre rows, transposed per plane:
+    /// `[orientation][x][row]`, `8 * width * rows`.
+    columns_done: Vec<f32>,
+}
 
 /// Which rows and columns are bin centres, for one image size and spec.
 #[derive(Debug, Default, PartialEq)]
@@ -344,43 +358,62 @@ impl DsiftWorkspace {
         Self::default()
     }
 
-    fn prepare(&mut self, spec: &DsiftSpec, w: usize, h: usize) {
-        let key = (w, h, spec.step, spec.bin_size);
-        // (The default key has step 0, which no spec has.)
-        if self.layout.key == key {
-            return;
+    /// Lay out `specs` for a `w` x `h` image, and size the buffers for the
+    /// largest of them. Layouts are kept while the image size and the specs
+    /// stay the same (a frame's bin sizes each keep their own).
+    fn prepare(&mut self, specs: &[DsiftSpec], w: usize, h: usize) {
+        self.scales.truncate(specs.len());
+        for (i, spec) in specs.iter().enumerate() {
+            let key = (w, h, spec.step, spec.bin_size);
+            // (The default key has step 0, which no spec has.)
+            if self.scales.get(i).is_some_and(|s| s.layout.key == key) {
+                continue;
+            }
+            let (nx, ny) = spec.grid(w as u32, h as u32);
+            let (step, bin) = (spec.step as usize, spec.bin_size as usize);
+            let (rows, frame_rows) = bin_centres(h, ny as usize, step, bin);
+            let (cols, frame_cols) = bin_centres(w, nx as usize, step, bin);
+            let scale = Scale {
+                live: nx > 0 && ny > 0,
+                bin,
+                columns_done: vec![0.0; NUM_ORIENTATIONS * w * rows.len()],
+                layout: Layout {
+                    key,
+                    rows,
+                    frame_rows,
+                    cols,
+                    frame_cols,
+                },
+            };
+            match self.scales.get_mut(i) {
+                Some(s) => *s = scale,
+                None => self.scales.push(scale),
+            }
         }
-        let (nx, ny) = spec.grid(w as u32, h as u32);
-        let (step, bin) = (spec.step as usize, spec.bin_size as usize);
-        let (rows, frame_rows) = bin_centres(h, ny as usize, step, bin);
-        let (cols, frame_cols) = bin_centres(w, nx as usize, step, bin);
-        let lanes = w.min(STRIP).max(rows.len());
+        let live = || self.scales.iter().filter(|s| s.live);
+        let bin = live().map(|s| s.bin).max().unwrap_or(0);
+        let rows = live().map(|s| s.layout.rows.len()).max().unwrap_or(0);
+        let centres = live()
+            .map(|s| s.layout.rows.len() * s.layout.cols.len())
+            .max()
+            .unwrap_or(0);
+        let strip = w.min(STRIP);
         at_least(&mut self.lower_bin, w * h);
         at_least(&mut self.lower_mag, w * h);
         at_least(&mut self.upper_mag, w * h);
         at_least(&mut self.dx, w);
         at_least(&mut self.dy, w);
-        at_least(&mut self.column_sums, (h + bin) * w.min(STRIP));
-        at_least(&mut self.columns_done, NUM_ORIENTATIONS * w * rows.len());
-        at_least(&mut self.row_sums, (w + bin) * rows.len());
-        at_least(&mut self.scratch, 3 * lanes);
-        at_least(
-            &mut self.centres,
-            rows.len() * cols.len() * NUM_ORIENTATIONS,
-        );
-        self.layout = Layout {
-            key,
-            rows,
-            frame_rows,
-            cols,
-            frame_cols,
-        };
+        at_least(&mut self.column_sums, (h + bin) * strip);
+        at_least(&mut self.row_sums, (w + bin) * rows);
+        at_least(&mut self.forward, ((h + bin) * strip).max((w + bin) * rows));
+        at_least(&mut self.scratch, 2 * strip.max(rows));
+        at_least(&mut self.centres, centres * NUM_ORIENTATIONS);
     }
 }
 
-/// Grow `v` to at least `n` values, never shrink it: a frame's bin sizes
-/// take turns with one workspace, and shrinking then growing again zeroed
-/// the regrown part at every turn (megabytes per frame). Nothing relies on
+/// Grow `v` to at least `n` values, never shrink it: images of other sizes
+/// come and go (a still, then the camera), and shrinking then growing again
+/// zeroed the regrown part at every turn (megabytes). Nothing relies on
 /// the zeros: every buffer is written before it is read, and each use
 /// slices what it needs by the layout, not by the buffer's length.
 fn at_least<T: Copy + Default>(v: &mut Vec<T>, n: usize) {
@@ -431,88 +464,77 @@ pub fn compute(
         "dense sift: image of {} pixels given as {width}x{height}",
         image.len()
     );
-    out.clear();
-    let (nx, ny) = spec.grid(width, height);
-    out.grid = (nx, ny);
-    if nx == 0 || ny == 0 {
-        return;
-    }
-    // From here on the image is at least one frame (>= 4 pixels) each way.
-    ws.prepare(spec, w, h);
-    orientations(
-        image,
-        w,
-        h,
-        &mut ws.dx,
-        &mut ws.dy,
-        &mut ws.lower_bin,
-        &mut ws.lower_mag,
-        &mut ws.upper_mag,
-    );
-    spatial_bins(spec, w, h, (nx, ny), ws, out);
+    compute_scales(std::slice::from_ref(spec), image, w, h, ws, out, |_| {});
 }
 
 /// Dense SIFT of `image` at each of `specs` in turn, `each` called with
 /// each one's descriptors (in `out`, replaced every time): the same values
-/// as [`compute_gray`] per spec, but the gradients and their orientation
-/// binning, which depend on the image alone, are computed once for all.
+/// as [`compute_gray`] per spec, but what does not depend on the bin size is
+/// computed once for all: the gradients and their orientation binning, and
+/// the column pass's backward running sums.
 pub fn compute_gray_scales(
     specs: &[DsiftSpec],
     image: &image::GrayImage,
     ws: &mut DsiftWorkspace,
     out: &mut DenseDescriptors,
-    mut each: impl FnMut(&DenseDescriptors),
+    each: impl FnMut(&DenseDescriptors),
 ) {
     let mut gray = std::mem::take(&mut ws.gray);
     gray.clear();
     gray.extend(image.as_raw().iter().map(|&p| f32::from(p) / 255.0));
     let (w, h) = (image.width() as usize, image.height() as usize);
-    let mut oriented = false;
-    for spec in specs {
-        out.clear();
-        let (nx, ny) = spec.grid(image.width(), image.height());
-        out.grid = (nx, ny);
-        if nx > 0 && ny > 0 {
-            // Sizes the orientation buffers by the image alone: a later
-            // spec keeps what they hold.
-            ws.prepare(spec, w, h);
-            if !oriented {
-                orientations(
-                    &gray,
-                    w,
-                    h,
-                    &mut ws.dx,
-                    &mut ws.dy,
-                    &mut ws.lower_bin,
-                    &mut ws.lower_mag,
-                    &mut ws.upper_mag,
-                );
-                oriented = true;
-            }
-            spatial_bins(spec, w, h, (nx, ny), ws, out);
-        }
-        each(out);
-    }
+    compute_scales(specs, &gray, w, h, ws, out, each);
     ws.gray = gray;
 }
 
-/// The triangle filters over the orientation planes in `ws`, sampled at
-/// `spec`'s bin centres, and the descriptors assembled into `out`.
-fn spatial_bins(
-    spec: &DsiftSpec,
+/// [`compute_gray_scales`] on a `w` x `h` image in `[0, 1]`.
+fn compute_scales(
+    specs: &[DsiftSpec],
+    image: &[f32],
     w: usize,
     h: usize,
-    (nx, ny): (u32, u32),
     ws: &mut DsiftWorkspace,
     out: &mut DenseDescriptors,
+    mut each: impl FnMut(&DenseDescriptors),
 ) {
-    let bin = spec.bin_size as usize;
-    let layout = &ws.layout;
-    let (n_rows, n_cols) = (layout.rows.len(), layout.cols.len());
-    // First `vl_imconvcoltri_f`: down the columns, which are independent, so
-    // in strips of STRIP columns (the lanes) that keep a strip's orientation
-    // data and running sums in cache across the 8 planes.
-    let planes_done = &mut ws.columns_done;
+    ws.prepare(specs, w, h);
+    // A live spec's frame fits, so the image is >= 4 pixels each way.
+    if ws.scales.iter().any(|s| s.live) {
+        orientations(
+            image,
+            w,
+            h,
+            &mut ws.dx,
+            &mut ws.dy,
+            &mut ws.lower_bin,
+            &mut ws.lower_mag,
+            &mut ws.upper_mag,
+        );
+        column_passes(w, h, ws);
+    }
+    for (i, spec) in specs.iter().enumerate() {
+        out.clear();
+        let (nx, ny) = spec.grid(w as u32, h as u32);
+        out.grid = (nx, ny);
+        if ws.scales[i].live {
+            row_pass(i, w, ws);
+            assemble(spec, &ws.scales[i].layout, &ws.centres, nx, ny, out);
+        }
+        each(out);
+    }
+}
+
+/// The first `vl_imconvcoltri_f` of every live spec: down the columns,
+/// sampled at each spec's bin-centre rows, into its `columns_done`. The
+/// columns are independent, so they go in strips of STRIP columns (the
+/// lanes) that keep a strip's orientation data and running sums in cache
+/// across the 8 planes. A strip's backward running sums are the same for
+/// every bin size (only how far they run past the top differs, and the
+/// recurrence there is the same), so they are computed once, as far as the
+/// largest bin needs, and each bin size's forward pass reads them.
+fn column_passes(w: usize, h: usize, ws: &mut DsiftWorkspace) {
+    let pad = ws.scales.iter().filter(|s| s.live).map(|s| s.bin).max();
+    let Some(pad) = pad else { return };
     for x0 in (0..w).step_by(STRIP) {
         let strip = STRIP.min(w - x0);
         for t in 0..NUM_ORIENTATIONS {
@@ -531,40 +553,64 @@ fn spatial_bins(
                     below,
                 );
             };
-            // Output transposed, `[t][x][row]`, for the second pass's lanes.
-            let plane = &mut planes_done[t * w * n_rows..(t + 1) * w * n_rows];
-            triangle_filter(
+            integrate_backward(
                 h,
                 strip,
-                bin,
+                pad,
                 &mut ws.column_sums,
                 &mut ws.scratch,
                 load_plane_row,
-                &layout.rows,
-                // Row by row, not `plane[(x0 + x) * n_rows + k]`: the release
-                // build checks each such index's arithmetic for overflow, a
-                // sixth of this function's instructions.
-                |k, values| {
-                    let rows = plane[x0 * n_rows..].chunks_exact_mut(n_rows);
-                    for (row, &v) in rows.zip(values) {
-                        row[k] = v;
-                    }
-                },
             );
+            for scale in ws.scales.iter_mut().filter(|s| s.live) {
+                let n_rows = scale.layout.rows.len();
+                // Output transposed, `[t][x][row]`, for the row pass's lanes.
+                let plane = &mut scale.columns_done[t * w * n_rows..(t + 1) * w * n_rows];
+                filter_forward(
+                    (h, strip, scale.bin, pad),
+                    &ws.column_sums,
+                    &mut ws.forward,
+                    &mut ws.scratch,
+                    &scale.layout.rows,
+                    // Row by row, not `plane[(x0 + x) * n_rows + k]`: the
+                    // release build checks each such index's arithmetic for
+                    // overflow, a sixth of this function's instructions.
+                    |k, values| {
+                        let rows = plane[x0 * n_rows..].chunks_exact_mut(n_rows);
+                        for (row, &v) in rows.zip(values) {
+                            row[k] = v;
+                        }
+                    },
+                );
+            }
         }
     }
-    // Second: along the rows, only those that are bin centres (the lanes).
+}
+
+/// The second `vl_imconvcoltri_f` of spec `i`: along the rows, only those
+/// that are bin centres (the lanes), sampled at its bin-centre columns into
+/// `ws.centres`.
+fn row_pass(i: usize, w: usize, ws: &mut DsiftWorkspace) {
+    let scale = &ws.scales[i];
+    let (n_rows, n_cols) = (scale.layout.rows.len(), scale.layout.cols.len());
     for t in 0..NUM_ORIENTATIONS {
-        let plane = &ws.columns_done[t * w * n_rows..(t + 1) * w * n_rows];
-        let centres = &mut ws.centres;
-        triangle_filter(
+        let plane = &scale.columns_done[t * w * n_rows..(t + 1) * w * n_rows];
+        integrate_backward(
             w,
             n_rows,
-            bin,
+            scale.bin,
             &mut ws.row_sums,
             &mut ws.scratch,
-            |x, dst| dst.copy_from_slice(&plane[x * n_rows..(x + 1) * n_rows]),
-            &layout.cols,
+            |x, dst| {
+                dst.copy_from_slice(&plane[x * n_rows..(x + 1) * n_rows]);
+            },
+        );
+        let centres = &mut ws.centres;
+        filter_forward(
+            (w, n_rows, scale.bin, scale.bin),
+            &ws.row_sums,
+            &mut ws.forward,
+            &mut ws.scratch,
+            &scale.layout.cols,
             |k, values| {
                 let rows = centres.chunks_exact_mut(n_cols * NUM_ORIENTATIONS);
                 for (row, &v) in rows.zip(values) {
@@ -573,7 +619,6 @@ fn spatial_bins(
             },
         );
     }
-    assemble(spec, &ws.layout, &ws.centres, nx, ny, out);
 }
 
 /// [`compute`] for an 8-bit grey image, scaled to `[0, 1]` (`v / 255`) as
@@ -710,57 +755,69 @@ fn mod_two_pi(angle: f32) -> f32 {
 /// `vl_imconvcoltri_f` with `VL_PAD_BY_CONTINUITY`, replayed operation for
 /// operation, over `n` positions of `lanes` independent signals each (the
 /// lanes are VLFeat's separate columns; here they sit side by side so the
-/// loops vectorise without changing any rounding).
+/// loops vectorise without changing any rounding), in two steps:
+/// [`integrate_backward`] then [`filter_forward`].
 ///
 /// The output at `p` is `sum_k s[clamp(k)] * (size - |k - p|) / size^2`.
 /// VLFeat gets it from two box filters done with running sums:
 /// `B[p] = sum_{k >= p} s[k]` (backward, the first sample repeated for
 /// `p < 0`), `D[p] = B[p] - B[p + size]` (the last sample repeated past the
 /// end), `C[p] = sum_{k <= p} D[k]` (forward), and
-/// `out[p] = (C[p] - C[p - size]) / size^2`. Only the `wanted` positions
-/// (ascending) are emitted, in order, with their index in `wanted`.
+/// `out[p] = (C[p] - C[p - size]) / size^2`.
 ///
-/// `load(p, row)` writes position `p`'s lanes; `sums` holds
-/// `(n + size) * lanes`, `scratch` `3 * lanes` values.
-#[allow(clippy::too_many_arguments)]
-fn triangle_filter(
+/// The first step: `B[n-1] = s[n-1]`, `B[p] = B[p+1] + s[p]` down to
+/// `p = -pad`, position p's lanes at `(p + pad) * lanes` of `sums` (which
+/// holds `(n + pad) * lanes`). `B` does not depend on the filter's size, and
+/// neither do its values above `-pad` depend on `pad`: one integral serves
+/// every size up to `pad`. `load(p, row)` writes position `p`'s lanes;
+/// `scratch` holds at least `lanes` values.
+fn integrate_backward(
     n: usize,
     lanes: usize,
-    size: usize,
+    pad: usize,
     sums: &mut [f32],
     scratch: &mut [f32],
     mut load: impl FnMut(usize, &mut [f32]),
-    wanted: &[u32],
-    mut emit: impl FnMut(usize, &[f32]),
 ) {
-    let (sample, rest) = scratch.split_at_mut(lanes);
-    let (last, rest) = rest.split_at_mut(lanes);
-    let out = &mut rest[..lanes];
-    let sums = &mut sums[..(n + size) * lanes];
-    // Row of position p (from -size to n - 1) starts at (p + size) * lanes.
-    let at = |i: usize| i * lanes..(i + 1) * lanes;
-
-    // Integrate backward: B[n-1] = s[n-1], B[p] = B[p+1] + s[p].
+    let sample = &mut scratch[..lanes];
+    let sums = &mut sums[..(n + pad) * lanes];
     load(n - 1, sample);
-    sums[at(n - 1 + size)].copy_from_slice(sample);
-    for i in (0..n - 1 + size).rev() {
-        if i >= size {
-            load(i - size, sample);
+    sums[(n - 1 + pad) * lanes..(n + pad) * lanes].copy_from_slice(sample);
+    for i in (0..n - 1 + pad).rev() {
+        if i >= pad {
+            load(i - pad, sample);
         } // else: continuity padding, `sample` still holds s[0].
         let (head, tail) = sums.split_at_mut((i + 1) * lanes);
         add(&mut head[i * lanes..], &tail[..lanes], sample);
     }
+}
 
-    // Box forward, then integrate forward, fused per position: D[p] reads
-    // B[p] and B[p + size], neither overwritten yet when going up. The
-    // fused expression rounds after each operation, as VLFeat's two loops.
-    last.copy_from_slice(&sums[at(n - 1 + size)]);
+/// The second step of the triangle filter of `size <= pad` over `B` (in
+/// `sums`, as [`integrate_backward`] left it, read only): the box forward
+/// and the forward integral into `forward` (`(n + size) * lanes`), and
+/// `out` at the `wanted` positions (ascending), emitted in order with their
+/// index in `wanted`. `scratch` holds at least `lanes` values.
+fn filter_forward(
+    (n, lanes, size, pad): (usize, usize, usize, usize),
+    sums: &[f32],
+    forward: &mut [f32],
+    scratch: &mut [f32],
+    wanted: &[u32],
+    mut emit: impl FnMut(usize, &[f32]),
+) {
+    debug_assert!(size <= pad);
+    let out = &mut scratch[..lanes];
+    let forward = &mut forward[..(n + size) * lanes];
+    // B[i - size] (i from size - pad on) starts at b(i).
+    let b = |i: usize| (i + pad - size) * lanes;
+    let last = &sums[b(n - 1 + size)..][..lanes];
     let scale = (1.0 / (size as f64 * size as f64)) as f32;
     let mut next_wanted = wanted.iter().copied().enumerate().peekable();
+    // Position p = i - size; C[p] at forward[i * lanes..].
     for i in 0..n + size {
         let p = i as isize - size as isize;
-        let (head, tail) = sums.split_at_mut(i * lanes);
-        let (cur, ahead) = tail.split_at_mut(lanes);
+        let (head, tail) = forward.split_at_mut(i * lanes);
+        let cur = &mut tail[..lanes];
         // C[-size] = D[-size]: VLFeat's forward integration starts one later.
         // Adding +0.0 instead is exact: D is a difference of ordered sums of
         // non-negative values, so it is never -0.0 (NaN stays NaN).
@@ -769,13 +826,13 @@ fn triangle_filter(
         } else {
             &*zeros_like(out)
         };
-        if p + (size as isize) < n as isize {
-            box_and_integrate(cur, &ahead[(size - 1) * lanes..size * lanes], prev);
+        if i < n {
+            box_and_integrate(cur, &sums[b(i)..], &sums[b(i + size)..], prev);
         } else {
             // Past the end the last sample repeats; VLFeat writes it as
             // B[p] - B[n-1] * (n - size - p), a non-positive count.
             let f = (n as isize - size as isize - p) as f32;
-            box_end_and_integrate(cur, last, f, prev);
+            box_end_and_integrate(cur, &sums[b(i)..], last, f, prev);
         }
         if let Some(&(k, q)) = next_wanted.peek()
             && p == q as isize
@@ -793,7 +850,7 @@ fn zeros_like(row: &mut [f32]) -> &mut [f32] {
     row
 }
 
-// Row kernels of `triangle_filter`. Each takes its rows as separate slice
+// Row kernels of the triangle filter. Each takes its rows as separate slice
 // arguments (so the compiler knows they do not overlap and vectorises) and
 // rounds after every operation, in VLFeat's order.
 
@@ -807,23 +864,23 @@ fn add(dst: &mut [f32], a: &[f32], b: &[f32]) {
     }
 }
 
-/// `cur = (cur - ahead) + prev`: D[p] = B[p] - B[p + size], C[p] = D[p] + C[p-1].
+/// `dst = (cur - ahead) + prev`: D[p] = B[p] - B[p + size], C[p] = D[p] + C[p-1].
 #[inline]
-fn box_and_integrate(cur: &mut [f32], ahead: &[f32], prev: &[f32]) {
-    let n = cur.len();
-    let (ahead, prev) = (&ahead[..n], &prev[..n]);
+fn box_and_integrate(dst: &mut [f32], cur: &[f32], ahead: &[f32], prev: &[f32]) {
+    let n = dst.len();
+    let (cur, ahead, prev) = (&cur[..n], &ahead[..n], &prev[..n]);
     for i in 0..n {
-        cur[i] = (cur[i] - ahead[i]) + prev[i];
+        dst[i] = (cur[i] - ahead[i]) + prev[i];
     }
 }
 
-/// `cur = (cur - last * f) + prev`, the box near the end of the signal.
+/// `dst = (cur - last * f) + prev`, the box near the end of the signal.
 #[inline]
-fn box_end_and_integrate(cur: &mut [f32], last: &[f32], f: f32, prev: &[f32]) {
-    let n = cur.len();
-    let (last, prev) = (&last[..n], &prev[..n]);
+fn box_end_and_integrate(dst: &mut [f32], cur: &[f32], last: &[f32], f: f32, prev: &[f32]) {
+    let n = dst.len();
+    let (cur, last, prev) = (&cur[..n], &last[..n], &prev[..n]);
     for i in 0..n {
-        cur[i] = (cur[i] - last[i] * f) + prev[i];
+        dst[i] = (cur[i] - last[i] * f) + prev[i];
     }
 }
 
@@ -1204,7 +1261,7 @@ mod tests {
     }
 
     /// Direct triangular convolution with edge replication: what
-    /// `triangle_filter` must compute, up to the running sums' rounding.
+    /// the triangle filter must compute, up to the running sums' rounding.
     fn naive_triangle(s: &[f64], size: usize, p: usize) -> f64 {
         let n = s.len() as isize;
         let size = size as isize;
@@ -1216,25 +1273,34 @@ mod tests {
         acc / (size * size) as f64
     }
 
+    /// The triangle filter of `size` over `signal` (`n` positions of
+    /// `lanes`), its backward integral run `pad` past the start.
+    fn triangle(signal: &[f32], n: usize, lanes: usize, size: usize, pad: usize) -> Vec<f32> {
+        let mut sums = vec![0.0; (n + pad) * lanes];
+        let mut forward = vec![0.0; (n + size) * lanes];
+        let mut scratch = vec![0.0; lanes];
+        integrate_backward(n, lanes, pad, &mut sums, &mut scratch, |p, row| {
+            row.copy_from_slice(&signal[p * lanes..(p + 1) * lanes]);
+        });
+        let wanted: Vec<u32> = (0..n as u32).collect();
+        let mut got = vec![0.0f32; n * lanes];
+        filter_forward(
+            (n, lanes, size, pad),
+            &sums,
+            &mut forward,
+            &mut scratch,
+            &wanted,
+            |k, row| got[k * lanes..(k + 1) * lanes].copy_from_slice(row),
+        );
+        got
+    }
+
     #[test]
     fn triangle_filter_is_a_replicate_padded_triangular_convolution() {
         for (n, size) in [(1usize, 1usize), (5, 3), (7, 7), (3, 8), (40, 4), (61, 6)] {
             let lanes = 3;
             let signal = noise(n as u32, lanes as u32, n as u64);
-            let mut sums = vec![0.0; (n + size) * lanes];
-            let mut scratch = vec![0.0; 3 * lanes];
-            let wanted: Vec<u32> = (0..n as u32).collect();
-            let mut got = vec![0.0f32; n * lanes];
-            triangle_filter(
-                n,
-                lanes,
-                size,
-                &mut sums,
-                &mut scratch,
-                |p, row| row.copy_from_slice(&signal[p * lanes..(p + 1) * lanes]),
-                &wanted,
-                |k, row| got[k * lanes..(k + 1) * lanes].copy_from_slice(row),
-            );
+            let got = triangle(&signal, n, lanes, size, size);
             for lane in 0..lanes {
                 let s: Vec<f64> = (0..n)
                     .map(|p| f64::from(signal[p * lanes + lane]))
@@ -1247,6 +1313,20 @@ mod tests {
                         "n {n} size {size} p {p}: {have} vs {want}"
                     );
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn one_backward_integral_serves_every_smaller_size_bit_for_bit() {
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for (n, size) in [(1usize, 1usize), (5, 3), (3, 8), (40, 4), (61, 6)] {
+            let lanes = 5;
+            let signal = noise(n as u32, lanes as u32, 7 + n as u64);
+            let alone = bits(&triangle(&signal, n, lanes, size, size));
+            for pad in [size + 1, size + 4, 64] {
+                let shared = bits(&triangle(&signal, n, lanes, size, pad));
+                assert_eq!(shared, alone, "n {n} size {size} pad {pad}");
             }
         }
     }
