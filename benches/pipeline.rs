@@ -8,7 +8,11 @@
 //! run, VLFeat's `vl_dsift` alone on the same frame (group
 //! `vlfeat_dsift`, when Debian's libvl loads): at one bin size (the grid
 //! of the dense-SIFT bench) and at the default's three, the dense SIFT the
-//! daemon computes.
+//! daemon computes. Group `quantised_products`: the frame's two integer
+//! products alone (the whitening's int8 projection, and the correlation
+//! with every landmark at the building's size and a campus's), with the
+//! portable `wide` kernel and the one this CPU is given (AVX2 where it has
+//! it) side by side.
 //!
 //! Frames: real ones from `$ROOMSENSE_DATA/ie-tower` (default
 //! `../shared/data`) when present, otherwise a generated texture (printed).
@@ -24,6 +28,7 @@ use std::time::Duration;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use roomsense::features::descriptor::DescriptorSpec;
 use roomsense::features::dsift::DsiftOptions;
+use roomsense::features::quantised::{self, QuantisedRows, Value};
 use roomsense::features::{DEFAULT_PROCESSING_WIDTH, daemon_default};
 use roomsense::frame::Frame;
 use roomsense::recognizer::filter::DecisionOptions;
@@ -95,6 +100,7 @@ fn bench(c: &mut Criterion) {
     }
     group.finish();
     vlfeat_dsift(c);
+    quantised_products(c);
 }
 
 /// `vl_dsift` alone on the frames above: one bin size, and the default's
@@ -133,6 +139,68 @@ fn vlfeat_dsift(c: &mut Criterion) {
                         }
                     })
                 },
+            );
+        }
+    }
+    group.finish();
+}
+
+/// Each row of `rows` dotted with `query` through `kernel`, summed (so
+/// nothing is optimised away).
+fn products<T: Value>(
+    rows: &QuantisedRows<T>,
+    query: &[i16],
+    kernel: fn(&[T], &[i16]) -> i64,
+) -> i64 {
+    rows.values()
+        .chunks_exact(rows.cols())
+        .map(|r| kernel(r, query))
+        .fold(0i64, i64::wrapping_add)
+}
+
+/// `rows x cols` random values in [-1, 1] quantised as `T`, and a random
+/// query within `T::QUERY_MAX`.
+fn random_rows<T: Value>(rows: usize, cols: usize, seed: u64) -> (QuantisedRows<T>, Vec<i16>) {
+    let mut state = seed;
+    let mut next = move || {
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1);
+        ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    };
+    let values: Vec<f32> = (0..rows * cols).map(|_| next()).collect();
+    let query = (0..cols).map(|_| (next() * T::QUERY_MAX) as i16).collect();
+    (QuantisedRows::quantise(&values, cols), query)
+}
+
+fn quantised_products(c: &mut Criterion) {
+    let mut group = c.benchmark_group("quantised_products");
+    group.measurement_time(Duration::from_secs(5));
+    let dims = roomsense::features::DEFAULT_WHITENED_DIMS;
+    let vlad = daemon_default().raw_len(128);
+    let (projection, query) = random_rows::<i8>(dims, vlad, 1);
+    for (kernel, f) in [
+        ("portable", quantised::dot::<i8> as fn(&[i8], &[i16]) -> i64),
+        ("this-cpu", i8::dot_kernel()),
+    ] {
+        group.bench_function(
+            BenchmarkId::new(format!("whitening/{kernel}"), format!("{dims}x{vlad}")),
+            |b| b.iter(|| products(black_box(&projection), &query, f)),
+        );
+    }
+    drop(projection);
+    for (site, landmarks) in [("building", LANDMARKS), ("campus", 100_000)] {
+        let (gallery, query) = random_rows::<i16>(landmarks, dims, 2);
+        for (kernel, f) in [
+            (
+                "portable",
+                quantised::dot::<i16> as fn(&[i16], &[i16]) -> i64,
+            ),
+            ("this-cpu", i16::dot_kernel()),
+        ] {
+            group.bench_function(
+                BenchmarkId::new(format!("{site}/{kernel}"), format!("{landmarks}x{dims}")),
+                |b| b.iter(|| products(black_box(&gallery), &query, f)),
             );
         }
     }

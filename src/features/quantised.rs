@@ -14,11 +14,17 @@
 //! a query so its largest is [`Value::QUERY_MAX`]; the error is at most
 //! half a step of each.
 //!
-//! Invariants: no `unsafe`, no I/O; lanes cannot overflow: they are flushed
-//! to i64 every [`Value::FLUSH`] values, which bounds each lane's sum below
-//! 2^31 (see the constants).
+//! On x86-64 CPUs with AVX2 the same sums run 256 bits wide
+//! ([`avx2`], chosen at run time), bit for bit the same.
+//!
+//! Invariants: no I/O, and no `unsafe` outside [`avx2`]; lanes cannot
+//! overflow: they are flushed to i64 every [`Value::FLUSH`] values, which
+//! bounds each lane's sum below 2^31 (see the constants).
 
 use wide::{i8x16, i16x16, i32x8};
+
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 
 /// Values per SIMD step.
 const LANES: usize = 16;
@@ -36,6 +42,10 @@ pub trait Value: Copy + Default + PartialEq + std::fmt::Debug {
     fn to_f32(self) -> f32;
     /// 16 values widened to i16.
     fn widen(values: &[Self]) -> i16x16;
+    /// The fastest kernel of [`dot`] this CPU has (all give the same sums).
+    fn dot_kernel() -> fn(&[Self], &[i16]) -> i64 {
+        dot::<Self>
+    }
 }
 
 impl Value for i8 {
@@ -51,6 +61,13 @@ impl Value for i8 {
     }
     fn widen(values: &[i8]) -> i16x16 {
         i16x16::from_i8x16(i8x16::new(values.try_into().unwrap_or([0; LANES])))
+    }
+    fn dot_kernel() -> fn(&[i8], &[i16]) -> i64 {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(kernel) = avx2::dot_i8_kernel() {
+            return kernel;
+        }
+        dot::<i8>
     }
 }
 
@@ -69,6 +86,13 @@ impl Value for i16 {
     }
     fn widen(values: &[i16]) -> i16x16 {
         i16x16::new(values.try_into().unwrap_or([0; LANES]))
+    }
+    fn dot_kernel() -> fn(&[i16], &[i16]) -> i64 {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(kernel) = avx2::dot_i16_kernel() {
+            return kernel;
+        }
+        dot::<i16>
     }
 }
 
@@ -237,6 +261,7 @@ impl<T: Value> QuantisedRows<T> {
             return;
         }
         let inv = 1.0 / f64::from(query.scale);
+        let dot = T::dot_kernel();
         out.extend(
             self.values
                 .chunks_exact(self.cols.max(1))
