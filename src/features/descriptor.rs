@@ -591,15 +591,34 @@ fn distance_table(
 /// Nearest centroid of every feature (ties to the lower index).
 fn nearest_words(distances: &[f32], k: usize, out: &mut Vec<u32>) {
     out.clear();
-    out.extend(distances.chunks_exact(k).map(|row| {
-        let mut best = 0;
-        for (j, &d) in row.iter().enumerate() {
-            if d < row[best] {
-                best = j;
+    out.extend(
+        distances
+            .chunks_exact(k)
+            .map(|row| first_smallest(row) as u32),
+    );
+}
+
+/// Index of the first smallest value of `row` (0 if empty): the smallest
+/// in eight lanes first (a compare-and-select, which vectorises to `minps`;
+/// min is exact, so the order of comparisons cannot change it), then its
+/// first position. The same index as one scan that keeps the first of equal
+/// values, for rows without NaN (distances have none: `distance_table`
+/// takes each through `max(0.0)`).
+fn first_smallest(row: &[f32]) -> usize {
+    let mut lanes = [f32::INFINITY; 8];
+    let mut chunks = row.chunks_exact(8);
+    for chunk in chunks.by_ref() {
+        for (lane, &d) in lanes.iter_mut().zip(chunk) {
+            if d < *lane {
+                *lane = d;
             }
         }
-        best as u32
-    }));
+    }
+    let smallest = lanes
+        .iter()
+        .chain(chunks.remainder())
+        .fold(f32::INFINITY, |m, &d| if d < m { d } else { m });
+    row.iter().position(|&d| d == smallest).unwrap_or(0)
 }
 
 /// HBOF: normalised counts of nearest centroids among the features in the cell.
@@ -676,6 +695,23 @@ mod tests {
     use super::*;
     use crate::features::codebook::squared_distance;
     use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn first_smallest_is_the_scan_keeping_the_first_minimum(
+            // Few distinct values, so ties are common.
+            row in proptest::collection::vec(0u8..6, 0..300)
+        ) {
+            let row: Vec<f32> = row.iter().map(|&v| f32::from(v) * 0.25).collect();
+            let mut best = 0;
+            for (j, &d) in row.iter().enumerate() {
+                if d < row[best] {
+                    best = j;
+                }
+            }
+            prop_assert_eq!(first_smallest(&row), best);
+        }
+    }
 
     fn codebook() -> Codebook {
         Codebook::from_centroids(2, vec![0.0, 0.0, 1.0, 0.0, 0.0, 1.0]).unwrap()
