@@ -77,11 +77,12 @@ const FEATURES_FORBIDDEN: &[&str] = &[
 /// The modules that may name tokio.
 const KNOW_TOKIO: &[&str] = &["src/daemon/"];
 
-/// The files that may write `unsafe`: the one SGEMM wrapper and the three
-/// `dlopen`ed C libraries.
+/// The files that may write `unsafe`: the one SGEMM wrapper, the AVX2
+/// integer products, and the three `dlopen`ed C libraries.
 const UNSAFE: &[&str] = &[
     "src/capture/libopenh264.rs",
     "src/features/gemm.rs",
+    "src/features/quantised/avx2.rs",
     "src/speech/alsa.rs",
     "src/speech/espeak.rs",
 ];

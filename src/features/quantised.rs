@@ -15,9 +15,9 @@
 //! half a step of each.
 //!
 //! On x86-64 CPUs with AVX2 the same sums run 256 bits wide
-//! ([`avx2`], chosen at run time), bit for bit the same.
+//! (`quantised/avx2.rs`, chosen at run time), bit for bit the same.
 //!
-//! Invariants: no I/O, and no `unsafe` outside [`avx2`]; lanes cannot
+//! Invariants: no I/O, and no `unsafe` outside `avx2`; lanes cannot
 //! overflow: they are flushed to i64 every [`Value::FLUSH`] values, which
 //! bounds each lane's sum below 2^31 (see the constants).
 
