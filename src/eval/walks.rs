@@ -20,9 +20,10 @@
 //! per-floor error of [`ENROLLED_HEIGHT_SIGMA_M`].
 //!
 //! Each walk is replayed three ways, reported side by side: vision only, with
-//! the barometer, and with the barometer dying after the first clip (which
-//! must equal vision only from then on). Rows are per kind of clip, never
-//! pooled: the route parts and the second-visit parts.
+//! the barometer, and with the barometer dying after the first clip (from
+//! then on the filter's beliefs are vision only's; the floor it said with
+//! the barometer is withdrawn). Rows are per kind of clip, never pooled: the
+//! route parts and the second-visit parts.
 
 use std::collections::BTreeMap;
 

@@ -777,6 +777,10 @@ pub struct DecisionFilter {
     height: Option<HeightTrack>,
     /// The floor belief's parts on the current level, while heights are followed.
     level: Option<LevelEvidence>,
+    /// While heights are followed, the filter vision alone would be, fed the
+    /// same frames: what this one becomes when the sensor is lost, so that
+    /// from then on it says what vision only would have said.
+    vision_only: Option<Box<DecisionFilter>>,
 }
 
 impl DecisionFilter {
@@ -794,6 +798,7 @@ impl DecisionFilter {
             uncertain_since: None,
             height: None,
             level: None,
+            vision_only: None,
         }
     }
 
@@ -816,6 +821,10 @@ impl DecisionFilter {
         let track = match &mut self.height {
             Some(track) if t >= track.last_t => track,
             _ => {
+                if self.height.is_none() {
+                    // Up to now this filter was vision's alone.
+                    self.vision_only = Some(Box::new(self.clone()));
+                }
                 self.height = Some(HeightTrack::new(t, height_m));
                 self.level = Some(LevelEvidence::arrive(&self.floors.posterior));
                 return;
@@ -843,20 +852,41 @@ impl DecisionFilter {
     }
 
     /// The barometer is gone (or failed): floors are vision's alone again.
+    ///
+    /// The beliefs and clocks become those of the vision-only filter that ran
+    /// beside this one, so from now on they are what vision alone would have
+    /// (what the barometer added no longer holds: a ride the sensor does not
+    /// see would leave the floor belief on the old floor). A floor or place
+    /// the wearer heard with the barometer's help, which vision alone had not
+    /// said, is stale: it is withdrawn, and what vision is sure of is said
+    /// once it has held [`DecisionOptions::stable_seconds`] from now (what it
+    /// was sure of before a ride is not news of where the wearer is), else at
+    /// once that it is unsure.
     pub fn lose_height(&mut self) {
-        // What the floor belief owed to the barometer no longer holds: a
-        // ride the sensor does not see would leave it on the old floor.
-        if self.height.take().is_some() {
-            self.floors.reset();
-            // A floor or place said with the barometer's help is stale: say
-            // what vision alone is sure of, or at once that it is unsure.
-            if matches!(self.announced, Some(Target::Floor(_) | Target::Place(_))) {
-                self.announced = None;
-                self.candidate = None;
-                self.uncertain_since = self.last_t.map(|t| t - self.spec.unsure_after_seconds);
-            }
+        if self.height.take().is_none() {
+            return;
         }
         self.level = None;
+        let heard = self.announced.take();
+        let heard_at = self.last_announcement_t;
+        match self.vision_only.take() {
+            Some(vision) => *self = *vision,
+            None => self.floors.reset(),
+        }
+        // The pace of speech is what the wearer heard.
+        self.last_announcement_t = heard_at;
+        let stale =
+            matches!(heard, Some(Target::Floor(_) | Target::Place(_))) && heard != self.announced;
+        if stale {
+            self.announced = None;
+            self.candidate = None;
+            if let Some(t) = self.last_t {
+                let due = t - self.spec.unsure_after_seconds;
+                self.uncertain_since = Some(self.uncertain_since.map_or(due, |s| s.min(due)));
+            }
+        } else {
+            self.announced = heard;
+        }
     }
 
     /// Whether heights are being followed (a sensor reports and the site
@@ -965,6 +995,9 @@ impl DecisionFilter {
 
     /// Forget everything (e.g. after the camera was lost).
     pub fn reset(&mut self) {
+        if let Some(vision) = &mut self.vision_only {
+            vision.reset();
+        }
         self.places.reset();
         self.floors.reset();
         self.areas.reset();
@@ -981,6 +1014,9 @@ impl DecisionFilter {
 
     /// Fold in one frame at time `t` (seconds, non-decreasing).
     pub fn update(&mut self, t: f64, evidence: Evidence<'_>) -> Decision {
+        if let Some(vision) = &mut self.vision_only {
+            vision.update(t, evidence);
+        }
         let dt = self
             .last_t
             .map_or(f64::INFINITY, |last| (t - last).max(0.0));
@@ -1082,6 +1118,9 @@ impl DecisionFilter {
     /// from its first observation to its last. Only what is due by the clock
     /// is: saying "not sure".
     pub fn hold(&mut self, t: f64) -> Decision {
+        if let Some(vision) = &mut self.vision_only {
+            vision.hold(t);
+        }
         self.decide(t)
     }
 
@@ -1776,16 +1815,11 @@ mod tests {
     }
 
     #[test]
-    fn without_floor_heights_or_after_the_sensor_is_lost_it_is_vision_only() {
+    fn without_floor_heights_it_is_vision_only() {
         let mut vision = filter(DecisionOptions::default());
         let mut unknown_heights = filter(DecisionOptions::default());
-        // (`lost` is the tower: after lose_height it must behave as vision alone.)
-        let mut lost = tower();
         heights(&mut unknown_heights, 0.0, 10.0, |t| t);
         assert!(!unknown_heights.follows_height());
-        heights(&mut lost, 0.0, 5.0, |_| 0.0);
-        lost.lose_height();
-        assert!(!lost.follows_height());
         let s = scores(2, 0.8, 0.7);
         let mut a = Vec::new();
         let mut b = Vec::new();
@@ -1794,6 +1828,71 @@ mod tests {
             b.push(unknown_heights.update(f64::from(i), Evidence::Scores(&s)));
         }
         assert_eq!(a, b);
+    }
+
+    #[test]
+    fn after_the_sensor_is_lost_it_decides_as_vision_alone_would_have() {
+        // Both see the same frames; one also follows the barometer through a
+        // ride, then loses it. From then on its beliefs and what it is sure
+        // of are vision alone's, as if the sensor had never been there.
+        let (mut vision, mut lost) = (tower(), tower());
+        let f1 = [0.9f32, 0.6, 0.6, 0.6, 0.6, 0.6];
+        let alike = [0.62f32, 0.5, 0.6, 0.5, 0.62, 0.5];
+        let f3_stairs = [0.6f32, 0.6, 0.6, 0.6, 0.6, 0.9];
+        let mut t = 0.0;
+        let frame = |v: &mut DecisionFilter, l: &mut DecisionFilter, t: f64, s: &[f32]| {
+            (
+                v.update(t, Evidence::Scores(s)),
+                l.update(t, Evidence::Scores(s)),
+            )
+        };
+        for _ in 0..10 {
+            lost.observe_height(t, 0.0);
+            frame(&mut vision, &mut lost, t, &f1);
+            t += 1.0;
+        }
+        heights(&mut lost, t, 6.0, |x| 7.0 * ((x - t) / 6.0).min(1.0));
+        heights(&mut lost, t + 6.0, 6.0, |_| 7.0);
+        t += 12.0;
+        for _ in 0..5 {
+            lost.observe_height(t, 7.0);
+            frame(&mut vision, &mut lost, t, &alike);
+            t += 1.0;
+        }
+        assert!(lost.follows_height());
+        assert_ne!(lost.floor_posterior(), vision.floor_posterior());
+        let heard = lost.announced().cloned();
+        assert!(matches!(heard, Some(Target::Floor(_))), "{heard:?}");
+        lost.lose_height();
+        assert!(!lost.follows_height());
+        let mut said = (Vec::new(), Vec::new());
+        for i in 0..30 {
+            let s = if i < 15 { &alike } else { &f3_stairs };
+            let (v, l) = frame(&mut vision, &mut lost, t, s);
+            said.0.extend(v.announce.map(|a| (t, a)));
+            said.1.extend(l.announce.map(|a| (t, a)));
+            assert_eq!(v.certain, l.certain, "{t} s");
+            assert_eq!(v.best, l.best);
+            assert_eq!(vision.posterior(), lost.posterior());
+            assert_eq!(vision.floor_posterior(), lost.floor_posterior());
+            assert_eq!(vision.area_posterior(), lost.area_posterior());
+            t += 1.0;
+        }
+        // The floor vision alone never said is withdrawn first; then the
+        // new place is said when vision alone says it.
+        assert_eq!(
+            said.1.first().map(|s| &s.1),
+            Some(&Target::Unsure),
+            "{said:?}"
+        );
+        let places = |v: &[(f64, Target)]| -> Vec<(f64, Target)> {
+            v.iter()
+                .filter(|s| matches!(s.1, Target::Place(_) | Target::Floor(_)))
+                .cloned()
+                .collect()
+        };
+        assert_eq!(places(&said.0), places(&said.1));
+        assert_eq!(places(&said.0).len(), 1, "{said:?}");
     }
 
     proptest! {
