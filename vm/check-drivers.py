@@ -130,15 +130,20 @@ def main():
     print(f"check-drivers: said {said}")
 
     # 1. The file-based replay's answers: never a place or group it did not
-    # name, in its order, ending on its last. Not every one of them: the walk
-    # steps a frame per recognition, and a recognition that started before
-    # the step sees the frame before again (a repeat: no observation, see
-    # src/recognizer/recognize.rs), so the belief moves at other times than
-    # the replay's. The exact list on exact frames is tests/replay_golden.rs's.
+    # name, in its order, and at least one of them. Not every one of them,
+    # nor necessarily its last: the walk steps a frame per recognition, and a
+    # recognition that started before the step sees the frame before again
+    # (a repeat: no observation, see src/recognizer/recognize.rs), so the
+    # belief moves at other times than the replay's; and after each camera
+    # loss the belief starts afresh, which the replay never does. (Seen: the
+    # certain answer after the first loss alternated between the central
+    # area and one central place, each for less than stable_seconds, so the
+    # walk ended before either was said.) The exact list on exact frames is
+    # tests/replay_golden.rs's.
     said_places, replay_places = collapse(places), collapse(expected)
     rest = iter(replay_places)
     in_order = all(any(p == q for q in rest) for p in said_places)
-    if not said_places or not in_order or said_places[-1] != replay_places[-1]:
+    if not said_places or not in_order:
         fail(f"announced places {places}, the file-based replay announced {expected}")
     if said_places != replay_places:
         print(f"check-drivers: {len(said_places)} of the replay's {len(replay_places)} announcements said (the rest not sure)")
