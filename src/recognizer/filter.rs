@@ -863,16 +863,14 @@ impl DecisionFilter {
     /// was sure of before a ride is not news of where the wearer is), else at
     /// once that it is unsure.
     pub fn lose_height(&mut self) {
-        if self.height.take().is_none() {
+        // Heights are followed exactly while the vision-only filter runs
+        // beside this one (both start in `observe_height`); it follows none.
+        let Some(vision) = self.vision_only.take() else {
             return;
-        }
-        self.level = None;
+        };
         let heard = self.announced.take();
         let heard_at = self.last_announcement_t;
-        match self.vision_only.take() {
-            Some(vision) => *self = *vision,
-            None => self.floors.reset(),
-        }
+        *self = *vision;
         // The pace of speech is what the wearer heard.
         self.last_announcement_t = heard_at;
         let stale =
@@ -880,10 +878,7 @@ impl DecisionFilter {
         if stale {
             self.announced = None;
             self.candidate = None;
-            if let Some(t) = self.last_t {
-                let due = t - self.spec.unsure_after_seconds;
-                self.uncertain_since = Some(self.uncertain_since.map_or(due, |s| s.min(due)));
-            }
+            self.uncertain_since = self.last_t.map(|t| t - self.spec.unsure_after_seconds);
         } else {
             self.announced = heard;
         }
