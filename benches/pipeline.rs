@@ -26,6 +26,8 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use roomsense::features::descriptor::DescriptorSpec;
 use roomsense::features::dsift::DsiftOptions;
 use roomsense::features::quantised::{self, QuantisedRows, Value};
@@ -161,13 +163,8 @@ fn products<T: Value>(
 /// `rows x cols` random values in [-1, 1] quantised as `T`, and a random
 /// query within `T::QUERY_MAX`.
 fn random_rows<T: Value>(rows: usize, cols: usize, seed: u64) -> (QuantisedRows<T>, Vec<i16>) {
-    let mut state = seed;
-    let mut next = move || {
-        state = state
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1);
-        ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-    };
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut next = move || rng.random::<f32>() * 2.0 - 1.0;
     let values: Vec<f32> = (0..rows * cols).map(|_| next()).collect();
     let query = (0..cols).map(|_| (next() * T::QUERY_MAX) as i16).collect();
     (QuantisedRows::quantise(&values, cols), query)
