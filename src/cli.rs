@@ -472,6 +472,17 @@ pub struct EvalArgs {
     /// With --window-seconds: average the queries only, not the gallery.
     #[arg(long, requires = "window_seconds")]
     pub window_queries_only: bool,
+    /// Sequence protocols (or --scores): replay each walk from SECONDS,
+    /// 2 x SECONDS, ... into it instead of from its start, as when the
+    /// daemon starts, or the camera comes back, with the wearer already in
+    /// the middle of a place. Reported and calibrated on these walks alone.
+    #[arg(
+        long,
+        value_name = "SECONDS",
+        value_parser = parse_seconds,
+        conflicts_with = "pressure_sim"
+    )]
+    pub start_into: Option<f64>,
     /// Write the results as JSON.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -589,6 +600,13 @@ mod tests {
         assert!(eval(&["--window-seconds", "9", "--scores", "s.json"]).is_err());
         assert!(eval(&["--window-seconds", "9", "--site", "s"]).is_err());
         assert!(eval(&["--window-queries-only"]).is_err());
+        for bad in ["NaN", "0", "-3"] {
+            let start = format!("--start-into={bad}");
+            assert!(eval(&[&start]).is_err(), "--start-into {bad} accepted");
+        }
+        assert!(eval(&["--start-into", "5"]).is_ok());
+        // The barometer walks are whole clips in a row, started at their starts.
+        assert!(eval(&["--start-into", "5", "--pressure-sim"]).is_err());
     }
 
     #[test]

@@ -226,5 +226,6 @@ fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
         dump_scores: args.dump_scores.clone(),
         pressure_sim: args.pressure_sim,
         window,
+        start_into: args.start_into,
     })
 }

@@ -128,6 +128,9 @@ pub struct EvalSpec {
     /// An experiment: descriptors averaged over the seconds before each
     /// frame (`--window-seconds`), which the daemon does not do.
     pub window: Option<TemporalWindow>,
+    /// Sequence protocols: replay each walk from every this many seconds
+    /// into it instead of from its start ([`sequence::started_into`]).
+    pub start_into: Option<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -674,6 +677,14 @@ fn sequence_result(
     spec: &EvalSpec,
     keep_on_all: bool,
 ) -> SequenceResult {
+    let started_into: Vec<sequence::ClipScores>;
+    let clips = match spec.start_into {
+        Some(every) => {
+            started_into = sequence::started_into(clips, every);
+            &started_into[..]
+        }
+        None => clips,
+    };
     let fixed = sequence::replay_all(clips, &spec.decision);
     let sequence::Calibration {
         nested,

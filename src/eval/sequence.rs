@@ -449,10 +449,15 @@ impl Rows {
             .filter(|(_, c)| c.clips > 0)
     }
 
-    /// The lowest precision of any row (1 if none).
+    /// The lowest precision of any row (1 if none), over all its
+    /// announcements and, apart, over those naming a place or a floor.
+    /// Apart, since a row's many right kinds of area would otherwise buy
+    /// room for a wrong place: walks started every 5 s into each clip
+    /// (a camera back, a daemon started mid-place) once chose a setting that
+    /// named 4 places on unenrolled floors at 95.7 % precision overall.
     pub fn worst_precision(&self) -> f64 {
         self.present()
-            .map(|(_, c)| c.precision())
+            .map(|(_, c)| c.precision().min(c.floor_precision()))
             .fold(1.0, f64::min)
     }
 
@@ -470,6 +475,32 @@ impl Rows {
 fn mean(values: impl Iterator<Item = f64>) -> f64 {
     let (s, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
     if n == 0 { 0.0 } else { s / n as f64 }
+}
+
+/// Walks that begin in the middle of a place, as the daemon's do when it
+/// starts, or when the camera comes back, with the wearer already there:
+/// each clip replayed from `every`, 2·`every`, ... seconds into it (times
+/// from the new start), while more than its last frame is left. Each is its own walk of the
+/// clip's kind and name (`name@S`); the clip from its start is not among
+/// them.
+pub fn started_into(clips: &[ClipScores], every: f64) -> Vec<ClipScores> {
+    let mut out = Vec::new();
+    for clip in clips {
+        let end = clip.frames.last().map_or(0.0, |f| f.0);
+        for start in (1..).map(|k| k as f64 * every).take_while(|&s| s < end) {
+            out.push(ClipScores {
+                name: format!("{}@{start}", clip.name),
+                frames: clip
+                    .frames
+                    .iter()
+                    .filter(|f| f.0 >= start)
+                    .map(|(t, s)| (t - start, s.clone()))
+                    .collect(),
+                ..clip.clone()
+            });
+        }
+    }
+    out
 }
 
 /// Is `target` right for `truth`? (None: names nothing.) On an unenrolled
@@ -676,22 +707,29 @@ pub fn calibrate(clips: &[ClipScores], base: &DecisionOptions, target: f64) -> C
     let totals = grid_totals(clips, &per);
     let mut nested = Rows::default();
     let mut chosen: BTreeMap<String, usize> = BTreeMap::new();
-    for (i, clip) in clips.iter().enumerate() {
+    for group in held_out_together(clips) {
+        let kind = clips[group[0]].kind;
         let others: Vec<Rows> = totals
             .iter()
             .zip(&per)
-            .map(|(t, cs)| without(t, clip.kind, &cs[i]))
+            .map(|(t, cs)| {
+                let mut part = SequenceCounts::default();
+                group.iter().for_each(|&i| part.merge(&cs[i]));
+                without(t, kind, &part)
+            })
             .collect();
         let k = best_index(&others, target);
         let options = k.map_or_else(|| base.clone(), |k| g[k].clone());
-        *chosen.entry(describe(&options)).or_default() += 1;
-        nested.add(
-            clip.kind,
-            &match k {
-                Some(k) => per[k][i].clone(),
-                None => replay_clip(clip, &options),
-            },
-        );
+        for &i in &group {
+            *chosen.entry(describe(&options)).or_default() += 1;
+            nested.add(
+                kind,
+                &match k {
+                    Some(k) => per[k][i].clone(),
+                    None => replay_clip(&clips[i], &options),
+                },
+            );
+        }
     }
     let on_all = best_index(&totals, target).map(|k| (g[k].clone(), totals[k].clone()));
     Calibration {
@@ -699,6 +737,27 @@ pub fn calibrate(clips: &[ClipScores], base: &DecisionOptions, target: f64) -> C
         chosen,
         on_all,
     }
+}
+
+/// The clips a nested calibration holds out at once: each clip alone, but
+/// the walks [`started_into`] one clip (`name@S`, of one kind) together, so
+/// that no walk is calibrated on the same frames walked from elsewhere.
+fn held_out_together(clips: &[ClipScores]) -> Vec<Vec<usize>> {
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    let mut started: BTreeMap<(WalkKind, &str), usize> = BTreeMap::new();
+    for (i, c) in clips.iter().enumerate() {
+        match c.name.rsplit_once('@') {
+            Some((source, _)) => {
+                let g = *started.entry((c.kind, source)).or_insert_with(|| {
+                    groups.push(Vec::new());
+                    groups.len() - 1
+                });
+                groups[g].push(i);
+            }
+            None => groups.push(vec![i]),
+        }
+    }
+    groups
 }
 
 /// The calibrated parameters, as config keys.
@@ -879,6 +938,63 @@ mod tests {
         assert_eq!(c.nested.get(WalkKind::SecondVisit).clips, 6);
         assert!(c.nested.worst_precision() >= 0.95, "{:?}", c.nested);
         assert!(!c.chosen.is_empty());
+    }
+
+    #[test]
+    fn a_wrong_place_is_not_bought_with_right_kinds_of_area() {
+        let counts =
+            |areas: usize, places: usize, right_places: usize, covered: usize| SequenceCounts {
+                clips: 1,
+                frames: 100,
+                place_announcements: places,
+                right_places,
+                group_announcements: areas,
+                right_groups: areas,
+                covered_any: covered,
+                ..SequenceCounts::default()
+            };
+        let rows = |open_set: SequenceCounts| {
+            let mut r = Rows::default();
+            r.add(WalkKind::SecondVisit, &counts(10, 0, 0, 30));
+            r.add(WalkKind::OpenSet, &open_set);
+            r
+        };
+        // 30 right kinds of area and one place named on a floor nobody
+        // enrolled: 96.8 % of its announcements right, more coverage ...
+        let eager = rows(counts(30, 1, 0, 60));
+        assert!(eager.get(WalkKind::OpenSet).precision() > 0.95);
+        // ... and a setting that names no place there.
+        let careful = rows(counts(20, 0, 0, 40));
+        assert_eq!(eager.worst_precision(), 0.0);
+        assert_eq!(best_index(&[eager, careful], 0.95), Some(1));
+    }
+
+    #[test]
+    fn walks_started_into_a_clip_keep_its_frames_from_there() {
+        let frames = vec![Some(vec![0.9, 0.1]), None, Some(vec![0.2, 0.8]), None, None];
+        let c = clip(1, frames.clone());
+        let started = started_into(std::slice::from_ref(&c), 2.0);
+        // Frames at 0..4 s: a walk from 2 s (from 4 s, one frame: none).
+        assert_eq!(started.len(), 1);
+        assert_eq!(started[0].name, format!("{}@2", c.name));
+        assert_eq!(
+            started[0].frames,
+            [(0.0, frames[2].clone()), (1.0, None), (2.0, None)]
+        );
+        assert_eq!((started[0].kind, started[0].truth), (c.kind, c.truth));
+        assert!(started_into(std::slice::from_ref(&c), 4.0).is_empty());
+        // The nested calibration holds out the walks into one clip together.
+        let d = ClipScores {
+            name: "d".into(),
+            ..c.clone()
+        };
+        let mut walks = started_into(&[c.clone(), d], 1.0);
+        walks.push(c);
+        assert_eq!(walks.len(), 7);
+        assert_eq!(
+            held_out_together(&walks),
+            [vec![0, 1, 2], vec![3, 4, 5], vec![6]]
+        );
     }
 
     /// The slow reference: calibrate `grid` on `clips` from scratch.
