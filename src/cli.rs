@@ -479,7 +479,7 @@ pub struct EvalArgs {
     #[arg(
         long,
         value_name = "SECONDS",
-        value_parser = parse_seconds,
+        value_parser = parse_start_into,
         conflicts_with = "pressure_sim"
     )]
     pub start_into: Option<f64>,
@@ -542,6 +542,20 @@ fn parse_seconds(text: &str) -> Result<f64, String> {
     }
 }
 
+/// `--start-into`: at least a frame apart (closer starts repeat the same
+/// walks, and there are as many walks as starts), at most an hour.
+fn parse_start_into(text: &str) -> Result<f64, String> {
+    let min = roomsense::eval::sequence::FRAME_INTERVAL;
+    let s = parse_seconds(text)?;
+    if s >= min {
+        Ok(s)
+    } else {
+        Err(format!(
+            "is {s}, must be at least the {min} s between two frames of a clip"
+        ))
+    }
+}
+
 fn parse_place(text: &str) -> Result<String, String> {
     roomsense::recognizer::landmarks::check_label(text)?;
     Ok(text.to_owned())
@@ -600,7 +614,7 @@ mod tests {
         assert!(eval(&["--window-seconds", "9", "--scores", "s.json"]).is_err());
         assert!(eval(&["--window-seconds", "9", "--site", "s"]).is_err());
         assert!(eval(&["--window-queries-only"]).is_err());
-        for bad in ["NaN", "0", "-3"] {
+        for bad in ["NaN", "0", "-3", "0.001", "1e6"] {
             let start = format!("--start-into={bad}");
             assert!(eval(&[&start]).is_err(), "--start-into {bad} accepted");
         }

@@ -145,6 +145,10 @@ pub enum EvalError {
     Training(#[from] TrainingError),
     #[error("the sequence protocol needs `floor__area` place labels in a `place` column")]
     NoPlaceColumn,
+    #[error(
+        "--start-into {seconds}: no walk lasts longer than {seconds} s, so none is left to replay"
+    )]
+    NoWalkThatLong { seconds: f64 },
     #[error("{path}: not a score file of --dump-scores: {problem}")]
     BadScores { path: PathBuf, problem: String },
     #[error("cannot write scores to {path}: {source}")]
@@ -624,7 +628,7 @@ fn run_sequences(
                 sequence::dump(dir, &choice.name, run, &clips)?;
             }
             progress.stage(&format!("run {}/{runs}: {} walks", run + 1, choice.name), 1);
-            let result = sequence_result(&choice.name, &clips, spec, run == 0);
+            let result = sequence_result(&choice.name, &walks(spec, clips)?, spec, run == 0);
             progress.finish_stage();
             merge_sequence(&mut sequences, result);
         }
@@ -655,7 +659,7 @@ pub fn run_from_scores(spec: &EvalSpec, paths: &[PathBuf]) -> Result<EvalOutput,
         let (descriptor, clips) = sequence::load_dump(path)?;
         merge_sequence(
             &mut sequences,
-            sequence_result(&descriptor, &clips, spec, true),
+            sequence_result(&descriptor, &walks(spec, clips)?, spec, true),
         );
     }
     let timing = Timing {
@@ -671,20 +675,28 @@ pub fn run_from_scores(spec: &EvalSpec, paths: &[PathBuf]) -> Result<EvalOutput,
     ))
 }
 
+/// The walks to replay: the clips from their starts, or, with
+/// `--start-into`, the walks begun into them ([`sequence::started_into`]).
+fn walks(
+    spec: &EvalSpec,
+    clips: Vec<sequence::ClipScores>,
+) -> Result<Vec<sequence::ClipScores>, EvalError> {
+    let Some(seconds) = spec.start_into else {
+        return Ok(clips);
+    };
+    let walks = sequence::started_into(&clips, seconds);
+    if walks.is_empty() {
+        return Err(EvalError::NoWalkThatLong { seconds });
+    }
+    Ok(walks)
+}
+
 fn sequence_result(
     descriptor: &str,
     clips: &[sequence::ClipScores],
     spec: &EvalSpec,
     keep_on_all: bool,
 ) -> SequenceResult {
-    let started_into: Vec<sequence::ClipScores>;
-    let clips = match spec.start_into {
-        Some(every) => {
-            started_into = sequence::started_into(clips, every);
-            &started_into[..]
-        }
-        None => clips,
-    };
     let fixed = sequence::replay_all(clips, &spec.decision);
     let sequence::Calibration {
         nested,
