@@ -41,7 +41,8 @@ use crate::recognizer::landmarks::Level;
 // sequence-all --descriptor default` on ie-tower: the setting with the best
 // mean coverage under which the *worst* kind of walk (enrolled routes,
 // second visits, unenrolled floors; each a row, never pooled) keeps 95 %
-// announcement precision. Held out (nested leave-one-clip-out), they give:
+// announcement precision, over all its announcements and over those naming
+// a place or a floor. Held out (nested leave-one-clip-out), they give:
 // routes 100 % precision, 42.6 % coverage; second visits 90.9 % (10 of 11
 // right), 26.3 %; unenrolled floors 98.4 %, no place and no floor named. The
 // previous defaults, calibrated on routes and second visits pooled, named
