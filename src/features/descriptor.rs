@@ -493,15 +493,28 @@ impl Encoder {
         if m == 0 {
             return;
         }
-        distance_table(
-            &ws.prepared,
-            dim,
-            &self.codebook,
-            &self.centroid_norms,
-            &mut ws.feature_norms,
-            &mut ws.distances,
-        );
-        nearest_words(&ws.distances, k, &mut ws.nearest);
+        if self.spec.kind == DescriptorKind::Vlad {
+            // VLAD reads each feature's nearest word alone: no whole table.
+            nearest_words_in_blocks(
+                &ws.prepared,
+                dim,
+                &self.codebook,
+                &self.centroid_norms,
+                (&mut ws.feature_norms, &mut ws.distances),
+                &mut ws.nearest,
+            );
+        } else {
+            distance_table(
+                &ws.prepared,
+                dim,
+                &self.codebook,
+                &self.centroid_norms,
+                &mut ws.feature_norms,
+                &mut ws.distances,
+            );
+            ws.nearest.clear();
+            nearest_words(&ws.distances, k, &mut ws.nearest);
+        }
         let mut offset = 0;
         for level in 1..=levels {
             for cell in 0..level * level {
@@ -588,9 +601,39 @@ fn distance_table(
     }
 }
 
-/// Nearest centroid of every feature (ties to the lower index).
+/// Features whose distances to the words are taken at a time when only
+/// their nearest words are wanted: 128 KB of distances for 128 words,
+/// which stay in cache, instead of a table of every feature of the frame
+/// (2.2 MB for the default's 4400, written and read once a frame). Each
+/// distance is the same SGEMM sum whatever the block (bit for bit: a test).
+const NEAREST_BLOCK: usize = 256;
+
+/// Every feature's nearest word, into `nearest`, [`NEAREST_BLOCK`]
+/// features at a time (`scratch`: the block's norms and distances).
+fn nearest_words_in_blocks(
+    features: &[f32],
+    dim: usize,
+    codebook: &Codebook,
+    centroid_norms: &[f32],
+    (feature_norms, distances): (&mut Vec<f32>, &mut Vec<f32>),
+    nearest: &mut Vec<u32>,
+) {
+    nearest.clear();
+    for block in features.chunks(NEAREST_BLOCK * dim) {
+        distance_table(
+            block,
+            dim,
+            codebook,
+            centroid_norms,
+            feature_norms,
+            distances,
+        );
+        nearest_words(distances, codebook.k(), nearest);
+    }
+}
+
+/// Nearest centroid of every feature (ties to the lower index), appended.
 fn nearest_words(distances: &[f32], k: usize, out: &mut Vec<u32>) {
-    out.clear();
     out.extend(
         distances
             .chunks_exact(k)
@@ -861,6 +904,28 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn nearest_words_in_blocks_are_the_whole_table_s(
+            values in proptest::collection::vec(-1.0f32..1.0, 16 * 8 + 700 * 8),
+        ) {
+            // 16 words of 8 values; 700 features: blocks of 256, 256, 188.
+            let (centroids, features) = values.split_at(16 * 8);
+            let cb = Codebook::from_centroids(8, centroids.to_vec()).unwrap();
+            let norms: Vec<f32> = centroids.chunks_exact(8).map(|c| c.iter().map(|v| v * v).sum()).collect();
+            let (mut fnorms, mut table, mut whole) = (Vec::new(), Vec::new(), Vec::new());
+            distance_table(features, 8, &cb, &norms, &mut fnorms, &mut table);
+            nearest_words(&table, 16, &mut whole);
+            let mut blocks = vec![99];
+            nearest_words_in_blocks(features, 8, &cb, &norms, (&mut fnorms, &mut table), &mut blocks);
+            prop_assert_eq!(blocks, whole);
+            // The distances themselves, bit for bit, block by block.
+            let mut last = Vec::new();
+            distance_table(&features[512 * 8..], 8, &cb, &norms, &mut fnorms, &mut last);
+            let mut full = Vec::new();
+            distance_table(features, 8, &cb, &norms, &mut fnorms, &mut full);
+            prop_assert!(full[512 * 16..].iter().zip(&last).all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+
         #[test]
         fn sgemm_table_matches_direct_distances(
             feats in proptest::collection::vec(-1.0f32..1.0, 2..40),
