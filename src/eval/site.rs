@@ -23,7 +23,7 @@ use super::protocol::WalkKind;
 use super::sequence::{ClipScores, FRAME_INTERVAL, clips_in_order, truth_in};
 use super::{
     CellResult, Classifier, EvalError, EvalOutput, EvalSpec, Progress, QueryOutcome, Timing,
-    sequence_result,
+    sequence_result, walks,
 };
 use crate::dataset::{Dataset, LabelledFrame};
 use crate::eval::metrics::Confusion;
@@ -175,7 +175,7 @@ pub fn run_on_site(
     if let Some(dir) = &spec.dump_scores {
         super::sequence::dump(dir, &name, 0, &clips)?;
     }
-    let sequences = vec![sequence_result(&name, &clips, spec, true)];
+    let sequences = vec![sequence_result(&name, &walks(spec, clips)?, spec, true)];
     let timing = Timing {
         decode: 0.0,
         dsift: 0.0,
