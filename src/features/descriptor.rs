@@ -609,7 +609,7 @@ fn distance_table(
 const NEAREST_BLOCK: usize = 256;
 
 /// Every feature's nearest word, into `nearest`, [`NEAREST_BLOCK`]
-/// features at a time (`scratch`: the block's norms and distances).
+/// features at a time (the pair: room for the block's norms and distances).
 fn nearest_words_in_blocks(
     features: &[f32],
     dim: usize,
@@ -905,7 +905,7 @@ mod tests {
 
     proptest! {
         #[test]
-        fn nearest_words_in_blocks_are_the_whole_table_s(
+        fn nearest_words_in_blocks_are_those_of_the_whole_table(
             values in proptest::collection::vec(-1.0f32..1.0, 16 * 8 + 700 * 8),
         ) {
             // 16 words of 8 values; 700 features: blocks of 256, 256, 188.
