@@ -720,8 +720,8 @@ pub fn calibrate(clips: &[ClipScores], base: &DecisionOptions, target: f64) -> C
             .collect();
         let k = best_index(&others, target);
         let options = k.map_or_else(|| base.clone(), |k| g[k].clone());
+        *chosen.entry(describe(&options)).or_default() += group.len();
         for &i in &group {
-            *chosen.entry(describe(&options)).or_default() += 1;
             nested.add(
                 kind,
                 &match k {

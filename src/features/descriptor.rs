@@ -493,28 +493,22 @@ impl Encoder {
         if m == 0 {
             return;
         }
-        if self.spec.kind == DescriptorKind::Vlad {
-            // VLAD reads each feature's nearest word alone: no whole table.
-            nearest_words_in_blocks(
-                &ws.prepared,
-                dim,
-                &self.codebook,
-                &self.centroid_norms,
-                (&mut ws.feature_norms, &mut ws.distances),
-                &mut ws.nearest,
-            );
+        // VLAD reads each feature's nearest word alone: no whole table. The
+        // other kinds read the whole table (left in `ws.distances`) below.
+        let block = if self.spec.kind == DescriptorKind::Vlad {
+            NEAREST_BLOCK
         } else {
-            distance_table(
-                &ws.prepared,
-                dim,
-                &self.codebook,
-                &self.centroid_norms,
-                &mut ws.feature_norms,
-                &mut ws.distances,
-            );
-            ws.nearest.clear();
-            nearest_words(&ws.distances, k, &mut ws.nearest);
-        }
+            m
+        };
+        nearest_words_in_blocks(
+            &ws.prepared,
+            dim,
+            &self.codebook,
+            &self.centroid_norms,
+            block,
+            (&mut ws.feature_norms, &mut ws.distances),
+            &mut ws.nearest,
+        );
         let mut offset = 0;
         for level in 1..=levels {
             for cell in 0..level * level {
@@ -608,18 +602,20 @@ fn distance_table(
 /// distance is the same SGEMM sum whatever the block (bit for bit: a test).
 const NEAREST_BLOCK: usize = 256;
 
-/// Every feature's nearest word, into `nearest`, [`NEAREST_BLOCK`]
-/// features at a time (the pair: room for the block's norms and distances).
+/// Every feature's nearest word, into `nearest`, `block` features at a
+/// time (the pair: room for the block's norms and distances; the last
+/// block's distances stay there).
 fn nearest_words_in_blocks(
     features: &[f32],
     dim: usize,
     codebook: &Codebook,
     centroid_norms: &[f32],
+    block: usize,
     (feature_norms, distances): (&mut Vec<f32>, &mut Vec<f32>),
     nearest: &mut Vec<u32>,
 ) {
     nearest.clear();
-    for block in features.chunks(NEAREST_BLOCK * dim) {
+    for block in features.chunks(block.max(1) * dim) {
         distance_table(
             block,
             dim,
@@ -916,7 +912,7 @@ mod tests {
             distance_table(features, 8, &cb, &norms, &mut fnorms, &mut table);
             nearest_words(&table, 16, &mut whole);
             let mut blocks = vec![99];
-            nearest_words_in_blocks(features, 8, &cb, &norms, (&mut fnorms, &mut table), &mut blocks);
+            nearest_words_in_blocks(features, 8, &cb, &norms, NEAREST_BLOCK, (&mut fnorms, &mut table), &mut blocks);
             prop_assert_eq!(blocks, whole);
             // The distances themselves, bit for bit, block by block.
             let mut last = Vec::new();
