@@ -10,6 +10,10 @@
 //! campus: <L> landmarks, <P> places, <X> ms per frame, <Y> MB peak
 //! ```
 //!
+//! Then the same campus as 50 buildings (`buildings.toml`), the frames'
+//! own building holding views of them: the daemon matches a frame against
+//! the building it is in, and the whole campus every tenth frame.
+//!
 //! `cargo bench --bench campus` (about a minute). The landmarks are random
 //! (`synthetic`): exhaustive matching costs the same whatever their values;
 //! an approximate index would need the real ones.
@@ -25,9 +29,18 @@ mod synthetic;
 
 const SITES: [(&str, usize, usize); 2] = [("building", 2043, 102), ("campus", 100_000, 5000)];
 
-/// (ms per frame, p95, MB peak, ms from start to the first frame) from
-/// `replay`'s summary line.
-fn replay(site: &Path, frames: &Path) -> (f64, f64, f64, f64) {
+/// What `replay`'s summary line says.
+struct Replayed {
+    ms: f64,
+    p95: f64,
+    mb: f64,
+    first: f64,
+    frames: f64,
+    /// Frames matched against one building alone.
+    one_building: f64,
+}
+
+fn replay(site: &Path, frames: &Path) -> Replayed {
     let out = synthetic::replay_args(
         &mut Command::new(env!("CARGO_BIN_EXE_roomsense")),
         site,
@@ -45,22 +58,24 @@ fn replay(site: &Path, frames: &Path) -> (f64, f64, f64, f64) {
         .lines()
         .find(|l| l.contains("ms per frame"))
         .unwrap_or_else(|| panic!("no summary line in: {text}"));
-    let number_before = |what: &str| -> f64 {
-        let head = &line[..line
-            .find(what)
-            .unwrap_or_else(|| panic!("{what:?} in {line}"))];
+    let number_before = |what: &str| -> Option<f64> {
+        let head = &line[..line.find(what)?];
         head.trim_end()
             .rsplit([' ', '('])
             .next()
             .and_then(|n| n.parse().ok())
-            .unwrap_or_else(|| panic!("a number before {what:?} in {line}"))
     };
-    (
-        number_before(" ms per frame"),
-        number_before(" ms)"),
-        number_before(" MB"),
-        number_before(" ms after start"),
-    )
+    let needed = |what: &str| {
+        number_before(what).unwrap_or_else(|| panic!("a number before {what:?} in {line}"))
+    };
+    Replayed {
+        ms: needed(" ms per frame"),
+        p95: needed(" ms)"),
+        mb: needed(" MB"),
+        first: needed(" ms after start"),
+        frames: needed(" frames ("),
+        one_building: number_before(" against one building").unwrap_or(0.0),
+    }
 }
 
 fn main() {
@@ -71,12 +86,52 @@ fn main() {
         let dir = tmp.path().join(name);
         let site = synthetic::site_for(daemon_default(), &dir, landmarks, places);
         site.save_landmarks().unwrap();
-        let bytes = std::fs::metadata(dir.join("landmarks.bin")).unwrap().len();
         drop(site);
-        let (ms, p95, mb, first) = replay(&dir, &frames);
-        println!(
-            "{name}: {landmarks} landmarks, {places} places, {ms:.1} ms per frame, {mb:.0} MB peak (p95 {p95:.1} ms; first frame {first:.0} ms after start; landmarks.bin {:.0} MB)",
-            bytes as f64 / 1e6
-        );
+        report(name, &dir, &frames);
     }
+    // The same campus as 50 buildings of 100 places: each frame is matched
+    // against the building the walk is in (the whole campus every tenth).
+    let (name, landmarks, places) = SITES[1];
+    let dir = tmp.path().join("buildings");
+    let site = synthetic::campus_of_buildings(
+        daemon_default(),
+        &dir,
+        landmarks,
+        places,
+        BUILDINGS,
+        &frames,
+    );
+    drop(site);
+    report(&format!("{name} of {BUILDINGS} buildings"), &dir, &frames);
+}
+
+/// Buildings of the partitioned campus.
+const BUILDINGS: usize = 50;
+
+/// Replays `frames` against the site in `dir` and prints its line.
+fn report(name: &str, dir: &Path, frames: &Path) {
+    let site = roomsense::recognizer::landmarks::Site::load_for_matching(dir).unwrap();
+    let (landmarks, places) = (
+        site.matching.as_ref().map_or(0, |g| g.len()),
+        site.places.len(),
+    );
+    drop(site);
+    let bytes = std::fs::metadata(dir.join("landmarks.bin")).unwrap().len();
+    let r = replay(dir, frames);
+    let one = if r.one_building > 0.0 {
+        format!(
+            "; {} of {} frames against one building",
+            r.one_building, r.frames
+        )
+    } else {
+        String::new()
+    };
+    println!(
+        "{name}: {landmarks} landmarks, {places} places, {:.1} ms per frame, {:.0} MB peak (p95 {:.1} ms; first frame {:.0} ms after start; landmarks.bin {:.0} MB{one})",
+        r.ms,
+        r.mb,
+        r.p95,
+        r.first,
+        bytes as f64 / 1e6
+    );
 }

@@ -82,6 +82,67 @@ pub fn site_stored(
     landmarks: usize,
     places: usize,
 ) -> Site {
+    // A place's floor from the place alone: `i % 25` beside `i % places`
+    // made a place of every pair (2043 of them for 102 asked).
+    site_labelled(spec, storage, dir, landmarks, |i| {
+        let place = i % places;
+        format!("floor{}__place{place}", place % 25)
+    })
+}
+
+/// A campus of `buildings` buildings of 25 floors each: `landmarks` random
+/// landmarks of `places` places (`b<B>f<F>__place<P>`, a building's places
+/// together), `buildings.toml` saying which floors each building holds,
+/// and building 0 also holding the descriptors of every other frame in
+/// `frames` (the wearer's building: the frames match it, as a walk matches
+/// the building it was enrolled in). Saved.
+pub fn campus_of_buildings(
+    spec: DescriptorSpec,
+    dir: &Path,
+    landmarks: usize,
+    places: usize,
+    buildings: usize,
+    frames: &Path,
+) -> Site {
+    let per_building = places.div_ceil(buildings);
+    let label = |place: usize| {
+        let b = place / per_building;
+        format!("b{b}f{}__place{place}", place % 25)
+    };
+    let mut site = site_labelled(spec, Storage::Int8, dir, landmarks, |i| label(i % places));
+    let scales = site.model.scales();
+    let mut describer = roomsense::recognizer::describe::Describer::new(Default::default());
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(frames)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    paths.sort();
+    for (i, p) in paths.iter().enumerate().step_by(2) {
+        let gray = roomsense::capture::still::decode_gray_file(p).unwrap();
+        let mut d = Vec::new();
+        describer.describe(&site.model, &scales, &gray, &mut d);
+        site.add(&label(i % per_building), None, format!("walk#{i}"), d)
+            .unwrap();
+    }
+    site.save_landmarks().unwrap();
+    let toml: String = (0..buildings)
+        .map(|b| {
+            let floors: Vec<String> = (0..25).map(|f| format!("\"b{b}f{f}\"")).collect();
+            format!("b{b} = [{}]\n", floors.join(", "))
+        })
+        .collect();
+    std::fs::write(dir.join("buildings.toml"), toml).unwrap();
+    site
+}
+
+fn site_labelled(
+    spec: DescriptorSpec,
+    storage: Storage,
+    dir: &Path,
+    landmarks: usize,
+    label: impl Fn(usize) -> String,
+) -> Site {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let centroids: Vec<f32> = (0..spec.k)
         .flat_map(|_| random_unit(&mut rng, DESCRIPTOR_LEN))
@@ -129,13 +190,7 @@ pub fn site_stored(
     let mut site = Site::create(dir, model, true).unwrap();
     for i in 0..landmarks {
         let d = random_unit(&mut rng, dim);
-        site.add(
-            &format!("floor{}__place{}", i % 25, i % places),
-            None,
-            format!("#{i}"),
-            d,
-        )
-        .unwrap();
+        site.add(&label(i), None, format!("#{i}"), d).unwrap();
     }
     site
 }
