@@ -483,6 +483,12 @@ pub struct EvalArgs {
         conflicts_with = "pressure_sim"
     )]
     pub start_into: Option<f64>,
+    /// Sequence protocols (or --scores): match each walk as a site of the
+    /// buildings in FILE (a `buildings.toml`: building = its floors) would,
+    /// one building at a time once three frames agree on it, to measure
+    /// what the partition costs in the rows.
+    #[arg(long, value_name = "FILE", conflicts_with = "pressure_sim")]
+    pub buildings: Option<PathBuf>,
     /// Write the results as JSON.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -621,6 +627,9 @@ mod tests {
         assert!(eval(&["--start-into", "5"]).is_ok());
         // The barometer walks are whole clips in a row, started at their starts.
         assert!(eval(&["--start-into", "5", "--pressure-sim"]).is_err());
+        // So are they with --buildings: the search would run across the walk.
+        assert!(eval(&["--buildings", "b.toml"]).is_ok());
+        assert!(eval(&["--buildings", "b.toml", "--pressure-sim"]).is_err());
     }
 
     #[test]

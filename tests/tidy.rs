@@ -29,6 +29,7 @@ const TOUCH_FILES: &[&str] = &[
     "src/pressure/iio.rs",
     "src/pressure/track.rs",
     "src/recognizer/binfile.rs",
+    "src/recognizer/buildings.rs",
     "src/recognizer/floors.rs",
     "src/recognizer/history.rs",
     "src/recognizer/journal.rs",

@@ -227,5 +227,10 @@ fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
         pressure_sim: args.pressure_sim,
         window,
         start_into: args.start_into,
+        buildings: args
+            .buildings
+            .as_deref()
+            .map(roomsense::recognizer::buildings::Buildings::read)
+            .transpose()?,
     })
 }

@@ -89,8 +89,14 @@ pub fn print_summary(s: &RunSummary) -> anyhow::Result<()> {
     let first = s.first_frame_ms.map_or(String::new(), |ms| {
         format!("; first frame {ms:.0} ms after start")
     });
+    // Said only for a site of several buildings: the share of frames the partition spared.
+    let one_building = if s.one_building_frames > 0 {
+        format!(", {} against one building", s.one_building_frames)
+    } else {
+        String::new()
+    };
     outln!(
-        "{} frames ({} unusable, {} repeated, {} dropped), {} announcements; recognition {:.1} ms per frame (p95 {:.1} ms); {:.1} s{first}{memory}",
+        "{} frames ({} unusable, {} repeated, {} dropped{one_building}), {} announcements; recognition {:.1} ms per frame (p95 {:.1} ms); {:.1} s{first}{memory}",
         s.frames,
         s.unusable_frames,
         s.repeated_frames,

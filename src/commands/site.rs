@@ -468,6 +468,7 @@ fn site_from_walk(
             landmarks: Vec::new(),
             floor_heights: Default::default(),
             names: Default::default(),
+            buildings: Default::default(),
             matching: None,
         }
     } else {

@@ -155,6 +155,9 @@ pub struct RunSummary {
     pub unusable_frames: u64,
     /// Frames that repeated the picture before, pixel for pixel.
     pub repeated_frames: u64,
+    /// Frames matched against the building the wearer is in alone (a site
+    /// of several buildings).
+    pub one_building_frames: u64,
     pub dropped_frames: u64,
     /// The first [`SAID_KEPT`] announcements.
     pub said: Vec<Said>,
@@ -850,6 +853,7 @@ impl Daemon {
         if self.camera == CameraState::Starting {
             self.camera = CameraState::Working;
         }
+        self.summary.one_building_frames += u64::from(r.one_building);
         match r.quality {
             FrameQuality::Ok => {}
             FrameQuality::Repeat => self.summary.repeated_frames += 1,

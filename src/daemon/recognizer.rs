@@ -428,6 +428,7 @@ mod tests {
             landmarks: Vec::new(),
             floor_heights: Default::default(),
             names: Default::default(),
+            buildings: Default::default(),
             matching: None,
         }
     }

@@ -131,6 +131,9 @@ pub struct EvalSpec {
     /// Sequence protocols: replay each walk from every this many seconds
     /// into it instead of from its start ([`sequence::started_into`]).
     pub start_into: Option<f64>,
+    /// With `--buildings`: the walks matched as a site of these buildings
+    /// would match them ([`sequence::searched_by_building`]).
+    pub buildings: Option<crate::recognizer::buildings::Buildings>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -676,19 +679,34 @@ pub fn run_from_scores(spec: &EvalSpec, paths: &[PathBuf]) -> Result<EvalOutput,
 }
 
 /// The walks to replay: the clips from their starts, or, with
-/// `--start-into`, the walks begun into them ([`sequence::started_into`]).
+/// `--start-into`, the walks begun into them ([`sequence::started_into`]);
+/// with `--buildings`, matched one building at a time.
 fn walks(
     spec: &EvalSpec,
     clips: Vec<sequence::ClipScores>,
 ) -> Result<Vec<sequence::ClipScores>, EvalError> {
-    let Some(seconds) = spec.start_into else {
-        return Ok(clips);
+    let walks = match spec.start_into {
+        None => clips,
+        Some(seconds) => {
+            let walks = sequence::started_into(&clips, seconds);
+            if walks.is_empty() {
+                return Err(EvalError::NoWalkThatLong { seconds });
+            }
+            walks
+        }
     };
-    let walks = sequence::started_into(&clips, seconds);
-    if walks.is_empty() {
-        return Err(EvalError::NoWalkThatLong { seconds });
-    }
-    Ok(walks)
+    Ok(match &spec.buildings {
+        Some(b) => {
+            let (walks, share) = sequence::searched_by_building(&walks, b, &spec.decision);
+            tracing::info!(
+                "--buildings: {} of {} usable frames matched against one building alone",
+                share.one_building,
+                share.usable
+            );
+            walks
+        }
+        None => walks,
+    })
 }
 
 fn sequence_result(

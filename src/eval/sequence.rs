@@ -26,6 +26,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use crate::dataset::LabelledFrame;
+use crate::recognizer::buildings::{BuildingSearch, Buildings, Search};
 use crate::recognizer::filter::{DecisionFilter, DecisionOptions, Evidence, Hierarchy, Target};
 use crate::recognizer::landmarks::Level;
 use crate::recognizer::matcher::{Gallery, QueryScratch, class_scores};
@@ -501,6 +502,61 @@ pub fn started_into(clips: &[ClipScores], every: f64) -> Vec<ClipScores> {
         }
     }
     out
+}
+
+/// The walks as a site of `buildings` would match them
+/// ([`crate::recognizer::buildings`]): each from its start with a fresh
+/// search, which keeps to a building once it leads the others by the lead
+/// in three frames, and each frame's scores those of the search it made
+/// (the other buildings' places at -1). Exact: a place's score is the best
+/// of its own landmarks, whatever else was searched. The lead is that of
+/// `options`, the calibration's base (its grid's full margins are no larger
+/// than the defaults').
+pub fn searched_by_building(
+    clips: &[ClipScores],
+    buildings: &Buildings,
+    options: &DecisionOptions,
+) -> (Vec<ClipScores>, BuildingShare) {
+    let lead = crate::recognizer::recognize::building_lead(options);
+    let mut share = BuildingShare::default();
+    let walks = clips
+        .iter()
+        .map(|clip| {
+            let of_place = buildings.of_places(&clip.hierarchy.labels);
+            let Some(mut search) = BuildingSearch::new(of_place, lead) else {
+                return clip.clone();
+            };
+            let frames = clip
+                .frames
+                .iter()
+                .map(|(t, scores)| {
+                    let scores = scores.as_ref().map(|full| {
+                        let searched = search.next_search();
+                        share.usable += 1;
+                        share.one_building += usize::from(searched != Search::All);
+                        let mut s = full.clone();
+                        search.restrict(searched, &mut s);
+                        search.observe(searched, &s);
+                        s
+                    });
+                    (*t, scores)
+                })
+                .collect();
+            ClipScores {
+                frames,
+                ..clip.clone()
+            }
+        })
+        .collect();
+    (walks, share)
+}
+
+/// How many usable frames [`searched_by_building`] matched against one
+/// building alone.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BuildingShare {
+    pub usable: usize,
+    pub one_building: usize,
 }
 
 /// Is `target` right for `truth`? (None: names nothing.) On an unenrolled
@@ -995,6 +1051,49 @@ mod tests {
             held_out_together(&walks),
             [vec![0, 1, 2], vec![3, 4, 5], vec![6]]
         );
+    }
+
+    #[test]
+    fn walks_matched_by_building_keep_to_one_that_leads_and_mask_the_others() {
+        // f1 is one building, f2 another; frames clearly in f1 (a lead of
+        // 0.7 over f2), then a frame where f2's place leads.
+        let buildings = Buildings(
+            [
+                ("a".to_owned(), vec!["f1".to_owned()]),
+                ("b".to_owned(), vec!["f2".to_owned()]),
+            ]
+            .into(),
+        );
+        let mut frames = vec![Some(vec![0.9, 0.3, 0.2]); 12];
+        frames.insert(3, None);
+        let c = clip(0, frames);
+        let (walks, share) = searched_by_building(
+            std::slice::from_ref(&c),
+            &buildings,
+            &DecisionOptions::default(),
+        );
+        // Three frames of the whole site, then f1 alone (the whole again
+        // would be the 10th after).
+        assert_eq!(
+            share,
+            BuildingShare {
+                usable: 12,
+                one_building: 9
+            }
+        );
+        let f = &walks[0].frames;
+        assert_eq!((f[3].0, &f[3].1), (3.0, &None));
+        assert_eq!(f[2].1, Some(vec![0.9, 0.3, 0.2]));
+        assert_eq!(f[4].1, Some(vec![0.9, 0.3, -1.0]));
+        // A lead below the decision's full margin (0.4) is searched whole.
+        let close = clip(0, vec![Some(vec![0.9, 0.3, 0.6]); 12]);
+        let (walks, share) = searched_by_building(
+            std::slice::from_ref(&close),
+            &buildings,
+            &DecisionOptions::default(),
+        );
+        assert_eq!(share.one_building, 0);
+        assert_eq!(walks[0].frames, close.frames);
     }
 
     /// The slow reference: calibrate `grid` on `clips` from scratch.

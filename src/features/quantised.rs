@@ -254,20 +254,64 @@ impl<T: Value> QuantisedRows<T> {
     /// Each row dotted with `x`, appended to `out` in row order; `query`
     /// is scratch (`x` quantised for these rows).
     pub fn dot_query(&self, x: &[f32], query: &mut QuantisedQuery, out: &mut Vec<f32>) {
+        self.dot_query_rows(0..self.rows(), x, query, out);
+    }
+
+    /// [`QuantisedRows::dot_query`] of the rows in `rows` alone (each the
+    /// same product as in the whole pass, bit for bit).
+    pub fn dot_query_rows(
+        &self,
+        rows: std::ops::Range<usize>,
+        x: &[f32],
+        query: &mut QuantisedQuery,
+        out: &mut Vec<f32>,
+    ) {
         debug_assert_eq!(x.len(), self.cols);
         query.set(x, T::QUERY_MAX);
         if query.scale == 0.0 {
-            out.extend(std::iter::repeat_n(0.0, self.rows()));
+            out.extend(std::iter::repeat_n(0.0, rows.len()));
             return;
         }
         let inv = 1.0 / f64::from(query.scale);
         let dot = T::dot_kernel();
+        let cols = self.cols.max(1);
         out.extend(
-            self.values
-                .chunks_exact(self.cols.max(1))
-                .zip(&self.scales)
+            self.values[rows.start * cols..rows.end * cols]
+                .chunks_exact(cols)
+                .zip(&self.scales[rows])
                 .map(|(r, &s)| (dot(r, &query.values) as f64 * f64::from(s) * inv) as f32),
         );
+    }
+
+    /// Put the rows in the order `order` gives (row `i` becomes the one
+    /// that was row `order[i]`; `order` a permutation), in place: one row
+    /// of scratch, not a second copy of the rows.
+    pub fn permute(&mut self, order: &[usize]) {
+        debug_assert_eq!(order.len(), self.rows());
+        let cols = self.cols;
+        let mut done = vec![false; order.len()];
+        let mut held = vec![T::default(); cols];
+        for start in 0..order.len() {
+            if done[start] || order[start] == start {
+                continue;
+            }
+            held.copy_from_slice(&self.values[start * cols..(start + 1) * cols]);
+            let held_scale = self.scales[start];
+            let mut to = start;
+            loop {
+                done[to] = true;
+                let from = order[to];
+                if from == start {
+                    self.values[to * cols..(to + 1) * cols].copy_from_slice(&held);
+                    self.scales[to] = held_scale;
+                    break;
+                }
+                self.values
+                    .copy_within(from * cols..(from + 1) * cols, to * cols);
+                self.scales[to] = self.scales[from];
+                to = from;
+            }
+        }
     }
 }
 

@@ -103,6 +103,8 @@ pub enum LandmarkError {
     #[error(transparent)]
     Names(#[from] super::names::NamesError),
     #[error(transparent)]
+    Buildings(#[from] super::buildings::BuildingsError),
+    #[error(transparent)]
     History(#[from] super::history::HistoryError),
     #[error("cannot lock site {path}: {source}")]
     Lock {
@@ -491,6 +493,9 @@ pub struct Site {
     pub floor_heights: BTreeMap<String, f64>,
     /// The places' names per language (`names.toml`, see [`super::names`]).
     pub names: super::names::SpokenNames,
+    /// Which floors each building holds (`buildings.toml`, see
+    /// [`super::buildings`]); empty for a site of one building.
+    pub buildings: super::buildings::Buildings,
     /// Set by [`Site::load_for_matching`]: the landmarks as the matcher's
     /// gallery alone, and `landmarks` empty. Such a site is for recognising,
     /// not for editing: it refuses to be saved.
@@ -652,6 +657,7 @@ impl Site {
             // Heights are physical and names are words: a new model keeps them.
             floor_heights: super::floors::FloorHeights::load(dir)?.heights(),
             names: super::names::SpokenNames::load(dir)?,
+            buildings: super::buildings::Buildings::load(dir)?,
             matching: None,
         };
         let model_path = model_file(dir, site.model.fingerprint());
@@ -910,6 +916,7 @@ impl Site {
             landmarks: Vec::new(),
             floor_heights: super::floors::FloorHeights::load(dir)?.heights(),
             names: super::names::SpokenNames::load(dir)?,
+            buildings: super::buildings::Buildings::load(dir)?,
             matching: None,
         };
         let stored = Stored {

@@ -15,6 +15,7 @@
 //! variance correlates 0 with everything (it carries no evidence).
 
 use std::cmp::Ordering;
+use std::ops::Range;
 
 /// Pearson correlation of two equally long vectors (Eq. 7), in [-1, 1].
 pub fn pearson(a: &[f32], b: &[f32]) -> f32 {
@@ -154,6 +155,51 @@ impl Gallery {
         out.iter_mut().for_each(|c| *c = c.clamp(-1.0, 1.0));
     }
 
+    /// The correlations of `query` with the rows in `rows` alone, appended
+    /// to `out` (each the same as in [`Gallery::correlations`], bit for bit).
+    pub fn correlations_of_rows(
+        &self,
+        rows: Range<usize>,
+        query: &[f32],
+        scratch: &mut QueryScratch,
+        out: &mut Vec<f32>,
+    ) {
+        let from = out.len();
+        if query.len() != self.dim || !standardize(query, &mut scratch.standardised) {
+            out.resize(from + rows.len(), 0.0);
+            return;
+        }
+        self.rows
+            .dot_query_rows(rows, &scratch.standardised, &mut scratch.quantised, out);
+        out[from..].iter_mut().for_each(|c| *c = c.clamp(-1.0, 1.0));
+    }
+
+    /// Reorder the rows so that each group's lie together, groups in order
+    /// and rows in their order within one (`group_of(class)` below
+    /// `groups`); returns each group's rows. In place: the campus's 100 MB
+    /// of rows are not copied.
+    pub fn group_rows(
+        &mut self,
+        groups: usize,
+        group_of: impl Fn(u32) -> usize,
+    ) -> Vec<Range<usize>> {
+        let group: Vec<usize> = self.classes.iter().map(|&c| group_of(c)).collect();
+        let mut order: Vec<usize> = (0..self.len()).collect();
+        order.sort_by_key(|&r| group[r]);
+        self.rows.permute(&order);
+        self.classes = order.iter().map(|&r| self.classes[r]).collect();
+        let mut counts = vec![0; groups];
+        group.iter().for_each(|&g| counts[g] += 1);
+        let mut start = 0;
+        counts
+            .into_iter()
+            .map(|n| {
+                start += n;
+                start - n..start
+            })
+            .collect()
+    }
+
     /// All stored descriptors ranked by correlation with `query`, best first
     /// (ties: lower index first, so the order is deterministic).
     pub fn rank(&self, query: &[f32]) -> Vec<Match> {
@@ -227,6 +273,12 @@ pub fn knn_vote(ranked: &[Match], k: usize) -> Option<Vote> {
 pub fn class_scores(scores: &[f32], classes: &[u32], n_classes: usize, out: &mut Vec<f32>) {
     out.clear();
     out.resize(n_classes, -1.0);
+    add_class_scores(scores, classes, out);
+}
+
+/// [`class_scores`] of more rows into `out`: each class keeps the best of
+/// what it held and its scores here.
+pub fn add_class_scores(scores: &[f32], classes: &[u32], out: &mut [f32]) {
     for (&s, &c) in scores.iter().zip(classes) {
         let slot = &mut out[c as usize];
         if s > *slot {
@@ -304,6 +356,55 @@ mod tests {
                 // at most 8 / 65534 + 8 / 4094.
                 prop_assert!((got - pearson(r, &query)).abs() <= 8.0 / 65534.0 + 8.0 / 4094.0);
             }
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn grouped_rows_score_as_before_and_each_group_alone_as_in_the_whole(
+            rows in proptest::collection::vec(
+                (proptest::collection::vec(-1.0f32..1.0, 16), 0u32..6), 1..40),
+            query in proptest::collection::vec(-1.0f32..1.0, 16),
+        ) {
+            let mut g = Gallery::new(16);
+            for (r, class) in &rows {
+                g.push(r, *class);
+            }
+            let mut scratch = QueryScratch::default();
+            let (mut before, mut after) = (Vec::new(), Vec::new());
+            g.correlations(&query, &mut scratch, &mut before);
+            let per_class_before = {
+                let mut out = Vec::new();
+                class_scores(&before, g.classes(), 6, &mut out);
+                out
+            };
+            let original = g.clone();
+            let ranges = g.group_rows(3, |c| (c % 3) as usize);
+            // Every row is still there with its class, in its group's range.
+            let mut pairs: Vec<(u32, Vec<f32>)> =
+                (0..g.len()).map(|r| (g.classes()[r], g.rows.row(r))).collect();
+            let mut pairs_before: Vec<(u32, Vec<f32>)> = (0..original.len())
+                .map(|r| (original.classes()[r], original.rows.row(r)))
+                .collect();
+            let key = |p: &(u32, Vec<f32>)| (p.0, p.1.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+            pairs.sort_by_key(key);
+            pairs_before.sort_by_key(key);
+            prop_assert_eq!(pairs, pairs_before);
+            for (group, range) in ranges.iter().enumerate() {
+                prop_assert!(g.classes()[range.clone()].iter().all(|&c| (c % 3) as usize == group));
+            }
+            // Per class, the whole pass and the groups' passes give what the rows did before.
+            g.correlations(&query, &mut scratch, &mut after);
+            let mut per_class = Vec::new();
+            class_scores(&after, g.classes(), 6, &mut per_class);
+            prop_assert_eq!(&per_class, &per_class_before);
+            let mut by_groups = vec![-1.0; 6];
+            for range in &ranges {
+                let mut part = Vec::new();
+                g.correlations_of_rows(range.clone(), &query, &mut scratch, &mut part);
+                add_class_scores(&part, &g.classes()[range.clone()], &mut by_groups);
+            }
+            prop_assert_eq!(by_groups, per_class_before);
         }
     }
 

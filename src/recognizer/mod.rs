@@ -3,6 +3,7 @@
 //! decision.
 
 pub mod binfile;
+pub mod buildings;
 pub mod describe;
 pub mod filter;
 pub mod floors;

@@ -9,10 +9,13 @@
 
 use std::time::Instant;
 
+use std::ops::Range;
+
+use super::buildings::{BuildingSearch, Search};
 use super::describe::Describer;
-use super::filter::{Decision, DecisionFilter, DecisionSpec, Evidence, Hierarchy};
+use super::filter::{Decision, DecisionFilter, DecisionOptions, DecisionSpec, Evidence, Hierarchy};
 use super::landmarks::Site;
-use super::matcher::{Gallery, QueryScratch, class_scores};
+use super::matcher::{Gallery, QueryScratch, add_class_scores, class_scores};
 use crate::features::dsift::DsiftSpec;
 use crate::frame::Frame;
 use crate::pressure::{PressureSample, height_between};
@@ -49,6 +52,9 @@ pub struct Recognition {
     /// The temporal filter's state and what to say.
     pub decision: Decision,
     pub timings: FrameTimings,
+    /// Matched against the building the wearer is in alone, not the whole
+    /// site (a site of several buildings, see [`super::buildings`]).
+    pub one_building: bool,
 }
 
 /// A site's landmarks, ready to match, and the temporal decision.
@@ -63,6 +69,9 @@ pub struct Recognizer {
     scratch: QueryScratch,
     scores: Vec<f32>,
     per_place: Vec<f32>,
+    /// A site of several buildings: which one to match against, and the
+    /// gallery's rows grouped by building.
+    partition: Option<Partition>,
     /// The last frame's picture and what it matched, to know a repeat.
     previous: Option<Previous>,
     /// The barometer's zero: the first reading since the sensor (re)started.
@@ -76,8 +85,18 @@ impl Recognizer {
         let scales = site.model.scales();
         // Matching needs the gallery alone: the landmarks' f32 descriptors
         // (2x its size) are not kept beside it.
-        let gallery = site.take_gallery();
+        let mut gallery = site.take_gallery();
         let labels: Vec<&str> = site.places.iter().map(|p| p.label.as_str()).collect();
+        let lead = building_lead(decision.options());
+        let partition =
+            BuildingSearch::new(site.buildings.of_places(&labels), lead).map(|search| {
+                // Each building's rows together, then those of no building.
+                let others = site.buildings.0.len();
+                let rows = gallery.group_rows(others + 1, |c| {
+                    search.of_place()[c as usize].map_or(others, |b| b as usize)
+                });
+                Partition { search, rows }
+            });
         // Floors the site knows the height of let a barometer move the floor belief.
         let hierarchy = Hierarchy::from_labels(&labels).with_floor_heights(&site.floor_heights);
         let filter = DecisionFilter::new(decision, hierarchy);
@@ -91,6 +110,7 @@ impl Recognizer {
             scratch: QueryScratch::default(),
             scores: Vec::new(),
             per_place: Vec::new(),
+            partition,
             previous: None,
             pressure_zero: None,
             height_m: None,
@@ -140,6 +160,10 @@ impl Recognizer {
     /// Forget the temporal belief (after the camera was lost).
     pub fn reset(&mut self) {
         self.filter.reset();
+        // The wearer may have walked into another building meanwhile.
+        if let Some(p) = &mut self.partition {
+            p.search.reset();
+        }
         // After a loss the same picture is news to the fresh belief.
         self.previous = None;
     }
@@ -167,6 +191,7 @@ impl Recognizer {
                     quality: t0.elapsed().as_secs_f64(),
                     ..FrameTimings::default()
                 },
+                one_building: false,
             };
         }
         let quality = self.describer.assess(&frame.gray);
@@ -189,6 +214,7 @@ impl Recognizer {
                 runner_up: None,
                 decision,
                 timings,
+                one_building: false,
             };
         }
         self.describer.describe(
@@ -198,14 +224,7 @@ impl Recognizer {
             &mut self.descriptor,
         );
         let t2 = Instant::now();
-        self.gallery
-            .correlations(&self.descriptor, &mut self.scratch, &mut self.scores);
-        class_scores(
-            &self.scores,
-            self.gallery.classes(),
-            self.site.places.len(),
-            &mut self.per_place,
-        );
+        let searched = self.match_descriptor();
         let (best, runner_up) = top_two(&self.per_place);
         let decision = self.filter.update(t, Evidence::Scores(&self.per_place));
         timings.describe = (t2 - t1).as_secs_f64();
@@ -219,7 +238,44 @@ impl Recognizer {
             runner_up,
             decision,
             timings,
+            one_building: searched != Search::All,
         }
+    }
+
+    /// The frame's descriptor against the landmarks: its best correlation
+    /// per place into `per_place` (-1 for a place not searched).
+    fn match_descriptor(&mut self) -> Search {
+        let n = self.site.places.len();
+        let Some(p) = &mut self.partition else {
+            self.gallery
+                .correlations(&self.descriptor, &mut self.scratch, &mut self.scores);
+            class_scores(&self.scores, self.gallery.classes(), n, &mut self.per_place);
+            return Search::All;
+        };
+        let searched = p.search.next_search();
+        let all = self.gallery.len();
+        let rows: [Range<usize>; 2] = match searched {
+            Search::All => [0..all, all..all],
+            Search::Building(b) => [p.rows[b as usize].clone(), p.rows[p.rows.len() - 1].clone()],
+        };
+        self.per_place.clear();
+        self.per_place.resize(n, -1.0);
+        for r in rows {
+            self.scores.clear();
+            self.gallery.correlations_of_rows(
+                r.clone(),
+                &self.descriptor,
+                &mut self.scratch,
+                &mut self.scores,
+            );
+            add_class_scores(
+                &self.scores,
+                &self.gallery.classes()[r],
+                &mut self.per_place,
+            );
+        }
+        p.search.observe(searched, &self.per_place);
+        searched
     }
 
     /// Keeps the frame's picture (in the buffer of the one before) to know
@@ -230,6 +286,25 @@ impl Recognizer {
         p.pixels.clone_from(frame.gray.as_raw());
         (p.best, p.runner_up) = (best, runner_up);
     }
+}
+
+/// How far a building's best place must lead the others' for a frame to be
+/// matched against it alone: the decision's largest full margin, beyond
+/// which no gate of the filter tells the two searches apart
+/// ([`super::buildings`]).
+pub fn building_lead(o: &DecisionOptions) -> f32 {
+    o.full_margin
+        .max(o.area_full_margin)
+        .max(o.height_full_margin) as f32
+}
+
+/// Which building a frame is matched against, and each building's rows of
+/// the gallery (the last range: the rows of places no building holds,
+/// matched with every building).
+#[derive(Debug)]
+struct Partition {
+    search: BuildingSearch,
+    rows: Vec<Range<usize>>,
 }
 
 /// The last frame's picture and what it matched.
@@ -272,7 +347,6 @@ mod tests {
     use super::*;
 
     use crate::pressure::pressure_at_hpa;
-    use crate::recognizer::filter::DecisionOptions;
     use crate::recognizer::landmarks::tests::tiny_model;
 
     fn two_floor_recognizer(dir: &std::path::Path) -> Recognizer {
@@ -392,6 +466,98 @@ mod tests {
         r.reset();
         let back = r.process(&textured_frame(3, 3.0, 2));
         assert_eq!(back.quality, FrameQuality::Ok);
+    }
+
+    #[test]
+    fn a_site_of_buildings_matches_the_one_the_wearer_is_in_and_follows_him_out() {
+        use crate::recognizer::buildings::{Buildings, CHECK_EVERY, LOCK_FRAMES};
+        let dir = tempfile::tempdir().unwrap();
+        let mut site = Site::create(dir.path(), tiny_model(), false).unwrap();
+        let mut describer = Describer::new(QualitySpec::default());
+        let scales = site.model.scales();
+        // Two frames of each place (alternated, so none repeats the one before).
+        let places = ["n1__hall", "n2__hall", "s1__hall", "lobby"];
+        for (i, place) in places.iter().enumerate() {
+            for salt in [10 * i as u32 + 1, 10 * i as u32 + 2] {
+                let mut d = Vec::new();
+                let frame = textured_frame(0, 0.0, salt);
+                describer.describe(&site.model, &scales, &frame.gray, &mut d);
+                site.add(place, None, format!("#{salt}"), d).unwrap();
+            }
+        }
+        let whole_site = site.clone();
+        site.buildings = Buildings(
+            [
+                ("north".to_owned(), vec!["n1".to_owned(), "n2".to_owned()]),
+                ("south".to_owned(), vec!["s1".to_owned()]),
+            ]
+            .into(),
+        );
+        // The tiny model's descriptors all correlate highly: a lead of
+        // 1e-4 (the decision's largest full margin) tells its places apart.
+        let decision = DecisionOptions {
+            min_margin: 0.0,
+            full_margin: 1e-4,
+            area_min_margin: 0.0,
+            area_full_margin: 1e-4,
+            height_min_margin: 0.0,
+            height_full_margin: 1e-4,
+            ..DecisionOptions::default()
+        }
+        .validate()
+        .unwrap();
+        let mut parted = Recognizer::new(site, &decision, QualitySpec::default());
+        let mut whole = Recognizer::new(whole_site, &decision, QualitySpec::default());
+        assert!(whole.partition.is_none());
+        let mut seq = 0;
+        let mut walk = |parted: &mut Recognizer, whole: &mut Recognizer, salts: &[u32]| {
+            salts
+                .iter()
+                .map(|&salt| {
+                    seq += 1;
+                    let frame = textured_frame(seq, seq as f64, salt);
+                    let (a, b) = (parted.process(&frame), whole.process(&frame));
+                    (a.one_building, a.best.map(|x| x.0), b.best.map(|x| x.0))
+                })
+                .collect::<Vec<_>>()
+        };
+        // In the north: the whole site until three frames agree, then the
+        // north alone (and the lobby), the whole site every tenth frame.
+        let north: Vec<u32> = (0..30).map(|i| [1, 12][i % 2]).collect();
+        let seen = walk(&mut parted, &mut whole, &north);
+        let one: Vec<bool> = seen.iter().map(|x| x.0).collect();
+        assert!(one[..LOCK_FRAMES as usize].iter().all(|&x| !x));
+        let checks = one
+            .iter()
+            .skip(LOCK_FRAMES as usize)
+            .filter(|&&x| !x)
+            .count();
+        assert_eq!(checks, (30 - LOCK_FRAMES as usize) / CHECK_EVERY as usize);
+        // Its places score as the whole site's search gives them.
+        assert!(seen.iter().all(|x| x.1 == x.2), "{seen:?}");
+        assert_eq!(parted.partition.as_ref().unwrap().search.kept(), Some(0));
+        // Walked into the south: the next check lets go, and three frames
+        // later the south is the one searched.
+        let south: Vec<u32> = (0..(CHECK_EVERY + LOCK_FRAMES) as usize)
+            .map(|i| [21, 22][i % 2])
+            .collect();
+        let seen = walk(&mut parted, &mut whole, &south);
+        assert_eq!(parted.partition.as_ref().unwrap().search.kept(), Some(1));
+        assert_eq!(seen.last().unwrap().1, Some(2));
+        // The lobby, of no building, is matched with every building.
+        // (and, saying nothing of the building, is no reason to let go).
+        let lobby: Vec<u32> = (0..CHECK_EVERY as usize).map(|i| [31, 32][i % 2]).collect();
+        let seen = walk(&mut parted, &mut whole, &lobby);
+        assert!(seen.iter().all(|x| x.1 == Some(3)), "{seen:?}");
+        assert!(
+            seen.iter().any(|x| x.0) && seen.iter().any(|x| !x.0),
+            "{seen:?}"
+        );
+        assert_eq!(parted.partition.as_ref().unwrap().search.kept(), Some(1));
+        // A lost camera: the whole site again.
+        parted.reset();
+        let seen = walk(&mut parted, &mut whole, &[21]);
+        assert!(!seen[0].0);
     }
 
     #[test]
