@@ -655,6 +655,7 @@ impl Daemon {
         self.announcer = Announcer::new(&site, self.speech.templates.clone());
         self.site_dir = site.dir.clone();
         let recognizer = Recognizer::new(site, &self.config.decision, capture_spec.quality);
+        log_buildings(&recognizer);
         let source_name = format!("{:?}", inputs.source);
         let capture = match inputs.source {
             FrameInput::Kind(kind) => CaptureHandle::open(&kind, &capture_spec, inputs.speed),
@@ -1325,6 +1326,16 @@ fn speech_event(r: &SpeechReport) -> EventRecord {
         delivery,
         wav,
         error,
+    }
+}
+
+/// Says, once per site, that frames are matched one building at a time.
+pub(crate) fn log_buildings(recognizer: &Recognizer) {
+    if let Some(n) = recognizer.buildings() {
+        tracing::info!(
+            buildings = n,
+            "a site of buildings: each frame is matched against the one the wearer is in, once it clearly leads"
+        );
     }
 }
 

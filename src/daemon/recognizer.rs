@@ -289,6 +289,7 @@ impl Worker {
             if let Some(site) = self.reloads.take() {
                 let (places, landmarks) = (site.places.len(), site.landmark_count());
                 self.recognizer.replace_site(site, &self.decision);
+                super::log_buildings(&self.recognizer);
                 if !self.send(RecognizerMsg::Reloaded { places, landmarks }) {
                     return;
                 }

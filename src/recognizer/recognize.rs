@@ -47,7 +47,8 @@ pub struct Recognition {
     /// The best-correlated place of this frame alone and its correlation
     /// (None for an unusable frame or an empty site).
     pub best: Option<Scored>,
-    /// The runner-up place and its correlation.
+    /// The runner-up place and its correlation (of the places searched:
+    /// with `one_building`, that building's and those of no building).
     pub runner_up: Option<Scored>,
     /// The temporal filter's state and what to say.
     pub decision: Decision,
@@ -149,6 +150,12 @@ impl Recognizer {
         self.pressure_zero = None;
         self.height_m = None;
         self.filter.lose_height();
+    }
+
+    /// How many buildings the frames are matched one at a time among (None:
+    /// the whole site every frame).
+    pub fn buildings(&self) -> Option<usize> {
+        self.partition.as_ref().map(|p| p.rows.len() - 1)
     }
 
     /// The height (m) of the last barometer reading relative to the first,
