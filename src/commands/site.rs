@@ -643,6 +643,9 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 site.places.len(),
                 site.landmarks.len()
             );
+            if let Some(line) = buildings_line(&site) {
+                outln!("{line}");
+            }
             let counts = site.counts();
             let w = site
                 .places
@@ -1024,9 +1027,97 @@ fn landmark_clips(site: &Site) -> Vec<String> {
         .collect()
 }
 
+/// What `buildings.toml` makes of the site's places, for `landmarks list`
+/// (None for a site of one building): each building's places, and those
+/// on floors no building lists (matched with every building).
+fn buildings_line(site: &Site) -> Option<String> {
+    let labels: Vec<&str> = site.places.iter().map(|p| p.label.as_str()).collect();
+    let of_place = site.buildings.of_places(&labels);
+    if site.buildings.0.len() < 2 {
+        return None;
+    }
+    let mut parts: Vec<String> = site
+        .buildings
+        .names()
+        .enumerate()
+        .map(|(b, name)| {
+            let n = of_place.iter().filter(|o| **o == Some(b as u32)).count();
+            format!("{name} {}", places(n))
+        })
+        .collect();
+    let mut unlisted: Vec<&str> = labels
+        .iter()
+        .zip(&of_place)
+        .filter(|(_, o)| o.is_none())
+        .map(|(l, _)| Level::Floor.of(l))
+        .collect();
+    unlisted.sort_unstable();
+    unlisted.dedup();
+    if !unlisted.is_empty() {
+        let n = of_place.iter().filter(|o| o.is_none()).count();
+        parts.push(format!(
+            "{} on floors no building lists, matched with every building: {}",
+            places(n),
+            unlisted.join(", ")
+        ));
+    }
+    Some(format!(
+        "buildings ({}): {}",
+        roomsense::recognizer::buildings::BUILDINGS_FILE,
+        parts.join("; ")
+    ))
+}
+
+fn places(n: usize) -> String {
+    if n == 1 {
+        "1 place".to_owned()
+    } else {
+        format!("{n} places")
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_list_says_how_the_buildings_hold_the_places() {
+        use roomsense::features::codebook::Codebook;
+        use roomsense::features::descriptor::{DescriptorKind, Encoder};
+        let dir = tempfile::tempdir().unwrap();
+        let centroids = (0..128 * 4).map(|i| (i % 7) as f32 / 7.0).collect();
+        let model = SiteModel {
+            processing_width: 160,
+            dsift: DsiftOptions::default().validate().unwrap(),
+            encoder: Encoder::untrained(
+                DescriptorKind::Mdt,
+                Codebook::from_centroids(128, centroids).unwrap(),
+            ),
+        };
+        let mut site = Site::create(dir.path(), model, false).unwrap();
+        for label in ["n1__hall", "n2__hall", "s1__hall", "lobby"] {
+            site.add(
+                label,
+                None,
+                format!("{label}.jpg"),
+                vec![0.5, 0.1, 0.2, 0.3],
+            )
+            .unwrap();
+        }
+        assert_eq!(buildings_line(&site), None);
+        site.buildings = roomsense::recognizer::buildings::Buildings(
+            [
+                ("north".to_owned(), vec!["n1".to_owned(), "n2".to_owned()]),
+                ("south".to_owned(), vec!["s1".to_owned()]),
+            ]
+            .into(),
+        );
+        assert_eq!(
+            buildings_line(&site).unwrap(),
+            "buildings (buildings.toml): north 2 places; south 1 place; 1 place on floors no \
+             building lists, matched with every building: lobby"
+        );
+    }
     use roomsense::capture::images::ImageFolderSource;
 
     /// A camera walk is kept as lossless frames the site can read again:
