@@ -48,6 +48,10 @@ pub enum EventRecord {
         /// without a barometer.
         #[serde(skip_serializing_if = "Option::is_none")]
         height_m: Option<f64>,
+        /// Matched against the building the wearer is in alone (a site of
+        /// several buildings); absent when the whole site was searched.
+        #[serde(skip_serializing_if = "std::ops::Not::not")]
+        one_building: bool,
     },
     /// An announcement the daemon decided to make.
     Utterance {

@@ -885,6 +885,7 @@ impl Daemon {
                 truth,
                 ms,
                 height_m,
+                one_building: r.one_building,
             })?;
         }
         if let Some(target) = &r.decision.announce {
