@@ -74,6 +74,52 @@ fn a_recorded_walk_is_scored_against_the_site_without_training() {
 }
 
 #[test]
+fn a_site_of_buildings_is_evaluated_as_the_daemon_matches_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, site) = common::demo_site_at(dir.path(), 160);
+    let enrol = dir.path().join("building").join("enroll.csv");
+    let run = || {
+        let out = Command::new(env!("CARGO_BIN_EXE_roomsense"))
+            .args(["eval", "--quiet", "--site"])
+            .arg(&site.dir)
+            .arg("--queries")
+            .arg(&enrol)
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        let rows: Vec<String> = String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .filter(|l| l.starts_with("site ") && l.contains("enrolled route"))
+            .map(str::to_owned)
+            .collect();
+        (rows, String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let (whole, log) = run();
+    assert!(!whole.is_empty());
+    assert!(!log.contains("--buildings:"), "{log}");
+    // Each floor its own building: the site's own frames lead by far, are
+    // matched one building at a time, and say what the whole site says.
+    std::fs::write(
+        site.dir.join("buildings.toml"),
+        "a = [\"floor1\"]\nb = [\"floor2\"]\n",
+    )
+    .unwrap();
+    let (parted, log) = run();
+    let line = log
+        .lines()
+        .find(|l| l.contains("--buildings:"))
+        .unwrap_or_else(|| panic!("{log}"));
+    let matched: usize = line
+        .split("--buildings: ")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap();
+    assert!(matched > 0, "{line}");
+    assert_eq!(parted, whole);
+}
+
+#[test]
 fn queries_need_a_gallery_or_a_site() {
     let out = Command::new(env!("CARGO_BIN_EXE_roomsense"))
         .args(["eval", "--queries", "walk.csv"])

@@ -175,6 +175,18 @@ pub fn run_on_site(
     if let Some(dir) = &spec.dump_scores {
         super::sequence::dump(dir, &name, 0, &clips)?;
     }
+    // A site of buildings is matched as the daemon would match it, unless
+    // --buildings gives other ones.
+    let with_site_buildings;
+    let spec = if spec.buildings.is_none() && site.buildings.0.len() >= 2 {
+        with_site_buildings = EvalSpec {
+            buildings: Some(site.buildings.clone()),
+            ..spec.clone()
+        };
+        &with_site_buildings
+    } else {
+        spec
+    };
     let sequences = vec![sequence_result(&name, &walks(spec, clips)?, spec, true)];
     let timing = Timing {
         decode: 0.0,

@@ -7,9 +7,8 @@
 //!
 //! Invariant: no I/O and no threads; [`Recognizer::process`] cannot fail.
 
-use std::time::Instant;
-
 use std::ops::Range;
+use std::time::Instant;
 
 use super::buildings::{BuildingSearch, Search};
 use super::describe::Describer;
@@ -476,7 +475,7 @@ mod tests {
     }
 
     #[test]
-    fn a_site_of_buildings_matches_the_one_the_wearer_is_in_and_follows_him_out() {
+    fn a_site_of_buildings_matches_the_one_the_wearer_is_in_and_follows_the_wearer_out() {
         use crate::recognizer::buildings::{Buildings, CHECK_EVERY, LOCK_FRAMES};
         let dir = tempfile::tempdir().unwrap();
         let mut site = Site::create(dir.path(), tiny_model(), false).unwrap();
