@@ -23,7 +23,7 @@
 //! decide as on a site of that building alone, whose frames lead their
 //! runner-up by more than on the whole site: measured on ie-tower cut into
 //! "buildings" of alike floors (`eval --buildings`), keeping to a building
-//! on its best place alone named 2-4 places on unenrolled floors, all
+//! on its best place alone named 1-4 places on unenrolled floors, all
 //! wrong, where the whole site names none. The lead is the decision's
 //! largest full margin (0.4 by default): the other buildings' places trail
 //! by at least that, so every margin gate of the filter gives the frame its
@@ -43,10 +43,10 @@ use super::landmarks::Level;
 
 pub const BUILDINGS_FILE: &str = "buildings.toml";
 
-/// Usable frames in a row whose best place lies in one building before the
-/// search keeps to it. One frame is not enough (a second visit's best place
-/// is on the wrong floor in most frames, so a building can be wrong too);
-/// three cost three whole-site searches after each start or loss.
+/// Usable frames in a row in which one building leads by the lead before
+/// the search keeps to it. One frame is not enough (a second visit's best
+/// place is on the wrong floor in most frames, so a building can be wrong
+/// too); three cost three whole-site searches after each start or loss.
 pub const LOCK_FRAMES: u32 = 3;
 
 /// While kept to a building, every this-many-th usable frame is matched
