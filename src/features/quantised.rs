@@ -254,14 +254,15 @@ impl<T: Value> QuantisedRows<T> {
     /// Each row dotted with `x`, appended to `out` in row order; `query`
     /// is scratch (`x` quantised for these rows).
     pub fn dot_query(&self, x: &[f32], query: &mut QuantisedQuery, out: &mut Vec<f32>) {
-        self.dot_query_rows(0..self.rows(), x, query, out);
+        self.dot_query_rows(std::slice::from_ref(&(0..self.rows())), x, query, out);
     }
 
-    /// [`QuantisedRows::dot_query`] of the rows in `rows` alone (each the
-    /// same product as in the whole pass, bit for bit).
+    /// [`QuantisedRows::dot_query`] of the rows in `rows` alone, range after
+    /// range (each the same product as in the whole pass, bit for bit; `x`
+    /// quantised once).
     pub fn dot_query_rows(
         &self,
-        rows: std::ops::Range<usize>,
+        rows: &[std::ops::Range<usize>],
         x: &[f32],
         query: &mut QuantisedQuery,
         out: &mut Vec<f32>,
@@ -269,18 +270,21 @@ impl<T: Value> QuantisedRows<T> {
         debug_assert_eq!(x.len(), self.cols);
         query.set(x, T::QUERY_MAX);
         if query.scale == 0.0 {
-            out.extend(std::iter::repeat_n(0.0, rows.len()));
+            let n = rows.iter().map(|r| r.len()).sum();
+            out.extend(std::iter::repeat_n(0.0, n));
             return;
         }
         let inv = 1.0 / f64::from(query.scale);
         let dot = T::dot_kernel();
         let cols = self.cols.max(1);
-        out.extend(
-            self.values[rows.start * cols..rows.end * cols]
-                .chunks_exact(cols)
-                .zip(&self.scales[rows])
-                .map(|(r, &s)| (dot(r, &query.values) as f64 * f64::from(s) * inv) as f32),
-        );
+        for r in rows {
+            out.extend(
+                self.values[r.start * cols..r.end * cols]
+                    .chunks_exact(cols)
+                    .zip(&self.scales[r.clone()])
+                    .map(|(r, &s)| (dot(r, &query.values) as f64 * f64::from(s) * inv) as f32),
+            );
+        }
     }
 
     /// Put the rows in the order `order` gives (row `i` becomes the one

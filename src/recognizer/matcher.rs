@@ -146,27 +146,23 @@ impl Gallery {
     /// Correlation of `query` with every stored descriptor, in gallery order.
     pub fn correlations(&self, query: &[f32], scratch: &mut QueryScratch, out: &mut Vec<f32>) {
         out.clear();
-        if query.len() != self.dim || !standardize(query, &mut scratch.standardised) {
-            out.resize(self.len(), 0.0);
-            return;
-        }
-        self.rows
-            .dot_query(&scratch.standardised, &mut scratch.quantised, out);
-        out.iter_mut().for_each(|c| *c = c.clamp(-1.0, 1.0));
+        self.correlations_of_rows(std::slice::from_ref(&(0..self.len())), query, scratch, out);
     }
 
-    /// The correlations of `query` with the rows in `rows` alone, appended
-    /// to `out` (each the same as in [`Gallery::correlations`], bit for bit).
+    /// The correlations of `query` with the rows in `rows` alone, range
+    /// after range, appended to `out` (each the same as in
+    /// [`Gallery::correlations`], bit for bit).
     pub fn correlations_of_rows(
         &self,
-        rows: Range<usize>,
+        rows: &[Range<usize>],
         query: &[f32],
         scratch: &mut QueryScratch,
         out: &mut Vec<f32>,
     ) {
         let from = out.len();
         if query.len() != self.dim || !standardize(query, &mut scratch.standardised) {
-            out.resize(from + rows.len(), 0.0);
+            let n: usize = rows.iter().map(|r| r.len()).sum();
+            out.resize(from + n, 0.0);
             return;
         }
         self.rows
@@ -401,9 +397,13 @@ mod tests {
             let mut by_groups = vec![-1.0; 6];
             for range in &ranges {
                 let mut part = Vec::new();
-                g.correlations_of_rows(range.clone(), &query, &mut scratch, &mut part);
+                g.correlations_of_rows(std::slice::from_ref(range), &query, &mut scratch, &mut part);
                 add_class_scores(&part, &g.classes()[range.clone()], &mut by_groups);
             }
+            // All groups in one call: the same scores, group after group.
+            let mut grouped = Vec::new();
+            g.correlations_of_rows(&ranges, &query, &mut scratch, &mut grouped);
+            prop_assert_eq!(grouped, after);
             prop_assert_eq!(by_groups, per_class_before);
         }
     }

@@ -14,7 +14,7 @@ use super::buildings::{BuildingSearch, Search};
 use super::describe::Describer;
 use super::filter::{Decision, DecisionFilter, DecisionOptions, DecisionSpec, Evidence, Hierarchy};
 use super::landmarks::Site;
-use super::matcher::{Gallery, QueryScratch, add_class_scores, class_scores};
+use super::matcher::{Gallery, QueryScratch, add_class_scores};
 use crate::features::dsift::DsiftSpec;
 use crate::frame::Frame;
 use crate::pressure::{PressureSample, height_between};
@@ -251,36 +251,36 @@ impl Recognizer {
     /// The frame's descriptor against the landmarks: its best correlation
     /// per place into `per_place` (-1 for a place not searched).
     fn match_descriptor(&mut self) -> Search {
-        let n = self.site.places.len();
-        let Some(p) = &mut self.partition else {
-            self.gallery
-                .correlations(&self.descriptor, &mut self.scratch, &mut self.scores);
-            class_scores(&self.scores, self.gallery.classes(), n, &mut self.per_place);
-            return Search::All;
-        };
-        let searched = p.search.next_search();
+        let searched = self
+            .partition
+            .as_mut()
+            .map_or(Search::All, |p| p.search.next_search());
         let all = self.gallery.len();
-        let rows: [Range<usize>; 2] = match searched {
-            Search::All => [0..all, all..all],
-            Search::Building(b) => [p.rows[b as usize].clone(), p.rows[p.rows.len() - 1].clone()],
+        let rows: [Range<usize>; 2] = match (searched, &self.partition) {
+            // The building's rows, then those of places no building holds.
+            (Search::Building(b), Some(p)) => {
+                [p.rows[b as usize].clone(), p.rows[p.rows.len() - 1].clone()]
+            }
+            _ => [0..all, all..all],
         };
+        self.scores.clear();
+        self.gallery.correlations_of_rows(
+            &rows,
+            &self.descriptor,
+            &mut self.scratch,
+            &mut self.scores,
+        );
         self.per_place.clear();
-        self.per_place.resize(n, -1.0);
+        self.per_place.resize(self.site.places.len(), -1.0);
+        let mut scores = &self.scores[..];
         for r in rows {
-            self.scores.clear();
-            self.gallery.correlations_of_rows(
-                r.clone(),
-                &self.descriptor,
-                &mut self.scratch,
-                &mut self.scores,
-            );
-            add_class_scores(
-                &self.scores,
-                &self.gallery.classes()[r],
-                &mut self.per_place,
-            );
+            let (these, rest) = scores.split_at(r.len());
+            add_class_scores(these, &self.gallery.classes()[r], &mut self.per_place);
+            scores = rest;
         }
-        p.search.observe(searched, &self.per_place);
+        if let Some(p) = &mut self.partition {
+            p.search.observe(searched, &self.per_place);
+        }
         searched
     }
 
