@@ -24,6 +24,7 @@ use std::path::Path;
 use std::process::Command;
 
 use roomsense::features::daemon_default;
+use roomsense::recognizer::landmarks::Site;
 
 mod synthetic;
 
@@ -86,8 +87,7 @@ fn main() {
         let dir = tmp.path().join(name);
         let site = synthetic::site_for(daemon_default(), &dir, landmarks, places);
         site.save_landmarks().unwrap();
-        drop(site);
-        report(name, &dir, &frames);
+        report(name, site, &frames);
     }
     // The same campus as 50 buildings of 100 places: each frame is matched
     // against the building the walk is in (the whole campus every tenth).
@@ -101,23 +101,19 @@ fn main() {
         BUILDINGS,
         &frames,
     );
-    drop(site);
-    report(&format!("{name} of {BUILDINGS} buildings"), &dir, &frames);
+    report(&format!("{name} of {BUILDINGS} buildings"), site, &frames);
 }
 
 /// Buildings of the partitioned campus.
 const BUILDINGS: usize = 50;
 
-/// Replays `frames` against the site in `dir` and prints its line.
-fn report(name: &str, dir: &Path, frames: &Path) {
-    let site = roomsense::recognizer::landmarks::Site::load_for_matching(dir).unwrap();
-    let (landmarks, places) = (
-        site.matching.as_ref().map_or(0, |g| g.len()),
-        site.places.len(),
-    );
+/// Replays `frames` against the saved `site` (dropped first: the replay
+/// measures its own memory) and prints its line.
+fn report(name: &str, site: Site, frames: &Path) {
+    let (dir, landmarks, places) = (site.dir.clone(), site.landmarks.len(), site.places.len());
     drop(site);
     let bytes = std::fs::metadata(dir.join("landmarks.bin")).unwrap().len();
-    let r = replay(dir, frames);
+    let r = replay(&dir, frames);
     let one = if r.one_building > 0.0 {
         format!(
             "; {} of {} frames against one building",

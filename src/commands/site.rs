@@ -1031,11 +1031,11 @@ fn landmark_clips(site: &Site) -> Vec<String> {
 /// (None for a site of one building): each building's places, and those
 /// on floors no building lists (matched with every building).
 fn buildings_line(site: &Site) -> Option<String> {
-    let labels: Vec<&str> = site.places.iter().map(|p| p.label.as_str()).collect();
-    let of_place = site.buildings.of_places(&labels);
     if site.buildings.0.len() < 2 {
         return None;
     }
+    let labels: Vec<&str> = site.places.iter().map(|p| p.label.as_str()).collect();
+    let of_place = site.buildings.of_places(&labels);
     let mut parts: Vec<String> = site
         .buildings
         .names()
