@@ -6,8 +6,10 @@
 //! the journal) and written whole (the site saved again, as every edit did
 //! before the journal). Printed per edit: wall time and bytes written
 //! (`wchar` of /proc/self/io: every byte this process handed to write(2)),
-//! and the ratio. The edit's time includes loading the site, which every
-//! edit does (under the writer's lock, to change the site as it is then).
+//! and the ratio. An enrolment's or a removal's time includes loading the
+//! site (under the writer's lock, to change the site as it is then); a
+//! rename reads the places alone (`Site::edit_places`), as the commands do.
+//! Bytes read (`rchar`) are printed too.
 //!
 //! `cargo bench --bench site_edits` (about a minute; needs ~1 GB of disk
 //! in the temporary folder, `TMPDIR`). Descriptors are random: an edit's
@@ -23,18 +25,24 @@ use roomsense::features::codebook::Codebook;
 use roomsense::features::descriptor::{DescriptorKind, Encoder};
 use roomsense::features::dsift::{DESCRIPTOR_LEN, DsiftOptions};
 use roomsense::recognizer::landmarks::{Level, Site, SiteModel};
+use roomsense::recognizer::place_edits::PlaceBook;
 
 const PLACES: usize = 5000;
 const PER_PLACE: usize = 20;
 const WORDS: usize = 512;
 
-/// Bytes this process has written so far.
-fn written() -> u64 {
+/// Bytes this process has handed to write(2) and read(2) so far
+/// (`wchar`, `rchar` of /proc/self/io; reads served from the page cache
+/// count too).
+fn io() -> (u64, u64) {
     let io = std::fs::read_to_string("/proc/self/io").unwrap_or_default();
-    io.lines()
-        .find_map(|l| l.strip_prefix("wchar: "))
-        .and_then(|v| v.trim().parse().ok())
-        .unwrap_or(0)
+    let field = |name: &str| {
+        io.lines()
+            .find_map(|l| l.strip_prefix(name))
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or(0)
+    };
+    (field("wchar: "), field("rchar: "))
 }
 
 fn model() -> SiteModel {
@@ -59,6 +67,14 @@ fn label(p: usize) -> String {
 
 type Change = fn(&mut Site, &mut ChaCha8Rng);
 
+/// How the commands make an edit: a whole edit (`Site::edit`, the
+/// landmarks loaded) or, for renames, an edit of the places alone
+/// (`Site::edit_places`). The written-whole copy always loads the site.
+enum Appended {
+    Site(Change),
+    Places(fn(&mut PlaceBook)),
+}
+
 fn enrol_a_place(site: &mut Site, rng: &mut ChaCha8Rng) {
     let len = site.model.encoder.len();
     for k in 0..PER_PLACE {
@@ -76,15 +92,34 @@ fn rename_a_floor(site: &mut Site, _: &mut ChaCha8Rng) {
     site.relabel(Level::Floor, "floor7", "floor77").unwrap();
 }
 
+fn rename_a_places_name(book: &mut PlaceBook) {
+    book.rename(&label(1234), "the seminar room");
+}
+
+fn relabel_a_floors_places(book: &mut PlaceBook) {
+    book.relabel(Level::Floor, "floor7", "floor77").unwrap();
+}
+
 fn remove_a_place(site: &mut Site, _: &mut ChaCha8Rng) {
     site.remove(&label(4321), None);
 }
 
-/// (ms, bytes written) of one edit.
-fn measure(f: impl FnOnce()) -> (f64, u64) {
-    let (t, w) = (Instant::now(), written());
+/// What one edit cost.
+struct Cost {
+    ms: f64,
+    written: u64,
+    read: u64,
+}
+
+fn measure(f: impl FnOnce()) -> Cost {
+    let (t, (w, r)) = (Instant::now(), io());
     f();
-    (t.elapsed().as_secs_f64() * 1e3, written() - w)
+    let (w2, r2) = io();
+    Cost {
+        ms: t.elapsed().as_secs_f64() * 1e3,
+        written: w2 - w,
+        read: r2 - r,
+    }
 }
 
 fn mb(bytes: u64) -> String {
@@ -110,7 +145,9 @@ fn main() {
                 .unwrap();
         }
     }
-    let (ms, bytes) = measure(|| site.save_landmarks().unwrap());
+    let Cost {
+        ms, written: bytes, ..
+    } = measure(|| site.save_landmarks().unwrap());
     let mut copy = Site::create(&whole, model(), false).unwrap();
     (copy.places, copy.landmarks) = (site.places.clone(), site.landmarks.clone());
     copy.save_landmarks().unwrap();
@@ -120,39 +157,67 @@ fn main() {
         PLACES * PER_PLACE,
         mb(bytes)
     );
-    let edits: [(&str, Change); 4] = [
-        ("enrol a place of 20 frames", enrol_a_place),
-        ("rename a place", rename_a_place),
-        ("rename a floor (200 places)", rename_a_floor),
-        ("remove a place", remove_a_place),
+    let edits: [(&str, Appended, Change); 4] = [
+        (
+            "enrol a place of 20 frames",
+            Appended::Site(enrol_a_place),
+            enrol_a_place,
+        ),
+        (
+            "rename a place",
+            Appended::Places(rename_a_places_name),
+            rename_a_place,
+        ),
+        (
+            "rename a floor (200 places)",
+            Appended::Places(relabel_a_floors_places),
+            rename_a_floor,
+        ),
+        (
+            "remove a place",
+            Appended::Site(remove_a_place),
+            remove_a_place,
+        ),
     ];
     println!(
-        "  {:<30} {:>24} {:>24} {:>9}",
-        "edit", "appended: time, written", "whole: time, written", "written"
+        "  {:<28} {:>32} {:>32} {:>7} {:>7}",
+        "edit", "appended: time, read, written", "whole: time, read, written", "time", "written"
     );
-    for (name, change) in edits {
+    for (name, appended, change) in edits {
         let mut edit_rng = ChaCha8Rng::seed_from_u64(11);
-        let (a_ms, a_bytes) = measure(|| {
-            Site::edit(&journalled, name, false, |s| {
-                change(s, &mut edit_rng);
-                anyhow::Ok(())
-            })
-            .unwrap();
+        let a = measure(|| match appended {
+            Appended::Site(change) => {
+                Site::edit(&journalled, name, false, |s| {
+                    change(s, &mut edit_rng);
+                    anyhow::Ok(())
+                })
+                .unwrap();
+            }
+            Appended::Places(change) => {
+                Site::edit_places(&journalled, name, false, |book| {
+                    change(book);
+                    anyhow::Ok(())
+                })
+                .unwrap();
+            }
         });
         let mut edit_rng = ChaCha8Rng::seed_from_u64(11);
-        let (w_ms, w_bytes) = measure(|| {
+        let w = measure(|| {
             let mut s = Site::load(&whole).unwrap();
             change(&mut s, &mut edit_rng);
             s.save_landmarks().unwrap();
         });
         println!(
-            "  {:<30} {:>9.0} ms {:>11} {:>9.0} ms {:>11} {:>8.0}x",
+            "  {:<28} {:>8.0} ms {:>9} {:>9} {:>8.0} ms {:>9} {:>9} {:>6.1}x {:>6.0}x",
             name,
-            a_ms,
-            mb(a_bytes),
-            w_ms,
-            mb(w_bytes),
-            w_bytes as f64 / a_bytes.max(1) as f64
+            a.ms,
+            mb(a.read),
+            mb(a.written),
+            w.ms,
+            mb(w.read),
+            mb(w.written),
+            w.ms / a.ms.max(1e-3),
+            w.written as f64 / a.written.max(1) as f64
         );
     }
     let (a, w) = (
@@ -176,6 +241,6 @@ fn main() {
 /// The fastest of three loads, in ms (the first may read from the disk).
 fn fastest_load(dir: &std::path::Path) -> f64 {
     (0..3)
-        .map(|_| measure(|| drop(Site::load(dir).unwrap())).0)
+        .map(|_| measure(|| drop(Site::load(dir).unwrap())).ms)
         .fold(f64::INFINITY, f64::min)
 }

@@ -35,6 +35,7 @@ const TOUCH_FILES: &[&str] = &[
     "src/recognizer/journal.rs",
     "src/recognizer/landmarks.rs",
     "src/recognizer/names.rs",
+    "src/recognizer/place_edits.rs",
     "src/recognizer/trained.rs",
     "src/speech/",
 ];

@@ -25,7 +25,7 @@ use roomsense::pressure::{
     PressureThreadSpec, session_floor_heights,
 };
 use roomsense::recognizer::floors::Merged;
-use roomsense::recognizer::landmarks::{LANDMARKS_FILE, Level, Site, SiteModel};
+use roomsense::recognizer::landmarks::{LANDMARKS_FILE, Level, Place, Site, SiteModel};
 use roomsense::recognizer::report::{self, PlaceReport, SiteReport};
 
 use crate::cli::{EnrollArgs, LandmarksAction, LandmarksArgs, TrainCodebookArgs};
@@ -236,7 +236,7 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
         {
             bail!(
                 "{} (a new place needs --new-place)",
-                missing_place(&site, place)
+                missing_place(&site.dir, &site.places, place)
             );
         }
         let cspec = config.capture.at_width(site.model.processing_width);
@@ -533,18 +533,17 @@ fn retrain_site(
 
 /// "no place X in S", with the nearest label the site has when one is
 /// close enough to be a typo of it.
-fn missing_place(site: &Site, place: &str) -> String {
-    let nearest = site
-        .places
+fn missing_place(dir: &Path, places: &[Place], place: &str) -> String {
+    let nearest = places
         .iter()
         .map(|p| (strsim::levenshtein(&p.label, place), p.label.as_str()))
         .min();
     match nearest {
         Some((d, label)) if d <= 3.max(place.len() / 4) => format!(
             "no place {place:?} in {}; did you mean {label}?",
-            site.dir.display()
+            dir.display()
         ),
-        _ => format!("no place {place:?} in {}", site.dir.display()),
+        _ => format!("no place {place:?} in {}", dir.display()),
     }
 }
 
@@ -681,7 +680,7 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                             site.dir.display(),
                             recordings.join("; ")
                         ),
-                        _ => bail!("{}", missing_place(site, place)),
+                        _ => bail!("{}", missing_place(&site.dir, &site.places, place)),
                     }
                 }
                 Ok(n)
@@ -713,15 +712,15 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 })?),
                 None => None,
             };
-            Site::edit(site, &command_line(), *dry_run, |site| {
-                if !site.places.iter().any(|p| &p.label == place) {
-                    bail!("{}", missing_place(site, place));
+            // The places alone are read and written, not the landmarks.
+            Site::edit_places(site, &command_line(), *dry_run, |book| {
+                if !book.places().iter().any(|p| &p.label == place) {
+                    bail!("{}", missing_place(&book.dir, book.places(), place));
                 }
-                // Saved with the landmarks, under the site's lock.
                 match language {
-                    Some(l) => site.names.set(l.code(), place, name),
+                    Some(l) => book.names.set(l.code(), place, name),
                     None => {
-                        site.place_index(place, Some(name));
+                        book.rename(place, name);
                     }
                 }
                 Ok(())
@@ -754,16 +753,21 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 crate::cli::LevelArg::Floor => (Level::Floor, "floor"),
                 crate::cli::LevelArg::Area => (Level::Area, "kind of area"),
             };
-            let (edited, relabelled) = Site::edit(site, &command_line(), *dry_run, |site| {
-                let relabelled = site.relabel(lvl, from, to)?;
-                if relabelled.is_empty() {
-                    bail!(
-                        "no place of {} has the {what} {from:?} (see `roomsense landmarks list`)",
-                        site.dir.display()
-                    );
-                }
-                anyhow::Ok(relabelled)
-            })?;
+            let (edited, relabelled) = Site::edit_places(
+                site,
+                &command_line(),
+                *dry_run,
+                |book| {
+                    let relabelled = book.relabel(lvl, from, to)?;
+                    if relabelled.is_empty() {
+                        bail!(
+                            "no place of {} has the {what} {from:?} (see `roomsense landmarks list`)",
+                            book.dir.display()
+                        );
+                    }
+                    anyhow::Ok(relabelled)
+                },
+            )?;
             let verb = if *dry_run {
                 "dry run: would relabel"
             } else {
@@ -773,7 +777,7 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 "{verb} {} places: the {what} {from:?} is {to:?} now",
                 relabelled.len()
             );
-            for p in relabelled.iter().map(|&i| &edited.places[i]) {
+            for p in relabelled.iter().map(|&i| &edited.places()[i]) {
                 outln!("  {}  \"{}\"", p.label, p.spoken);
             }
             if *dry_run {

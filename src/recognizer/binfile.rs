@@ -24,7 +24,7 @@
 //! leaves either the old file or the new one, never a half-written one.
 
 use std::fs::File;
-use std::io::{BufReader, Read, Write};
+use std::io::{BufReader, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use crate::features::codebook::Fnv64;
@@ -329,6 +329,42 @@ pub fn read_streamed<T, E: From<FileError>>(
         crc: stored,
     };
     Ok((header, parsed?, stamp))
+}
+
+/// The header, the start of the payload (as far as `parse` reads it) and
+/// the file's [`Stamp`], without reading the rest: what an edit of the
+/// places alone needs from a campus's 200 MB landmarks file, whose places
+/// come first. The header is checked as [`read`] checks it, and what
+/// `parse` reads is bounded by the payload, but the checksum is not (it
+/// covers bytes not read): the next whole read, the daemon's, checks it.
+pub fn read_head<T, E: From<FileError>>(
+    path: &Path,
+    magic: &[u8; 8],
+    version: u32,
+    parse: impl FnOnce(&Header, &mut StreamReader) -> Result<T, E>,
+) -> Result<(Header, T, Stamp), E> {
+    let read_error = |source| FileError::Read {
+        path: path.to_owned(),
+        source,
+    };
+    let (header, mut r, file_len) = open_checked(path, magic, version)?;
+    let parsed = parse(&header, &mut r);
+    if let Some(e) = r.failed.take() {
+        return Err(read_error(e).into());
+    }
+    let parsed = parsed?;
+    // The stored checksum, the file's last 4 bytes (its length was checked
+    // against the header's payload length).
+    let mut stored = [0u8; 4];
+    r.file
+        .seek(SeekFrom::Start(file_len as u64 - 4))
+        .and_then(|_| r.file.read_exact(&mut stored))
+        .map_err(read_error)?;
+    let stamp = Stamp {
+        len: file_len as u64,
+        crc: u32::from_le_bytes(stored),
+    };
+    Ok((header, parsed, stamp))
 }
 
 /// A file's payload read in pieces, hashed as it is read (see
@@ -759,6 +795,40 @@ mod tests {
                 .to_string();
             assert_eq!(whole, streamed, "case {i}");
         }
+    }
+
+    #[test]
+    fn a_head_read_stops_where_its_parse_does_and_stamps_the_file_as_a_whole_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("x.bin");
+        let bytes = encode(&header(), b"head, then a long tail");
+        std::fs::write(&path, &bytes).unwrap();
+        let head = |_: &Header, r: &mut StreamReader| {
+            let left = r.remaining();
+            let head = r.take(4).map(<[u8]>::to_vec);
+            head.map(|h| (h, left, r.remaining()))
+                .map_err(|reason| FileError::Payload {
+                    path: "x".into(),
+                    reason,
+                })
+        };
+        let (h, (first, before, after), stamp) = read_head(&path, MAGIC, 3, head).unwrap();
+        assert_eq!((h, first.as_slice()), (header(), &b"head"[..]));
+        assert_eq!((before, after), (22, 18));
+        let (.., whole) = read_streamed(&path, MAGIC, 3, take_all).unwrap();
+        assert_eq!(stamp, whole);
+        // What the head's own checks see is refused as a whole read
+        // refuses it: a cut file, another format.
+        for cut in [bytes.len() - 1, HEADER_LEN - 1] {
+            std::fs::write(&path, &bytes[..cut]).unwrap();
+            let err = read_head(&path, MAGIC, 3, head).unwrap_err();
+            assert!(matches!(err, FileError::Truncated { .. }), "{err}");
+        }
+        std::fs::write(&path, &bytes).unwrap();
+        assert!(matches!(
+            read_head(&path, MAGIC, 4, head),
+            Err(FileError::Version { .. })
+        ));
     }
 
     #[test]

@@ -38,9 +38,9 @@
 use std::io::{Seek, SeekFrom, Write};
 use std::path::Path;
 
-use super::binfile::{self, Decode, FileError, Reader, Stamp, Writer};
+use super::binfile::{self, Decode, FileError, Header, Reader, Stamp, Writer};
 use super::landmarks::{
-    Landmark, LandmarkError, LandmarkSink, Place, Site, SiteModel, check_label, check_spoken,
+    Landmark, LandmarkError, LandmarkSink, Place, Site, check_label, check_spoken,
 };
 
 pub const JOURNAL_FILE: &str = "landmarks.journal";
@@ -187,6 +187,33 @@ impl Delta {
         })
     }
 
+    /// The edit of places alone that turned `before` into `after` (as many,
+    /// each kept where it was; renamed or relabelled) on a site of
+    /// `landmarks` landmarks, none of which it touches. `None` when the
+    /// places were added, removed or moved: no renaming.
+    pub fn renaming(before: &[Place], after: &[Place], landmarks: usize) -> Option<Delta> {
+        if before.len() != after.len() {
+            return None;
+        }
+        let set_places = after
+            .iter()
+            .zip(before)
+            .enumerate()
+            .filter(|(_, (a, b))| a != b)
+            .map(|(q, (a, _))| Some((u32::try_from(q).ok()?, a.clone())))
+            .collect::<Option<Vec<_>>>()?;
+        let places = u32::try_from(after.len()).ok()?;
+        Some(Delta {
+            before_places: places,
+            before_landmarks: u32::try_from(landmarks).ok()?,
+            place_map: None,
+            after_places: places,
+            set_places,
+            removed: Vec::new(),
+            added: Vec::new(),
+        })
+    }
+
     /// Landmarks the edit adds.
     pub fn added(&self) -> usize {
         self.added.len()
@@ -201,8 +228,9 @@ impl Delta {
             && self.added.is_empty()
     }
 
-    /// The record for the journal: this delta, following `base`.
-    pub fn record(&self, base: Stamp, model: &SiteModel) -> Vec<u8> {
+    /// The record for the journal: this delta, following `base`, whose
+    /// header (`shape`) names the model and the descriptors' kind and length.
+    pub fn record(&self, base: Stamp, shape: &Header) -> Vec<u8> {
         let mut w = Writer::default();
         w.u64(base.len);
         w.u32(base.crc);
@@ -231,7 +259,12 @@ impl Delta {
         for l in &self.added {
             l.write(&mut w);
         }
-        let header = model.rows_header(JOURNAL_MAGIC, JOURNAL_VERSION, self.added.len());
+        let header = Header {
+            magic: *JOURNAL_MAGIC,
+            version: JOURNAL_VERSION,
+            count: self.added.len() as u32,
+            ..*shape
+        };
         binfile::encode(&header, &w.buf)
     }
 
@@ -385,13 +418,12 @@ impl Replayed {
 }
 
 /// Apply the journal in `dir` (if any) to the base's places and landmarks;
-/// `fingerprint` is `model`'s, hashed once by the caller (it reads every
-/// value of the model).
+/// `shape` is the base's header: each record must name its model and
+/// descriptors (the caller checks the base's against the model).
 pub(super) fn replay(
     dir: &Path,
     base: Stamp,
-    model: &SiteModel,
-    fingerprint: u64,
+    shape: &Header,
     places: &mut Vec<Place>,
     landmarks: &mut impl LandmarkSink,
 ) -> Result<Replayed, LandmarkError> {
@@ -447,9 +479,8 @@ pub(super) fn replay(
                 "follows another landmarks file than the records before it".into(),
             ));
         }
-        if header.fingerprint != fingerprint
-            || header.dim as usize != model.encoder.len()
-            || header.kind != model.encoder.kind().code()
+        if (header.fingerprint, header.dim, header.kind)
+            != (shape.fingerprint, shape.dim, shape.kind)
         {
             return Err(invalid(at, "was written for another model".into()));
         }
@@ -930,7 +961,10 @@ mod tests {
             .unwrap();
         let record = Delta::between(&Snapshot::of(&before), &after)
             .unwrap()
-            .record(Stamp { len: 0, crc: 0 }, &before.model);
+            .record(
+                Stamp { len: 0, crc: 0 },
+                &before.model.rows_header(JOURNAL_MAGIC, JOURNAL_VERSION, 0),
+            );
         record[binfile::HEADER_LEN + 12..record.len() - 4].to_vec()
     }
 

@@ -63,10 +63,10 @@ pub const LOCK_FILE: &str = ".lock";
 pub const READ_WAIT: Duration = Duration::from_secs(2);
 const LOCK_POLL: Duration = Duration::from_millis(20);
 const MODEL_MAGIC: &[u8; 8] = b"RSMODEL1";
-const LANDMARKS_MAGIC: &[u8; 8] = b"RSLANDMK";
+pub(super) const LANDMARKS_MAGIC: &[u8; 8] = b"RSLANDMK";
 /// Bump when the payload layout changes; old files are then refused by name.
 const MODEL_VERSION: u32 = 2;
-const LANDMARKS_VERSION: u32 = 1;
+pub(super) const LANDMARKS_VERSION: u32 = 1;
 
 #[derive(Debug, thiserror::Error)]
 pub enum LandmarkError {
@@ -576,13 +576,96 @@ fn keep_landmarks(
     }
 }
 
+/// What an edit loads, changes and writes back: the whole site
+/// ([`Site::edit`]) or its places alone ([`Site::edit_places`]).
+pub(super) trait Edited: Sized {
+    /// What the edit's commit compares the changed state with.
+    type Before;
+    /// Loaded under the reader's lock, for a dry run.
+    fn load_shared(dir: &Path) -> Result<Self, LandmarkError>;
+    /// Loaded under the writer's lock, with what was found on disk.
+    fn load_stored(dir: &Path) -> Result<(Self, Stored), LandmarkError>;
+    fn before(&self) -> Self::Before;
+    fn names(&self) -> &super::names::SpokenNames;
+    /// Write what changed since `before`, `stored` being on disk.
+    fn commit(&self, before: &Self::Before, stored: &Stored) -> Result<(), LandmarkError>;
+}
+
+/// An edit of `dir` under the writer's lock (see [`Site::edit`]): loaded,
+/// the history kept, changed, committed, the names per language saved.
+pub(super) fn edit_as<S: Edited, T, E>(
+    dir: &Path,
+    what: &str,
+    dry_run: bool,
+    change: impl FnOnce(&mut S) -> Result<T, E>,
+) -> Result<(S, T), E>
+where
+    E: From<LandmarkError>,
+{
+    Site::require_site(dir)?;
+    if dry_run {
+        let mut state = S::load_shared(dir)?;
+        let out = change(&mut state)?;
+        return Ok((state, out));
+    }
+    let _lock = SiteLock::exclusive(dir)?;
+    let (mut state, mut stored) = S::load_stored(dir)?;
+    journal::repair(dir, &mut stored.journal).map_err(LandmarkError::from)?;
+    let before = state.before();
+    let names_before = state.names().clone();
+    // Kept before the change, which may write a file of its own
+    // (floors.json when a floor is renamed) as its last step.
+    let kept = super::history::keep(dir, what).map_err(LandmarkError::from)?;
+    let out = match change(&mut state) {
+        Ok(out) => out,
+        Err(e) => {
+            super::history::discard(&kept);
+            return Err(e);
+        }
+    };
+    if let Err(e) = state.commit(&before, &stored) {
+        super::history::discard(&kept);
+        return Err(e.into());
+    }
+    if *state.names() != names_before {
+        state.names().save(dir).map_err(LandmarkError::from)?;
+    }
+    Ok((state, out))
+}
+
+impl Edited for Site {
+    type Before = Snapshot;
+
+    fn load_shared(dir: &Path) -> Result<Site, LandmarkError> {
+        Site::load(dir)
+    }
+
+    fn load_stored(dir: &Path) -> Result<(Site, Stored), LandmarkError> {
+        Site::load_stored(dir)
+    }
+
+    fn before(&self) -> Snapshot {
+        Snapshot::of(self)
+    }
+
+    fn names(&self) -> &super::names::SpokenNames {
+        &self.names
+    }
+
+    fn commit(&self, before: &Snapshot, stored: &Stored) -> Result<(), LandmarkError> {
+        Site::commit(self, before, stored)
+    }
+}
+
 /// What a loaded site found on disk: the base's stamp and its journal.
 #[derive(Debug, Clone, Copy)]
-struct Stored {
-    base: binfile::Stamp,
+pub(super) struct Stored {
+    pub(super) base: binfile::Stamp,
+    /// The base's header: the model and descriptors its journal's records name.
+    pub(super) shape: Header,
     /// Landmarks in the base (live or removed by the journal since).
-    base_landmarks: u64,
-    journal: journal::Replayed,
+    pub(super) base_landmarks: u64,
+    pub(super) journal: journal::Replayed,
 }
 
 /// A level of a place label (`floor10__hallway`): its floor or its kind of area.
@@ -609,7 +692,7 @@ pub const MAX_NAME_LEN: usize = 200;
 
 /// What both a label and a name must be: short, one line, and saying
 /// something once `spoken` (a letter or a digit).
-fn check_text(text: &str, spoken: &str) -> Result<(), String> {
+pub(super) fn check_text(text: &str, spoken: &str) -> Result<(), String> {
     if text.len() > MAX_NAME_LEN {
         return Err(format!(
             "is {} bytes long, at most {MAX_NAME_LEN}",
@@ -705,35 +788,7 @@ impl Site {
     where
         E: From<LandmarkError>,
     {
-        Site::require_site(dir)?;
-        if dry_run {
-            let mut site = Site::load(dir)?;
-            let out = change(&mut site)?;
-            return Ok((site, out));
-        }
-        let _lock = SiteLock::exclusive(dir)?;
-        let (mut site, mut stored) = Site::load_stored(dir)?;
-        journal::repair(dir, &mut stored.journal).map_err(LandmarkError::from)?;
-        let before = Snapshot::of(&site);
-        let names_before = site.names.clone();
-        // Kept before the change, which may write a file of its own
-        // (floors.json when a floor is renamed) as its last step.
-        let kept = super::history::keep(dir, what).map_err(LandmarkError::from)?;
-        let out = match change(&mut site) {
-            Ok(out) => out,
-            Err(e) => {
-                super::history::discard(&kept);
-                return Err(e);
-            }
-        };
-        if let Err(e) = site.commit(&before, &stored) {
-            super::history::discard(&kept);
-            return Err(e.into());
-        }
-        if site.names != names_before {
-            site.names.save(dir).map_err(LandmarkError::from)?;
-        }
-        Ok((site, out))
+        edit_as(dir, what, dry_run, change)
     }
 
     /// Undo the newest kept edit (`landmarks undo`): the site's files as
@@ -869,14 +924,7 @@ impl Site {
                     let base_landmarks = landmarks.count() as u64;
                     // Checked against the model's own fingerprint below.
                     let journal = shaped.then(|| {
-                        journal::replay(
-                            dir,
-                            base,
-                            &model,
-                            lm_header.fingerprint,
-                            &mut places,
-                            &mut landmarks,
-                        )
+                        journal::replay(dir, base, &lm_header, &mut places, &mut landmarks)
                     });
                     (lm_header, places, landmarks, base, base_landmarks, journal)
                 });
@@ -921,6 +969,7 @@ impl Site {
         };
         let stored = Stored {
             base,
+            shape: lm_header,
             base_landmarks,
             journal,
         };
@@ -939,7 +988,7 @@ impl Site {
                 if on_disk >= 2 * self.landmarks.len() as u64 {
                     return self.save_landmarks();
                 }
-                let record = delta.record(stored.base, &self.model);
+                let record = delta.record(stored.base, &stored.shape);
                 Ok(journal::append(&self.dir, &stored.journal, &record)?)
             }
             None => self.save_landmarks(),
@@ -1044,60 +1093,18 @@ impl Site {
         from: &str,
         to: &str,
     ) -> Result<Vec<usize>, LandmarkError> {
-        let relabelled = |label: &str| -> Option<String> {
-            let mut parts: Vec<&str> = label.split("__").collect();
-            if parts.len() < 2 {
-                return None;
-            }
-            let i = match level {
-                Level::Floor => 0,
-                Level::Area => parts.len() - 1,
-            };
-            (parts[i] == from).then(|| {
-                parts[i] = to;
-                parts.join("__")
-            })
-        };
-        let changes: Vec<(usize, String)> = self
-            .places
-            .iter()
-            .enumerate()
-            .filter_map(|(i, p)| relabelled(&p.label).map(|l| (i, l)))
-            .collect();
-        for (_, new) in &changes {
-            check_text(new, &spoken_name(new)).map_err(|reason| LandmarkError::Invalid {
-                path: self.dir.clone(),
-                reason: format!("label {new:?} {reason}"),
-            })?;
-            if self.places.iter().any(|p| &p.label == new) {
-                return Err(LandmarkError::Invalid {
-                    path: self.dir.clone(),
-                    reason: format!(
-                        "{new:?} is a place already: renaming {from:?} to {to:?} would make two of it"
-                    ),
-                });
-            }
+        let relabelled = super::place_edits::relabel(
+            &self.dir,
+            &mut self.places,
+            &mut self.names,
+            level,
+            from,
+            to,
+        )?;
+        if let Some(heights) = relabelled.floor_heights {
+            self.floor_heights = heights;
         }
-        for (i, new) in &changes {
-            let place = &mut self.places[*i];
-            let old = std::mem::replace(&mut place.label, new.clone());
-            if place.spoken == spoken_name(&old) {
-                place.spoken = spoken_name(new);
-            }
-            for names in self.names.0.values_mut() {
-                if let Some(name) = names.remove(&old) {
-                    names.insert(new.clone(), name);
-                }
-            }
-        }
-        if level == Level::Floor && !changes.is_empty() {
-            let mut floors = super::floors::FloorHeights::load(&self.dir)?;
-            if floors.rename_floor(from, to) {
-                floors.save(&self.dir)?;
-                self.floor_heights = floors.heights();
-            }
-        }
-        Ok(changes.into_iter().map(|(i, _)| i).collect())
+        Ok(relabelled.places)
     }
 
     /// Index of the place `label`, adding it (with `spoken`, or the derived
@@ -1236,6 +1243,22 @@ pub fn model_file(dir: &Path, fingerprint: u64) -> PathBuf {
 /// source length (u32), descriptor length (u64).
 const LANDMARK_MIN_LEN: usize = 4 + 4 + 8;
 
+/// The places at the head of `landmarks.bin`'s payload.
+pub(super) fn parse_places(r: &mut impl Decode) -> Result<Vec<Place>, String> {
+    let n_places = r.u32()?;
+    let mut places = Vec::new();
+    for _ in 0..n_places {
+        let label = r.str()?;
+        let spoken = r.str()?;
+        // What `add` refuses is refused from a file too: a crafted site
+        // must not make the daemon say "You are in ".
+        check_label(&label).map_err(|e| format!("place {e}"))?;
+        check_spoken(&spoken).map_err(|e| format!("place {label:?}: name {e}"))?;
+        places.push(Place { label, spoken });
+    }
+    Ok(places)
+}
+
 /// The places and landmarks of `landmarks.bin`'s payload, the landmarks
 /// into the sink `make` gives for (descriptor length, count).
 fn parse_landmarks<S: LandmarkSink>(
@@ -1248,17 +1271,8 @@ fn parse_landmarks<S: LandmarkSink>(
         path: path.to_owned(),
         reason,
     };
-    let n_places = r.u32().map_err(invalid)?;
-    let mut places = Vec::new();
-    for _ in 0..n_places {
-        let label = r.str().map_err(invalid)?;
-        let spoken = r.str().map_err(invalid)?;
-        // What `add` refuses is refused from a file too: a crafted site
-        // must not make the daemon say "You are in ".
-        check_label(&label).map_err(|e| invalid(format!("place {e}")))?;
-        check_spoken(&spoken).map_err(|e| invalid(format!("place {label:?}: name {e}")))?;
-        places.push(Place { label, spoken });
-    }
+    let places = parse_places(r).map_err(invalid)?;
+    let n_places = places.len() as u32;
     // The header's count is outside bytes: check it against what the payload
     // can hold before it sizes an allocation (a crafted count of 2^32 - 1
     // with a recomputed checksum would otherwise ask for hundreds of GB).

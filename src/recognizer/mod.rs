@@ -12,6 +12,7 @@ pub mod journal;
 pub mod landmarks;
 pub mod matcher;
 pub mod names;
+pub mod place_edits;
 pub mod quality;
 pub mod recognize;
 pub mod report;

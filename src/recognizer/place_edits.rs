@@ -1,0 +1,515 @@
+//! Edits of the places alone: a place's spoken name (in the site's own
+//! language or another), a floor's or a kind of area's label. They touch
+//! no landmark, so they read no landmark: the places at the head of
+//! `landmarks.bin` (its header checked, its stored checksum read from its
+//! end), the journal's records since, and they append one record naming
+//! the places changed. Renaming a place of a 200 MB campus reads a few
+//! hundred KB instead of loading the site (see the README's cost section).
+//!
+//! The landmarks' checksum is not checked here (it covers bytes not read);
+//! the daemon's load checks it, as it always did. The model file must be
+//! there, as a whole load asks.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use super::binfile::{self, FileError};
+use super::journal::{self, Delta};
+use super::landmarks::{
+    Edited, LANDMARKS_FILE, LANDMARKS_MAGIC, LANDMARKS_VERSION, Landmark, LandmarkError,
+    LandmarkSink, Level, Place, Site, SiteLock, Stored, check_text, edit_as, model_file,
+    parse_places,
+};
+use super::names::SpokenNames;
+use crate::speech::wording::spoken_name;
+
+/// A site's places and their names per language, loaded without its
+/// landmarks or model, for [`Site::edit_places`].
+#[derive(Debug, Clone)]
+pub struct PlaceBook {
+    pub dir: PathBuf,
+    places: Vec<Place>,
+    /// The places' names per language (`names.toml`).
+    pub names: SpokenNames,
+    landmarks: usize,
+}
+
+impl PlaceBook {
+    pub fn places(&self) -> &[Place] {
+        &self.places
+    }
+
+    /// Landmarks the site holds (counted through the journal, not read).
+    pub fn landmark_count(&self) -> usize {
+        self.landmarks
+    }
+
+    /// Give the place `label` the spoken name `spoken`; false (changing
+    /// nothing) when the site has no such place.
+    pub fn rename(&mut self, label: &str, spoken: &str) -> bool {
+        match self.places.iter_mut().find(|p| p.label == label) {
+            Some(place) => {
+                place.spoken = spoken.to_owned();
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// [`Site::relabel`] on the places alone.
+    pub fn relabel(
+        &mut self,
+        level: Level,
+        from: &str,
+        to: &str,
+    ) -> Result<Vec<usize>, LandmarkError> {
+        relabel(
+            &self.dir,
+            &mut self.places,
+            &mut self.names,
+            level,
+            from,
+            to,
+        )
+        .map(|r| r.places)
+    }
+
+    /// The places at the head of the base, the journal's edits applied to
+    /// them and to a count of the landmarks.
+    fn load(dir: &Path) -> Result<(PlaceBook, Stored), LandmarkError> {
+        let path = dir.join(LANDMARKS_FILE);
+        let (shape, mut places, base) =
+            binfile::read_head(&path, LANDMARKS_MAGIC, LANDMARKS_VERSION, |_, r| {
+                parse_places(r).map_err(|reason| LandmarkError::Invalid {
+                    path: path.clone(),
+                    reason,
+                })
+            })?;
+        let model = model_file(dir, shape.fingerprint);
+        std::fs::metadata(&model).map_err(|source| FileError::Read {
+            path: model,
+            source,
+        })?;
+        let mut count = LandmarkCount(shape.count as usize);
+        let journal = journal::replay(dir, base, &shape, &mut places, &mut count)?;
+        let book = PlaceBook {
+            dir: dir.to_owned(),
+            places,
+            names: SpokenNames::load(dir)?,
+            landmarks: count.0,
+        };
+        let stored = Stored {
+            base,
+            shape,
+            base_landmarks: u64::from(shape.count),
+            journal,
+        };
+        Ok((book, stored))
+    }
+}
+
+/// The landmarks as a count: what the journal's edits do to their number.
+struct LandmarkCount(usize);
+
+impl LandmarkSink for LandmarkCount {
+    fn count(&self) -> usize {
+        self.0
+    }
+
+    fn push(&mut self, _: Landmark) {
+        self.0 += 1;
+    }
+
+    /// The removals were checked against the count by the caller
+    /// ([`Delta::apply`]: increasing, below it).
+    fn keep(&mut self, removed: &[u32], _: &dyn Fn(u32) -> u32, _: u32) -> Result<(), String> {
+        self.0 -= removed.len();
+        Ok(())
+    }
+}
+
+impl Site {
+    /// [`Site::edit`] for an edit of the places alone: `change` gets the
+    /// places and their names, not the landmarks, and what it changed is
+    /// appended to the journal (the names per language saved as `edit`
+    /// saves them). The same lock, history step (`landmarks undo`) and dry
+    /// run; the time and I/O are those of the places, not of the site.
+    pub fn edit_places<T, E>(
+        dir: &Path,
+        what: &str,
+        dry_run: bool,
+        change: impl FnOnce(&mut PlaceBook) -> Result<T, E>,
+    ) -> Result<(PlaceBook, T), E>
+    where
+        E: From<LandmarkError>,
+    {
+        edit_as(dir, what, dry_run, change)
+    }
+}
+
+impl Edited for PlaceBook {
+    type Before = Vec<Place>;
+
+    fn load_shared(dir: &Path) -> Result<PlaceBook, LandmarkError> {
+        let _lock = SiteLock::shared(dir)?;
+        PlaceBook::load(dir).map(|(book, _)| book)
+    }
+
+    fn load_stored(dir: &Path) -> Result<(PlaceBook, Stored), LandmarkError> {
+        PlaceBook::load(dir)
+    }
+
+    fn before(&self) -> Vec<Place> {
+        self.places.clone()
+    }
+
+    fn names(&self) -> &SpokenNames {
+        &self.names
+    }
+
+    /// Append what changed since `before` (the places as loaded, with
+    /// `stored` on disk) to the journal.
+    fn commit(&self, before: &Vec<Place>, stored: &Stored) -> Result<(), LandmarkError> {
+        if self.places == *before {
+            return Ok(());
+        }
+        // Only `rename` and `relabel` change the places: never their number.
+        let delta = Delta::renaming(before, &self.places, self.landmarks).ok_or_else(|| {
+            LandmarkError::Invalid {
+                path: self.dir.clone(),
+                reason: "an edit of the places changed how many there are".into(),
+            }
+        })?;
+        let record = delta.record(stored.base, &stored.shape);
+        Ok(journal::append(&self.dir, &stored.journal, &record)?)
+    }
+}
+
+/// What [`relabel`] changed.
+pub(super) struct Relabelled {
+    /// Indices of the places relabelled.
+    pub(super) places: Vec<usize>,
+    /// The floors' heights, when a floor with a stored height was renamed
+    /// (`floors.json` written).
+    pub(super) floor_heights: Option<BTreeMap<String, f64>>,
+}
+
+/// Relabel `level` `from` as `to` in every place of `dir` that has it (see
+/// [`Site::relabel`]).
+pub(super) fn relabel(
+    dir: &Path,
+    places: &mut [Place],
+    names: &mut SpokenNames,
+    level: Level,
+    from: &str,
+    to: &str,
+) -> Result<Relabelled, LandmarkError> {
+    let relabelled = |label: &str| -> Option<String> {
+        let mut parts: Vec<&str> = label.split("__").collect();
+        if parts.len() < 2 {
+            return None;
+        }
+        let i = match level {
+            Level::Floor => 0,
+            Level::Area => parts.len() - 1,
+        };
+        (parts[i] == from).then(|| {
+            parts[i] = to;
+            parts.join("__")
+        })
+    };
+    let changes: Vec<(usize, String)> = places
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| relabelled(&p.label).map(|l| (i, l)))
+        .collect();
+    for (_, new) in &changes {
+        check_text(new, &spoken_name(new)).map_err(|reason| LandmarkError::Invalid {
+            path: dir.to_owned(),
+            reason: format!("label {new:?} {reason}"),
+        })?;
+        if places.iter().any(|p| &p.label == new) {
+            return Err(LandmarkError::Invalid {
+                path: dir.to_owned(),
+                reason: format!(
+                    "{new:?} is a place already: renaming {from:?} to {to:?} would make two of it"
+                ),
+            });
+        }
+    }
+    for (i, new) in &changes {
+        let place = &mut places[*i];
+        let old = std::mem::replace(&mut place.label, new.clone());
+        if place.spoken == spoken_name(&old) {
+            place.spoken = spoken_name(new);
+        }
+        for names in names.0.values_mut() {
+            if let Some(name) = names.remove(&old) {
+                names.insert(new.clone(), name);
+            }
+        }
+    }
+    let mut floor_heights = None;
+    if level == Level::Floor && !changes.is_empty() {
+        let mut floors = super::floors::FloorHeights::load(dir)?;
+        if floors.rename_floor(from, to) {
+            floors.save(dir)?;
+            floor_heights = Some(floors.heights());
+        }
+    }
+    Ok(Relabelled {
+        places: changes.into_iter().map(|(i, _)| i).collect(),
+        floor_heights,
+    })
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use crate::recognizer::journal::JOURNAL_FILE;
+    use crate::recognizer::landmarks::tests::tiny_model;
+    use proptest::prelude::*;
+    use std::os::unix::fs::MetadataExt;
+
+    /// A saved site of `places` places of 3 landmarks each on 3 floors.
+    fn site(dir: &Path, places: u32) -> Site {
+        let mut site = Site::create(dir, tiny_model(), false).unwrap();
+        for p in 0..places {
+            for k in 0..3 {
+                let d = (0..4).map(|i| ((p * 7 + k * 3 + i) % 11) as f32).collect();
+                site.add(
+                    &format!("floor{}__room{p}", p % 3),
+                    None,
+                    format!("walk.mp4#{}", p * 3 + k),
+                    d,
+                )
+                .unwrap();
+            }
+        }
+        site.save_landmarks().unwrap();
+        site
+    }
+
+    /// What a site is, for comparing two: places, landmarks, names in Spanish.
+    fn state(dir: &Path) -> (Vec<Place>, Vec<Landmark>, Option<String>) {
+        let s = Site::load(dir).unwrap();
+        let es = s.names.get("es", "floor1__room1").map(str::to_owned);
+        (s.places, s.landmarks, es)
+    }
+
+    /// One edit, made as a whole edit or as an edit of the places.
+    #[derive(Debug, Clone)]
+    enum Op {
+        Rename(u32, String),
+        NameInSpanish(u32),
+        RelabelFloor(u32, u32),
+        Enrol(u32),
+        Remove(u32),
+    }
+
+    fn label_of(places: &[Place], i: u32) -> String {
+        places[i as usize % places.len()].label.clone()
+    }
+
+    /// `op` on `dir`: renames and relabels through `edit_places` when
+    /// `light`, else through `Site::edit`; enrolments and removals always
+    /// through `Site::edit` (they change landmarks). Whether it was refused.
+    fn apply(dir: &Path, op: &Op, light: bool) -> bool {
+        let places = Site::load(dir).unwrap().places;
+        let result: Result<(), LandmarkError> = match op {
+            Op::Enrol(k) => Site::edit(dir, "enroll", false, |s| {
+                // On one of the floors relabelled: a relabel can collide.
+                let label = format!("floor{}__lift", k % 4);
+                s.add(&label, None, format!("lift#{k}"), vec![*k as f32; 4])
+                    .map(drop)
+            })
+            .map(drop),
+            Op::Remove(i) => Site::edit(dir, "remove", false, |s| {
+                s.remove(&label_of(&places, *i), None);
+                Ok(())
+            })
+            .map(drop),
+            Op::Rename(i, name) if light => Site::edit_places(dir, "rename", false, |b| {
+                b.rename(&label_of(&places, *i), name);
+                Ok(())
+            })
+            .map(drop),
+            Op::Rename(i, name) => Site::edit(dir, "rename", false, |s| {
+                s.place_index(&label_of(&places, *i), Some(name));
+                Ok(())
+            })
+            .map(drop),
+            Op::NameInSpanish(i) if light => Site::edit_places(dir, "es", false, |b| {
+                b.names.set("es", "floor1__room1", &format!("sala {i}"));
+                Ok(())
+            })
+            .map(drop),
+            Op::NameInSpanish(i) => Site::edit(dir, "es", false, |s| {
+                s.names.set("es", "floor1__room1", &format!("sala {i}"));
+                Ok(())
+            })
+            .map(drop),
+            Op::RelabelFloor(a, b) => {
+                let (from, to) = (format!("floor{a}"), format!("floor{b}"));
+                if light {
+                    Site::edit_places(dir, "relabel", false, |p| {
+                        p.relabel(Level::Floor, &from, &to)
+                    })
+                    .map(drop)
+                } else {
+                    Site::edit(dir, "relabel", false, |s| {
+                        s.relabel(Level::Floor, &from, &to)
+                    })
+                    .map(drop)
+                }
+            }
+        };
+        result.is_err()
+    }
+
+    fn inode(path: &Path) -> (u64, u64) {
+        let m = std::fs::metadata(path).unwrap();
+        (m.ino(), m.len())
+    }
+
+    #[test]
+    fn a_rename_reads_and_writes_the_places_alone_and_makes_the_site_a_whole_edit_makes() {
+        let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        site(a.path(), 30);
+        site(b.path(), 30);
+        // A journal to replay first: a place enrolled, one removed.
+        for dir in [a.path(), b.path()] {
+            apply(dir, &Op::Enrol(1), false);
+            apply(dir, &Op::Remove(4), false);
+        }
+        let base = inode(&a.path().join(LANDMARKS_FILE));
+        let journal = std::fs::metadata(a.path().join(JOURNAL_FILE))
+            .unwrap()
+            .len();
+        let op = Op::Rename(7, "the seminar room".into());
+        assert!(!apply(a.path(), &op, true));
+        assert!(!apply(b.path(), &op, false));
+        assert_eq!(state(a.path()), state(b.path()));
+        assert_eq!(inode(&a.path().join(LANDMARKS_FILE)), base);
+        let grown = std::fs::metadata(a.path().join(JOURNAL_FILE))
+            .unwrap()
+            .len()
+            - journal;
+        assert!(grown < 120, "a rename appended {grown} bytes");
+        // The book saw the site as the whole load does.
+        let (book, ()) =
+            Site::edit_places(a.path(), "look", true, |_| Ok::<_, LandmarkError>(())).unwrap();
+        let whole = Site::load(a.path()).unwrap();
+        assert_eq!(book.places(), whole.places.as_slice());
+        assert_eq!(book.landmark_count(), whole.landmarks.len());
+        // And undone as any edit is.
+        Site::undo(a.path()).unwrap();
+        let undone = Site::load(a.path()).unwrap();
+        assert!(undone.places.iter().all(|p| p.spoken != "the seminar room"));
+        assert_eq!(
+            std::fs::metadata(a.path().join(JOURNAL_FILE))
+                .unwrap()
+                .len(),
+            journal
+        );
+    }
+
+    #[test]
+    fn a_dry_run_or_a_refused_change_writes_nothing_and_keeps_no_history() {
+        let dir = tempfile::tempdir().unwrap();
+        site(dir.path(), 6);
+        let files = || {
+            let mut names: Vec<_> = std::fs::read_dir(dir.path())
+                .unwrap()
+                .map(|e| e.unwrap().file_name())
+                // The history's folder may be made; no entry is kept in it.
+                .filter(|name| name != "history")
+                .collect();
+            names.sort();
+            names
+        };
+        let before = (files(), super::super::history::entries(dir.path()).len());
+        let (book, ()) = Site::edit_places(dir.path(), "dry", true, |b| {
+            b.rename("floor0__room0", "somewhere");
+            Ok::<_, LandmarkError>(())
+        })
+        .unwrap();
+        assert_eq!(book.places()[0].spoken, "somewhere");
+        let err = Site::edit_places(dir.path(), "refused", false, |b| -> anyhow::Result<()> {
+            b.rename("floor0__room0", "somewhere");
+            Err(anyhow::anyhow!("the helper changed their mind"))
+        })
+        .unwrap_err();
+        assert!(err.to_string().contains("changed their mind"), "{err}");
+        assert_eq!(
+            (files(), super::super::history::entries(dir.path()).len()),
+            before
+        );
+        assert_eq!(
+            Site::load(dir.path()).unwrap().places[0].spoken,
+            "floor 0, room 0"
+        );
+    }
+
+    #[test]
+    fn a_torn_journal_end_is_cut_off_before_a_rename_is_appended() {
+        let dir = tempfile::tempdir().unwrap();
+        site(dir.path(), 6);
+        apply(dir.path(), &Op::Enrol(3), false);
+        let journal = dir.path().join(JOURNAL_FILE);
+        let mut bytes = std::fs::read(&journal).unwrap();
+        let whole = bytes.len();
+        bytes.extend_from_slice(&bytes.clone()[..40]);
+        std::fs::write(&journal, &bytes).unwrap();
+        assert!(!apply(dir.path(), &Op::Rename(2, "the lab".into()), true));
+        let loaded = Site::load(dir.path()).unwrap();
+        assert!(loaded.places.iter().any(|p| p.spoken == "the lab"));
+        assert!(loaded.places.iter().any(|p| p.label == "floor3__lift"));
+        assert!(std::fs::metadata(&journal).unwrap().len() > whole as u64);
+    }
+
+    #[test]
+    fn a_site_whose_model_is_missing_is_refused_naming_the_model() {
+        let dir = tempfile::tempdir().unwrap();
+        site(dir.path(), 2);
+        let model = model_file(dir.path(), tiny_model().fingerprint());
+        std::fs::remove_file(&model).unwrap();
+        let err = Site::edit_places(dir.path(), "rename", false, |b| {
+            b.rename("floor0__room0", "x");
+            Ok::<_, LandmarkError>(())
+        })
+        .unwrap_err();
+        assert!(
+            err.to_string().contains(&model.display().to_string()),
+            "{err}"
+        );
+    }
+
+    fn op() -> impl Strategy<Value = Op> {
+        prop_oneof![
+            (0..40u32, "[a-z]{1,8}( [a-z]{1,8})?").prop_map(|(i, n)| Op::Rename(i, n)),
+            (0..9u32).prop_map(Op::NameInSpanish),
+            (0..4u32, 0..5u32).prop_map(|(a, b)| Op::RelabelFloor(a, b)),
+            (0..9u32).prop_map(Op::Enrol),
+            (0..40u32).prop_map(Op::Remove),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+
+        /// Any mix of edits makes the same site whether its renames and
+        /// relabels are edits of the places or whole edits.
+        #[test]
+        fn edits_of_the_places_make_the_sites_whole_edits_make(ops in proptest::collection::vec(op(), 1..8)) {
+            let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+            site(a.path(), 8);
+            site(b.path(), 8);
+            for op in &ops {
+                prop_assert_eq!(apply(a.path(), op, true), apply(b.path(), op, false), "{:?}", op);
+                prop_assert_eq!(state(a.path()), state(b.path()), "after {:?}", op);
+            }
+        }
+    }
+}
