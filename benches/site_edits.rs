@@ -6,10 +6,11 @@
 //! the journal) and written whole (the site saved again, as every edit did
 //! before the journal). Printed per edit: wall time and bytes written
 //! (`wchar` of /proc/self/io: every byte this process handed to write(2)),
-//! and the ratio. An enrolment's or a removal's time includes loading the
-//! site (under the writer's lock, to change the site as it is then); a
-//! rename reads the places alone (`Site::edit_places`), as the commands do.
-//! Bytes read (`rchar`) are printed too.
+//! and the ratio. A removal's time includes loading the site (under the
+//! writer's lock, to change the site as it is then); a rename reads the
+//! places alone (`Site::edit_places`), and an enrolment the model and the
+//! places (`Site::load_to_enrol`), as the commands do. Bytes read
+//! (`rchar`) are printed too.
 //!
 //! `cargo bench --bench site_edits` (about a minute; needs ~1 GB of disk
 //! in the temporary folder, `TMPDIR`). Descriptors are random: an edit's
@@ -68,11 +69,14 @@ fn label(p: usize) -> String {
 type Change = fn(&mut Site, &mut ChaCha8Rng);
 
 /// How the commands make an edit: a whole edit (`Site::edit`, the
-/// landmarks loaded) or, for renames, an edit of the places alone
-/// (`Site::edit_places`). The written-whole copy always loads the site.
+/// landmarks loaded), an edit of the places alone (`Site::edit_places`),
+/// or an enrolment into a site loaded without its landmarks
+/// (`Site::load_to_enrol`), appended as `enroll` does. The written-whole
+/// copy always loads the site.
 enum Appended {
     Site(Change),
     Places(fn(&mut PlaceBook)),
+    Enrolled(Change),
 }
 
 fn enrol_a_place(site: &mut Site, rng: &mut ChaCha8Rng) {
@@ -160,7 +164,7 @@ fn main() {
     let edits: [(&str, Appended, Change); 4] = [
         (
             "enrol a place of 20 frames",
-            Appended::Site(enrol_a_place),
+            Appended::Enrolled(enrol_a_place),
             enrol_a_place,
         ),
         (
@@ -190,6 +194,14 @@ fn main() {
                 Site::edit(&journalled, name, false, |s| {
                     change(s, &mut edit_rng);
                     anyhow::Ok(())
+                })
+                .unwrap();
+            }
+            Appended::Enrolled(change) => {
+                let mut scratch = Site::load_to_enrol(&journalled).unwrap();
+                change(&mut scratch, &mut edit_rng);
+                Site::edit_places(&journalled, name, false, |book| {
+                    book.append_from(&scratch, 0)
                 })
                 .unwrap();
             }

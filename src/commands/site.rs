@@ -153,8 +153,9 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
     let mut site = if !args.labels.is_empty() || args.site.join(LANDMARKS_FILE).exists() {
         // Descriptors are computed on a copy without holding the site's
         // lock (a walk lasts minutes); `commit` adds them to the site as it
-        // is then.
-        Site::load(&args.site)?
+        // is then. The copy holds the model and the places, not the
+        // landmarks: an enrolment reads and writes what it adds.
+        Site::load_to_enrol(&args.site)?
     } else {
         if !args.new_place {
             bail!(
@@ -168,22 +169,25 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
         walk = Some(new);
         site
     };
-    let before = site.landmarks.len();
+    // Landmarks before (`was`), and where the enrolled ones start in `site`.
+    let (before, from) = (site.landmark_count(), site.landmarks.len());
     let track = args
         .pressure
         .as_deref()
         .map(pressure::read_track)
         .transpose()?;
     let what = command_line();
+    // What the site holds after the commit: (landmarks, places).
+    let mut now;
     let commit = |scratch: &Site, rename: Option<(&str, &str)>| {
-        Site::edit(&args.site, &what, args.dry_run, |site| {
-            site.append_from(scratch, before)?;
+        Site::edit_places(&args.site, &what, args.dry_run, |book| {
+            book.append_from(scratch, from)?;
             if let Some((place, name)) = rename {
-                site.place_index(place, Some(name));
+                book.rename(place, name);
             }
             anyhow::Ok(())
         })
-        .map(|(site, ())| site)
+        .map(|(book, ())| (book.landmark_count(), book.places().len()))
     };
     if !args.labels.is_empty() {
         let dataset = Dataset::load_all(&args.labels)?;
@@ -199,7 +203,7 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
                 "--name {name:?} applies to one --place; with --labels every place keeps its derived name (rename with `roomsense landmarks rename`)"
             );
         }
-        site = commit(&site, None)?;
+        now = commit(&site, None)?;
         if args.dry_run {
             outln!(
                 "dry run: would enroll {} frames from {} file(s) into {} ({} dark, covered or blurred skipped): {} places, {} landmarks; nothing written",
@@ -207,8 +211,8 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
                 args.labels.len(),
                 site.dir.display(),
                 report.unusable,
-                site.places.len(),
-                site.landmarks.len()
+                now.1,
+                now.0
             );
             return Ok(());
         }
@@ -254,8 +258,9 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
             None,
             &cspec.quality,
         )?;
+        now = (site.landmark_count(), site.places.len());
         if created.is_none() || !args.dry_run {
-            site = commit(&site, args.name.as_deref().map(|n| (place, n)))?;
+            now = commit(&site, args.name.as_deref().map(|n| (place, n)))?;
         }
         if args.dry_run {
             let new = created.map_or(String::new(), |frames| {
@@ -271,8 +276,8 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
                 report.unusable,
                 report.undecodable,
                 report.thinned,
-                site.places.len(),
-                site.landmarks.len()
+                now.1,
+                now.0
             );
             return Ok(());
         }
@@ -319,20 +324,21 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
     if let Some(frames) = created {
         let record = TrainingRecord {
             from_enrolment: true,
-            landmarks: site.landmarks.len(),
+            landmarks: now.0,
             frames,
         };
         record.save(&site.dir)?;
-    } else if TrainingRecord::load(&site.dir)?.is_some_and(|r| r.due(site.landmarks.len())) {
+    } else if TrainingRecord::load(&site.dir)?.is_some_and(|r| r.due(now.0)) {
         outln!(
             "the site has twice the landmarks its model was trained with: training it again on every walk"
         );
-        site = retrain_site(&site.dir, &command_line(), false, &config.capture)?;
+        let retrained = retrain_site(&site.dir, &command_line(), false, &config.capture)?;
+        now = (retrained.landmarks.len(), retrained.places.len());
     }
     outln!(
         "{} landmarks over {} places (was {before}), in {:.0} s{}; `systemctl reload roomsense` makes a running daemon use them",
-        site.landmarks.len(),
-        site.places.len(),
+        now.0,
+        now.1,
         started.elapsed().as_secs_f64(),
         peak_memory()
     );
@@ -470,6 +476,7 @@ fn site_from_walk(
             names: Default::default(),
             buildings: Default::default(),
             matching: None,
+            landmarks_on_disk: None,
         }
     } else {
         Site::create(&args.site, model, false)?

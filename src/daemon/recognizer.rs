@@ -431,6 +431,7 @@ mod tests {
             names: Default::default(),
             buildings: Default::default(),
             matching: None,
+            landmarks_on_disk: None,
         }
     }
 

@@ -187,30 +187,33 @@ impl Delta {
         })
     }
 
-    /// The edit of places alone that turned `before` into `after` (as many,
-    /// each kept where it was; renamed or relabelled) on a site of
-    /// `landmarks` landmarks, none of which it touches. `None` when the
-    /// places were added, removed or moved: no renaming.
-    pub fn renaming(before: &[Place], after: &[Place], landmarks: usize) -> Option<Delta> {
-        if before.len() != after.len() {
+    /// The edit that turned the places `before` into `after` (each kept
+    /// where it was, renamed or relabelled, and new ones after them) and
+    /// added the landmarks `added`, on a site of `landmarks` landmarks it
+    /// removes none of. `None` when places were removed or moved.
+    pub fn growing(
+        before: &[Place],
+        after: &[Place],
+        landmarks: usize,
+        added: Vec<Landmark>,
+    ) -> Option<Delta> {
+        if before.len() > after.len() {
             return None;
         }
         let set_places = after
             .iter()
-            .zip(before)
             .enumerate()
-            .filter(|(_, (a, b))| a != b)
-            .map(|(q, (a, _))| Some((u32::try_from(q).ok()?, a.clone())))
+            .filter(|&(q, a)| before.get(q) != Some(a))
+            .map(|(q, a)| Some((u32::try_from(q).ok()?, a.clone())))
             .collect::<Option<Vec<_>>>()?;
-        let places = u32::try_from(after.len()).ok()?;
         Some(Delta {
-            before_places: places,
+            before_places: u32::try_from(before.len()).ok()?,
             before_landmarks: u32::try_from(landmarks).ok()?,
             place_map: None,
-            after_places: places,
+            after_places: u32::try_from(after.len()).ok()?,
             set_places,
             removed: Vec::new(),
-            added: Vec::new(),
+            added,
         })
     }
 

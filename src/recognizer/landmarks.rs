@@ -500,6 +500,11 @@ pub struct Site {
     /// gallery alone, and `landmarks` empty. Such a site is for recognising,
     /// not for editing: it refuses to be saved.
     pub matching: Option<Gallery>,
+    /// Set by [`Site::load_to_enrol`]: the site's landmarks (this many)
+    /// were left on disk, and `landmarks` holds only those enrolled since.
+    /// Such a site is added to a site ([`super::place_edits::PlaceBook::append_from`]),
+    /// not saved.
+    pub landmarks_on_disk: Option<usize>,
 }
 
 /// Where a site's landmarks are loaded into: the list of them (every
@@ -742,6 +747,7 @@ impl Site {
             names: super::names::SpokenNames::load(dir)?,
             buildings: super::buildings::Buildings::load(dir)?,
             matching: None,
+            landmarks_on_disk: None,
         };
         let model_path = model_file(dir, site.model.fingerprint());
         binfile::write_atomic(
@@ -812,25 +818,6 @@ impl Site {
         Ok(entry)
     }
 
-    /// Add to `self` (the site as it is now, under the writer's lock) the
-    /// landmarks `scratch` holds from index `from` on: what an enrolment
-    /// computed on a copy loaded earlier. Refused if the model changed since.
-    pub fn append_from(&mut self, scratch: &Site, from: usize) -> Result<usize, LandmarkError> {
-        if self.model.fingerprint() != scratch.model.fingerprint() {
-            return Err(LandmarkError::ModelChanged {
-                path: self.dir.clone(),
-            });
-        }
-        let new = scratch.landmarks.get(from..).unwrap_or(&[]);
-        for l in new {
-            let place = &scratch.places[l.place as usize];
-            let known = self.places.iter().any(|p| p.label == place.label);
-            let spoken = (!known).then_some(place.spoken.as_str());
-            self.add(&place.label, spoken, l.source.clone(), l.descriptor.clone())?;
-        }
-        Ok(new.len())
-    }
-
     fn require_site(dir: &Path) -> Result<(), LandmarkError> {
         let lm_path = dir.join(LANDMARKS_FILE);
         match std::fs::metadata(&lm_path) {
@@ -864,6 +851,52 @@ impl Site {
         let (mut site, gallery, _) = Site::load_into(dir, Gallery::with_capacity)?;
         site.matching = Some(gallery);
         Ok(site)
+    }
+
+    /// [`Site::load`] for an enrolment: the model, the places and their
+    /// names and heights, but not the landmarks, which stay on disk
+    /// ([`Site::landmarks_on_disk`]): what the enrolment adds is then
+    /// appended with [`super::place_edits::PlaceBook::append_from`]. Reads
+    /// the model and the places, not a campus's 200 MB of landmarks.
+    pub fn load_to_enrol(dir: &Path) -> Result<Site, LandmarkError> {
+        Site::require_site(dir)?;
+        let _lock = SiteLock::shared(dir)?;
+        let (book, stored) = super::place_edits::PlaceBook::load(dir)?;
+        let model_path = model_file(dir, stored.shape.fingerprint);
+        let (_, model, _) =
+            binfile::read_streamed(&model_path, MODEL_MAGIC, MODEL_VERSION, |h, r| {
+                SiteModel::from_file(&model_path, h, r)
+            })?;
+        let lm_path = dir.join(LANDMARKS_FILE);
+        let fingerprint = model.fingerprint();
+        if fingerprint != stored.shape.fingerprint {
+            return Err(LandmarkError::ModelMismatch {
+                path: lm_path,
+                found: stored.shape.fingerprint,
+                expected: fingerprint,
+            });
+        }
+        if stored.shape.dim as usize != model.encoder.len()
+            || stored.shape.kind != model.encoder.kind().code()
+        {
+            return Err(LandmarkError::Invalid {
+                path: lm_path,
+                reason: "its descriptors are not of the kind and length its model makes".into(),
+            });
+        }
+        let landmarks_on_disk = Some(book.landmark_count());
+        let (places, names) = book.into_places();
+        Ok(Site {
+            dir: dir.to_owned(),
+            model,
+            places,
+            landmarks: Vec::new(),
+            floor_heights: super::floors::FloorHeights::load(dir)?.heights(),
+            names,
+            buildings: super::buildings::Buildings::load(dir)?,
+            matching: None,
+            landmarks_on_disk,
+        })
     }
 
     fn load_unlocked(dir: &Path) -> Result<Site, LandmarkError> {
@@ -966,6 +999,7 @@ impl Site {
             names: super::names::SpokenNames::load(dir)?,
             buildings: super::buildings::Buildings::load(dir)?,
             matching: None,
+            landmarks_on_disk: None,
         };
         let stored = Stored {
             base,
@@ -1049,12 +1083,19 @@ impl Site {
 
     /// Write the landmarks atomically, whole: a new base, and no journal.
     pub fn save_landmarks(&self) -> Result<(), LandmarkError> {
-        if self.matching.is_some() {
-            // Its landmarks are int16 rows without sources: saving would
-            // lose them.
+        // Its landmarks are int16 rows without sources, or on disk alone:
+        // saving would lose them.
+        let partial = if self.matching.is_some() {
+            Some("a site loaded for matching cannot be saved")
+        } else if self.landmarks_on_disk.is_some() {
+            Some("a site loaded to enrol into holds only the new landmarks: it cannot be saved")
+        } else {
+            None
+        };
+        if let Some(reason) = partial {
             return Err(LandmarkError::Invalid {
                 path: self.dir.join(LANDMARKS_FILE),
-                reason: "a site loaded for matching cannot be saved".into(),
+                reason: reason.into(),
             });
         }
         let mut w = Writer::default();
@@ -1231,6 +1272,7 @@ impl Site {
         self.matching
             .as_ref()
             .map_or(self.landmarks.len(), Gallery::len)
+            + self.landmarks_on_disk.unwrap_or(0)
     }
 }
 
@@ -1574,7 +1616,7 @@ pub(crate) mod tests {
                 let dir = dir.path().to_owned();
                 std::thread::spawn(move || {
                     // As `enroll` does: compute on a copy, commit under the lock.
-                    let mut scratch = Site::load(&dir).unwrap();
+                    let mut scratch = Site::load_to_enrol(&dir).unwrap();
                     let before = scratch.landmarks.len();
                     scratch
                         .add(
@@ -1584,8 +1626,8 @@ pub(crate) mod tests {
                             vec![0.0, 1.0, 2.0, 3.0],
                         )
                         .unwrap();
-                    Site::edit(&dir, "test edit", false, |site| {
-                        site.append_from(&scratch, before)
+                    Site::edit_places(&dir, "test edit", false, |book| {
+                        book.append_from(&scratch, before)
                     })
                     .unwrap();
                 })
@@ -1632,8 +1674,8 @@ pub(crate) mod tests {
         let mut other = tiny_model();
         other.processing_width = 640;
         Site::create(dir.path(), other, true).unwrap();
-        let err = Site::edit(dir.path(), "test edit", false, |site| {
-            site.append_from(&scratch, 0)
+        let err = Site::edit_places(dir.path(), "test edit", false, |book| {
+            book.append_from(&scratch, 0)
         })
         .unwrap_err();
         assert!(matches!(err, LandmarkError::ModelChanged { .. }), "{err}");

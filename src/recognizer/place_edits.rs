@@ -1,10 +1,11 @@
-//! Edits of the places alone: a place's spoken name (in the site's own
-//! language or another), a floor's or a kind of area's label. They touch
-//! no landmark, so they read no landmark: the places at the head of
-//! `landmarks.bin` (its header checked, its stored checksum read from its
-//! end), the journal's records since, and they append one record naming
-//! the places changed. Renaming a place of a 200 MB campus reads a few
-//! hundred KB instead of loading the site (see the README's cost section).
+//! Edits that read no landmark: a place's spoken name (in the site's own
+//! language or another), a floor's or a kind of area's label, and an
+//! enrolment (landmarks added, places added). They read the places at the
+//! head of `landmarks.bin` (its header checked, its stored checksum read
+//! from its end) and the journal's records since, and append one record:
+//! the places changed, the landmarks added. Renaming a place of a 200 MB
+//! campus reads a few hundred KB instead of loading the site (see the
+//! README's cost section).
 //!
 //! The landmarks' checksum is not checked here (it covers bytes not read);
 //! the daemon's load checks it, as it always did. The model file must be
@@ -31,7 +32,12 @@ pub struct PlaceBook {
     places: Vec<Place>,
     /// The places' names per language (`names.toml`).
     pub names: SpokenNames,
+    /// Landmarks on disk (counted through the journal, not read).
     landmarks: usize,
+    /// The model the landmarks were computed with.
+    fingerprint: u64,
+    /// Landmarks this edit adds.
+    added: Vec<Landmark>,
 }
 
 impl PlaceBook {
@@ -39,9 +45,43 @@ impl PlaceBook {
         &self.places
     }
 
-    /// Landmarks the site holds (counted through the journal, not read).
+    /// Landmarks the site holds (counted through the journal, not read),
+    /// those this edit adds included.
     pub fn landmark_count(&self) -> usize {
-        self.landmarks
+        self.landmarks + self.added.len()
+    }
+
+    pub(super) fn into_places(self) -> (Vec<Place>, SpokenNames) {
+        (self.places, self.names)
+    }
+
+    /// Add the landmarks `scratch` holds from index `from` on, and their
+    /// places that are new (with their names): what an enrolment computed
+    /// on a site loaded earlier ([`Site::load_to_enrol`], or any site).
+    /// Refused if the model changed since.
+    pub fn append_from(&mut self, scratch: &Site, from: usize) -> Result<usize, LandmarkError> {
+        if scratch.model.fingerprint() != self.fingerprint {
+            return Err(LandmarkError::ModelChanged {
+                path: self.dir.clone(),
+            });
+        }
+        let new = scratch.landmarks.get(from..).unwrap_or(&[]);
+        for l in new {
+            let place = &scratch.places[l.place as usize];
+            let index = match self.places.iter().position(|p| p.label == place.label) {
+                Some(i) => i,
+                None => {
+                    self.places.push(place.clone());
+                    self.places.len() - 1
+                }
+            };
+            self.added.push(Landmark {
+                place: index as u32,
+                source: l.source.clone(),
+                descriptor: l.descriptor.clone(),
+            });
+        }
+        Ok(new.len())
     }
 
     /// Give the place `label` the spoken name `spoken`; false (changing
@@ -76,7 +116,7 @@ impl PlaceBook {
 
     /// The places at the head of the base, the journal's edits applied to
     /// them and to a count of the landmarks.
-    fn load(dir: &Path) -> Result<(PlaceBook, Stored), LandmarkError> {
+    pub(super) fn load(dir: &Path) -> Result<(PlaceBook, Stored), LandmarkError> {
         let path = dir.join(LANDMARKS_FILE);
         let (shape, mut places, base) =
             binfile::read_head(&path, LANDMARKS_MAGIC, LANDMARKS_VERSION, |_, r| {
@@ -97,6 +137,8 @@ impl PlaceBook {
             places,
             names: SpokenNames::load(dir)?,
             landmarks: count.0,
+            fingerprint: shape.fingerprint,
+            added: Vec::new(),
         };
         let stored = Stored {
             base,
@@ -168,18 +210,18 @@ impl Edited for PlaceBook {
     }
 
     /// Append what changed since `before` (the places as loaded, with
-    /// `stored` on disk) to the journal.
+    /// `stored` on disk) to the journal. Adding never compacts: it grows
+    /// the live landmarks as much as the files (see [`super::journal`]).
     fn commit(&self, before: &Vec<Place>, stored: &Stored) -> Result<(), LandmarkError> {
-        if self.places == *before {
+        if self.places == *before && self.added.is_empty() {
             return Ok(());
         }
-        // Only `rename` and `relabel` change the places: never their number.
-        let delta = Delta::renaming(before, &self.places, self.landmarks).ok_or_else(|| {
-            LandmarkError::Invalid {
+        // `rename`, `relabel` and `append_from` keep every place where it was.
+        let delta = Delta::growing(before, &self.places, self.landmarks, self.added.clone())
+            .ok_or_else(|| LandmarkError::Invalid {
                 path: self.dir.clone(),
-                reason: "an edit of the places changed how many there are".into(),
-            }
-        })?;
+                reason: "an edit of the places removed or moved one".into(),
+            })?;
         let record = delta.record(stored.base, &stored.shape);
         Ok(journal::append(&self.dir, &stored.journal, &record)?)
     }
@@ -312,19 +354,26 @@ mod tests {
         places[i as usize % places.len()].label.clone()
     }
 
-    /// `op` on `dir`: renames and relabels through `edit_places` when
-    /// `light`, else through `Site::edit`; enrolments and removals always
-    /// through `Site::edit` (they change landmarks). Whether it was refused.
+    /// `op` on `dir`: renames, relabels and enrolments through
+    /// `edit_places` when `light` (an enrolment into a site loaded by
+    /// `load_to_enrol`, as `enroll` does), else through `Site::edit`;
+    /// removals always through `Site::edit`. Whether it was refused.
     fn apply(dir: &Path, op: &Op, light: bool) -> bool {
         let places = Site::load(dir).unwrap().places;
         let result: Result<(), LandmarkError> = match op {
-            Op::Enrol(k) => Site::edit(dir, "enroll", false, |s| {
+            Op::Enrol(k) => {
                 // On one of the floors relabelled: a relabel can collide.
                 let label = format!("floor{}__lift", k % 4);
-                s.add(&label, None, format!("lift#{k}"), vec![*k as f32; 4])
-                    .map(drop)
-            })
-            .map(drop),
+                let (source, d) = (format!("lift#{k}"), vec![*k as f32; 4]);
+                if light {
+                    let mut scratch = Site::load_to_enrol(dir).unwrap();
+                    scratch.add(&label, None, source, d).unwrap();
+                    Site::edit_places(dir, "enroll", false, |b| b.append_from(&scratch, 0))
+                        .map(drop)
+                } else {
+                    Site::edit(dir, "enroll", false, |s| s.add(&label, None, source, d)).map(drop)
+                }
+            }
             Op::Remove(i) => Site::edit(dir, "remove", false, |s| {
                 s.remove(&label_of(&places, *i), None);
                 Ok(())
@@ -413,6 +462,52 @@ mod tests {
                 .len(),
             journal
         );
+    }
+
+    #[test]
+    fn an_enrolment_reads_the_model_and_the_places_and_appends_what_it_adds() {
+        let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        site(a.path(), 30);
+        site(b.path(), 30);
+        let base = inode(&a.path().join(LANDMARKS_FILE));
+        let mut scratch = Site::load_to_enrol(a.path()).unwrap();
+        assert_eq!((scratch.landmarks.len(), scratch.landmark_count()), (0, 90));
+        assert_eq!(scratch.places, Site::load(a.path()).unwrap().places);
+        let err = scratch.save_landmarks().unwrap_err().to_string();
+        assert!(err.contains("only the new landmarks"), "{err}");
+        for k in 0..3 {
+            scratch
+                .add("floor1__room1", None, format!("again#{k}"), vec![1.0; 4])
+                .unwrap();
+        }
+        scratch
+            .add(
+                "floor5__new",
+                Some("the new lab"),
+                "new#0".into(),
+                vec![2.0; 4],
+            )
+            .unwrap();
+        let (book, n) = Site::edit_places(a.path(), "enroll", false, |book| {
+            book.append_from(&scratch, 0)
+        })
+        .unwrap();
+        assert_eq!((n, book.landmark_count(), book.places().len()), (4, 94, 31));
+        assert_eq!(inode(&a.path().join(LANDMARKS_FILE)), base);
+        // The same as enrolling into the whole site.
+        Site::edit(b.path(), "enroll", false, |s| {
+            for k in 0..3 {
+                s.add("floor1__room1", None, format!("again#{k}"), vec![1.0; 4])?;
+            }
+            s.add(
+                "floor5__new",
+                Some("the new lab"),
+                "new#0".into(),
+                vec![2.0; 4],
+            )
+        })
+        .unwrap();
+        assert_eq!(state(a.path()), state(b.path()));
     }
 
     #[test]
