@@ -248,6 +248,13 @@ fn main() {
         "  load (fastest of 3): {load_ms:.0} ms from landmarks.bin alone, {with_journal:.0} ms with the four edits' journal ({})",
         mb(std::fs::metadata(&journal).map_or(0, |m| m.len()))
     );
+    let undo = measure(|| drop(Site::undo(&journalled).unwrap()));
+    println!(
+        "  undo (of the removal): {:.0} ms, {} read, {} written",
+        undo.ms,
+        mb(undo.read),
+        mb(undo.written)
+    );
 }
 
 /// The fastest of three loads, in ms (the first may read from the disk).

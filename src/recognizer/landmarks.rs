@@ -806,7 +806,9 @@ impl Site {
         let _lock = SiteLock::exclusive(dir)?;
         let entry = super::history::newest(dir)?;
         if let Some(kept) = entry.landmarks() {
-            let (header, _) = binfile::read(&kept, LANDMARKS_MAGIC, LANDMARKS_VERSION)?;
+            // The header alone (a campus's file is 200 MB): the kept file is
+            // a link to one the site loaded, and the next load checks it whole.
+            let header = binfile::read_header(&kept, LANDMARKS_MAGIC, LANDMARKS_VERSION)?;
             if !model_file(dir, header.fingerprint).exists() {
                 return Err(LandmarkError::Invalid {
                     path: kept,
