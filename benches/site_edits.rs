@@ -6,10 +6,10 @@
 //! the journal) and written whole (the site saved again, as every edit did
 //! before the journal). Printed per edit: wall time and bytes written
 //! (`wchar` of /proc/self/io: every byte this process handed to write(2)),
-//! and the ratio. A removal's time includes loading the site (under the
-//! writer's lock, to change the site as it is then); a rename reads the
-//! places alone (`Site::edit_places`), and an enrolment the model and the
-//! places (`Site::load_to_enrol`), as the commands do. Bytes read
+//! and the ratio. A rename reads the places alone (`Site::edit_places`),
+//! an enrolment the model and the places (`Site::load_to_enrol`), and a
+//! removal the places and `landmarks.index` (`Site::edit_removing`), as
+//! the commands do; the written-whole copy loads the site. Bytes read
 //! (`rchar`) are printed too.
 //!
 //! `cargo bench --bench site_edits` (about a minute; needs ~1 GB of disk
@@ -68,15 +68,16 @@ fn label(p: usize) -> String {
 
 type Change = fn(&mut Site, &mut ChaCha8Rng);
 
-/// How the commands make an edit: a whole edit (`Site::edit`, the
-/// landmarks loaded), an edit of the places alone (`Site::edit_places`),
-/// or an enrolment into a site loaded without its landmarks
-/// (`Site::load_to_enrol`), appended as `enroll` does. The written-whole
-/// copy always loads the site.
+/// How the commands make an edit: an edit of the places alone
+/// (`Site::edit_places`), an enrolment into a site loaded without its
+/// landmarks (`Site::load_to_enrol`), appended as `enroll` does, or a
+/// removal. The written-whole copy always loads the site.
 enum Appended {
-    Site(Change),
     Places(fn(&mut PlaceBook)),
     Enrolled(Change),
+    /// `Site::edit_removing`: the landmarks' places and sources from
+    /// `landmarks.index`, not the landmarks.
+    Removal(fn(&mut PlaceBook)),
 }
 
 fn enrol_a_place(site: &mut Site, rng: &mut ChaCha8Rng) {
@@ -102,6 +103,10 @@ fn rename_a_places_name(book: &mut PlaceBook) {
 
 fn relabel_a_floors_places(book: &mut PlaceBook) {
     book.relabel(Level::Floor, "floor7", "floor77").unwrap();
+}
+
+fn remove_a_places_landmarks(book: &mut PlaceBook) {
+    assert_eq!(book.remove(&label(4321), None).unwrap(), PER_PLACE);
 }
 
 fn remove_a_place(site: &mut Site, _: &mut ChaCha8Rng) {
@@ -156,9 +161,12 @@ fn main() {
     (copy.places, copy.landmarks) = (site.places.clone(), site.landmarks.clone());
     copy.save_landmarks().unwrap();
     drop((site, copy));
+    let size = |name: &str| mb(std::fs::metadata(journalled.join(name)).map_or(0, |m| m.len()));
     println!(
-        "site_edits: {} landmarks of {PLACES} places, {len} values each; landmarks.bin {} (written in {ms:.0} ms)",
+        "site_edits: {} landmarks of {PLACES} places, {len} values each; landmarks.bin {}, landmarks.index {} ({} written in {ms:.0} ms)",
         PLACES * PER_PLACE,
+        size(roomsense::recognizer::landmarks::LANDMARKS_FILE),
+        size(roomsense::recognizer::landmark_index::INDEX_FILE),
         mb(bytes)
     );
     let edits: [(&str, Appended, Change); 4] = [
@@ -179,7 +187,7 @@ fn main() {
         ),
         (
             "remove a place",
-            Appended::Site(remove_a_place),
+            Appended::Removal(remove_a_places_landmarks),
             remove_a_place,
         ),
     ];
@@ -190,13 +198,6 @@ fn main() {
     for (name, appended, change) in edits {
         let mut edit_rng = ChaCha8Rng::seed_from_u64(11);
         let a = measure(|| match appended {
-            Appended::Site(change) => {
-                Site::edit(&journalled, name, false, |s| {
-                    change(s, &mut edit_rng);
-                    anyhow::Ok(())
-                })
-                .unwrap();
-            }
             Appended::Enrolled(change) => {
                 let mut scratch = Site::load_to_enrol(&journalled).unwrap();
                 change(&mut scratch, &mut edit_rng);
@@ -207,6 +208,13 @@ fn main() {
             }
             Appended::Places(change) => {
                 Site::edit_places(&journalled, name, false, |book| {
+                    change(book);
+                    anyhow::Ok(())
+                })
+                .unwrap();
+            }
+            Appended::Removal(change) => {
+                Site::edit_removing(&journalled, name, false, |book| {
                     change(book);
                     anyhow::Ok(())
                 })

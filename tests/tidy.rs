@@ -33,6 +33,7 @@ const TOUCH_FILES: &[&str] = &[
     "src/recognizer/floors.rs",
     "src/recognizer/history.rs",
     "src/recognizer/journal.rs",
+    "src/recognizer/landmark_index.rs",
     "src/recognizer/landmarks.rs",
     "src/recognizer/names.rs",
     "src/recognizer/place_edits.rs",

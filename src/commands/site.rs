@@ -676,18 +676,19 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
             source,
             dry_run,
         } => {
-            let (site, n) = Site::edit(site, &command_line(), *dry_run, |site| {
-                let n = site.remove(place, source.as_deref());
+            // The landmarks' places and sources are read, not their descriptors.
+            let (book, n) = Site::edit_removing(site, &command_line(), *dry_run, |book| {
+                let n = book.remove(place, source.as_deref())?;
                 if n == 0 {
                     // Nothing was removed: the place's recordings are as they were.
-                    let recordings = site.recordings_of(place);
+                    let recordings = book.recordings_of(place);
                     match source {
                         Some(s) if !recordings.is_empty() => bail!(
                             "no landmark of {place:?} from {s:?} in {} (sources are matched whole; {place:?} has: {})",
-                            site.dir.display(),
+                            book.dir.display(),
                             recordings.join("; ")
                         ),
-                        _ => bail!("{}", missing_place(&site.dir, &site.places, place)),
+                        _ => bail!("{}", missing_place(&book.dir, book.places(), place)),
                     }
                 }
                 Ok(n)
@@ -695,12 +696,12 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
             if *dry_run {
                 outln!(
                     "dry run: would remove {n} landmarks of {place}, leaving {}; nothing written",
-                    site.landmarks.len()
+                    book.landmark_count()
                 );
             } else {
                 outln!(
                     "removed {n} landmarks of {place}; {} left (`roomsense landmarks undo` restores them)",
-                    site.landmarks.len()
+                    book.landmark_count()
                 );
             }
         }

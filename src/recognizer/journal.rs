@@ -47,7 +47,7 @@ pub const JOURNAL_FILE: &str = "landmarks.journal";
 const JOURNAL_MAGIC: &[u8; 8] = b"RSJOURNL";
 const JOURNAL_VERSION: u32 = 1;
 /// In a place map: the place was removed.
-const GONE: u32 = u32::MAX;
+pub(super) const GONE: u32 = u32::MAX;
 
 /// What the site looked like before an edit, enough to find what it changed.
 #[derive(Debug, Clone)]
@@ -187,32 +187,44 @@ impl Delta {
         })
     }
 
-    /// The edit that turned the places `before` into `after` (each kept
-    /// where it was, renamed or relabelled, and new ones after them) and
-    /// added the landmarks `added`, on a site of `landmarks` landmarks it
-    /// removes none of. `None` when places were removed or moved.
-    pub fn growing(
+    /// The edit that removed the landmarks `removed` (increasing indices)
+    /// of a site of `landmarks`, moved each place of `before` through
+    /// `place_map` (`None`: each kept where it was) to `after`, which may
+    /// rename them and add new ones after them, and added `added`. `None`
+    /// when the map sends two places to one or outside `after`.
+    pub fn of_places(
         before: &[Place],
         after: &[Place],
+        place_map: Option<Vec<u32>>,
         landmarks: usize,
+        removed: Vec<u32>,
         added: Vec<Landmark>,
     ) -> Option<Delta> {
-        if before.len() > after.len() {
-            return None;
+        let mut source_of: Vec<Option<usize>> = vec![None; after.len()];
+        for p in 0..before.len() {
+            let q = place_map
+                .as_ref()
+                .map_or(Some(p as u32), |m| m.get(p).copied())?;
+            if q == GONE {
+                continue;
+            }
+            if source_of.get_mut(q as usize)?.replace(p).is_some() {
+                return None;
+            }
         }
         let set_places = after
             .iter()
             .enumerate()
-            .filter(|&(q, a)| before.get(q) != Some(a))
+            .filter(|&(q, a)| source_of[q].map(|p| &before[p]) != Some(a))
             .map(|(q, a)| Some((u32::try_from(q).ok()?, a.clone())))
             .collect::<Option<Vec<_>>>()?;
         Some(Delta {
             before_places: u32::try_from(before.len()).ok()?,
             before_landmarks: u32::try_from(landmarks).ok()?,
-            place_map: None,
+            place_map,
             after_places: u32::try_from(after.len()).ok()?,
             set_places,
-            removed: Vec::new(),
+            removed,
             added,
         })
     }

@@ -43,8 +43,9 @@ use std::time::{Duration, Instant};
 
 use rustix::fs::{FlockOperation, flock};
 
-use super::binfile::{self, Decode, FileError, Header, Writer};
+use super::binfile::{self, Decode, FileError, Header, Stamp, Writer};
 use super::journal::{self, Delta, Snapshot};
+use super::landmark_index;
 use super::matcher::Gallery;
 use crate::features::cmd::{CmdBlock, CmdGain, CmdModel, CmdReading, CmdSpec};
 use crate::features::codebook::Codebook;
@@ -817,6 +818,11 @@ impl Site {
             }
         }
         super::history::restore(dir, &entry)?;
+        // The index names the base the edit left; a removal reads the
+        // restored one's keys (and indexes it) instead.
+        if let Err(e) = landmark_index::remove(dir) {
+            tracing::warn!(error = %e, "could not remove the landmarks' index");
+        }
         Ok(entry)
     }
 
@@ -899,6 +905,11 @@ impl Site {
             matching: None,
             landmarks_on_disk,
         })
+    }
+
+    /// [`Site::load`] without taking the lock: for a writer that holds it.
+    pub(super) fn load_whole_unlocked(dir: &Path) -> Result<Site, LandmarkError> {
+        Site::load_unlocked(dir)
     }
 
     fn load_unlocked(dir: &Path) -> Result<Site, LandmarkError> {
@@ -1112,13 +1123,18 @@ impl Site {
         let header =
             self.model
                 .rows_header(LANDMARKS_MAGIC, LANDMARKS_VERSION, self.landmarks.len());
-        binfile::write_atomic(
-            &self.dir.join(LANDMARKS_FILE),
-            &binfile::encode(&header, &w.buf),
-        )?;
+        let bytes = binfile::encode(&header, &w.buf);
+        // The old base's index goes first: never beside a base it does not index.
+        landmark_index::remove(&self.dir)?;
+        binfile::write_atomic(&self.dir.join(LANDMARKS_FILE), &bytes)?;
         // After the commit point: a journal left by a crash here follows
         // the old base and is ignored.
         journal::remove(&self.dir)?;
+        let keys = self.landmarks.iter().map(|l| (l.place, l.source.as_str()));
+        if let Err(e) = landmark_index::write(&self.dir, Stamp::of(&bytes), &header, keys) {
+            // The edit is saved; a removal will read the base instead.
+            tracing::warn!(error = %e, "could not write the landmarks' index");
+        }
         Ok(())
     }
 

@@ -9,6 +9,7 @@ pub mod filter;
 pub mod floors;
 pub mod history;
 pub mod journal;
+pub mod landmark_index;
 pub mod landmarks;
 pub mod matcher;
 pub mod names;

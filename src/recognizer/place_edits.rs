@@ -15,11 +15,12 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use super::binfile::{self, FileError};
-use super::journal::{self, Delta};
+use super::journal::{self, Delta, GONE};
+use super::landmark_index::{self, Key};
 use super::landmarks::{
     Edited, LANDMARKS_FILE, LANDMARKS_MAGIC, LANDMARKS_VERSION, Landmark, LandmarkError,
     LandmarkSink, Level, Place, Site, SiteLock, Stored, check_text, edit_as, model_file,
-    parse_places,
+    parse_places, recording, source_matches,
 };
 use super::names::SpokenNames;
 use crate::speech::wording::spoken_name;
@@ -38,6 +39,13 @@ pub struct PlaceBook {
     fingerprint: u64,
     /// Landmarks this edit adds.
     added: Vec<Landmark>,
+    /// Each landmark's place and source, for a removal
+    /// ([`Site::edit_removing`]); `None` for the other edits.
+    keys: Option<Vec<Key>>,
+    /// What this edit removes: landmarks (increasing indices) and, when a
+    /// place went with its last landmark, where each place moves.
+    removed: Vec<u32>,
+    place_map: Option<Vec<u32>>,
 }
 
 impl PlaceBook {
@@ -48,7 +56,68 @@ impl PlaceBook {
     /// Landmarks the site holds (counted through the journal, not read),
     /// those this edit adds included.
     pub fn landmark_count(&self) -> usize {
-        self.landmarks + self.added.len()
+        self.landmarks + self.added.len() - self.removed.len()
+    }
+
+    /// Remove the landmarks of the place `label` (those from `source`
+    /// alone, matched as [`super::landmarks::source_matches`] matches) and
+    /// the place with its last one, as [`Site::remove`] does; how many.
+    /// Only in [`Site::edit_removing`], once per edit.
+    pub fn remove(&mut self, label: &str, source: Option<&str>) -> Result<usize, LandmarkError> {
+        let invalid = |reason: &str| LandmarkError::Invalid {
+            path: self.dir.clone(),
+            reason: reason.into(),
+        };
+        let Some(keys) = &self.keys else {
+            return Err(invalid(
+                "a removal needs the site loaded by Site::edit_removing",
+            ));
+        };
+        if !self.removed.is_empty() || self.place_map.is_some() || !self.added.is_empty() {
+            return Err(invalid("one removal per edit, and nothing added with it"));
+        }
+        let Some(p) = self.places.iter().position(|x| x.label == label) else {
+            return Ok(0);
+        };
+        let of_place = |k: &Key| k.place as usize == p;
+        let removed: Vec<u32> = (0u32..)
+            .zip(keys)
+            .filter(|(_, k)| of_place(k) && source.is_none_or(|s| source_matches(&k.source, s)))
+            .map(|(i, _)| i)
+            .collect();
+        if keys.iter().filter(|k| of_place(k)).count() == removed.len() {
+            let gone = p as u32;
+            let map = (0..self.places.len() as u32)
+                .map(|q| match q.cmp(&gone) {
+                    std::cmp::Ordering::Less => q,
+                    std::cmp::Ordering::Equal => GONE,
+                    std::cmp::Ordering::Greater => q - 1,
+                })
+                .collect();
+            self.places.remove(p);
+            self.place_map = Some(map);
+        }
+        let n = removed.len();
+        self.removed = removed;
+        Ok(n)
+    }
+
+    /// The distinct recordings of the place `label` (for an error that
+    /// says what there is); empty without the keys.
+    pub fn recordings_of(&self, label: &str) -> Vec<&str> {
+        let Some(p) = self.places.iter().position(|x| x.label == label) else {
+            return Vec::new();
+        };
+        let mut out: Vec<&str> = self
+            .keys
+            .iter()
+            .flatten()
+            .filter(|k| k.place as usize == p)
+            .map(|k| recording(&k.source))
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
     }
 
     pub(super) fn into_places(self) -> (Vec<Place>, SpokenNames) {
@@ -60,6 +129,12 @@ impl PlaceBook {
     /// on a site loaded earlier ([`Site::load_to_enrol`], or any site).
     /// Refused if the model changed since.
     pub fn append_from(&mut self, scratch: &Site, from: usize) -> Result<usize, LandmarkError> {
+        if !self.removed.is_empty() || self.place_map.is_some() {
+            return Err(LandmarkError::Invalid {
+                path: self.dir.clone(),
+                reason: "nothing is added in an edit that removes".into(),
+            });
+        }
         if scratch.model.fingerprint() != self.fingerprint {
             return Err(LandmarkError::ModelChanged {
                 path: self.dir.clone(),
@@ -115,8 +190,19 @@ impl PlaceBook {
     }
 
     /// The places at the head of the base, the journal's edits applied to
-    /// them and to a count of the landmarks.
+    /// them and to a count of the landmarks; with `keys`, to each
+    /// landmark's place and source too, from the index or (when it has
+    /// none of this base) from the base itself, the index then written
+    /// when `index` (under the writer's lock).
     pub(super) fn load(dir: &Path) -> Result<(PlaceBook, Stored), LandmarkError> {
+        PlaceBook::load_keyed(dir, false, false)
+    }
+
+    fn load_keyed(
+        dir: &Path,
+        keys: bool,
+        index: bool,
+    ) -> Result<(PlaceBook, Stored), LandmarkError> {
         let path = dir.join(LANDMARKS_FILE);
         let (shape, mut places, base) =
             binfile::read_head(&path, LANDMARKS_MAGIC, LANDMARKS_VERSION, |_, r| {
@@ -130,15 +216,37 @@ impl PlaceBook {
             path: model,
             source,
         })?;
-        let mut count = LandmarkCount(shape.count as usize);
-        let journal = journal::replay(dir, base, &shape, &mut places, &mut count)?;
+        let keys = match keys {
+            false => None,
+            true => Some(match landmark_index::read(dir, base, shape.count) {
+                Some(keys) => keys,
+                None => {
+                    let keys = base_keys(&path)?;
+                    if index {
+                        let pairs = keys.iter().map(|k| (k.place, k.source.as_str()));
+                        if let Err(e) = landmark_index::write(dir, base, &shape, pairs) {
+                            tracing::warn!(error = %e, "could not write the landmarks' index");
+                        }
+                    }
+                    keys
+                }
+            }),
+        };
+        let mut sink = Landmarks {
+            count: shape.count as usize,
+            keys,
+        };
+        let journal = journal::replay(dir, base, &shape, &mut places, &mut sink)?;
         let book = PlaceBook {
             dir: dir.to_owned(),
             places,
             names: SpokenNames::load(dir)?,
-            landmarks: count.0,
+            landmarks: sink.count,
             fingerprint: shape.fingerprint,
             added: Vec::new(),
+            keys: sink.keys,
+            removed: Vec::new(),
+            place_map: None,
         };
         let stored = Stored {
             base,
@@ -150,22 +258,70 @@ impl PlaceBook {
     }
 }
 
-/// The landmarks as a count: what the journal's edits do to their number.
-struct LandmarkCount(usize);
+/// Each landmark's place and source, read from the base whole (its
+/// checksum checked); the descriptors are read past.
+fn base_keys(path: &Path) -> Result<Vec<Key>, LandmarkError> {
+    let invalid = |reason: String| LandmarkError::Invalid {
+        path: path.to_owned(),
+        reason,
+    };
+    let (_, keys, _) = binfile::read_streamed(path, LANDMARKS_MAGIC, LANDMARKS_VERSION, |h, r| {
+        parse_places(r).map_err(invalid)?;
+        let mut keys = Vec::new();
+        for i in 0..h.count {
+            let l = Landmark::read(r, h.dim).map_err(|e| invalid(format!("landmark {i}: {e}")))?;
+            keys.push(Key {
+                place: l.place,
+                source: l.source,
+            });
+        }
+        Ok::<_, LandmarkError>(keys)
+    })?;
+    Ok(keys)
+}
 
-impl LandmarkSink for LandmarkCount {
+/// The landmarks as a count and, for a removal, their keys: what the
+/// journal's edits do to them.
+struct Landmarks {
+    count: usize,
+    keys: Option<Vec<Key>>,
+}
+
+impl LandmarkSink for Landmarks {
     fn count(&self) -> usize {
-        self.0
+        self.count
     }
 
-    fn push(&mut self, _: Landmark) {
-        self.0 += 1;
+    fn push(&mut self, landmark: Landmark) {
+        self.count += 1;
+        if let Some(keys) = &mut self.keys {
+            keys.push(Key {
+                place: landmark.place,
+                source: landmark.source,
+            });
+        }
     }
 
     /// The removals were checked against the count by the caller
     /// ([`Delta::apply`]: increasing, below it).
-    fn keep(&mut self, removed: &[u32], _: &dyn Fn(u32) -> u32, _: u32) -> Result<(), String> {
-        self.0 -= removed.len();
+    fn keep(&mut self, removed: &[u32], map: &dyn Fn(u32) -> u32, gone: u32) -> Result<(), String> {
+        self.count -= removed.len();
+        let Some(keys) = &mut self.keys else {
+            return Ok(());
+        };
+        let mut removed = removed.iter().peekable();
+        let mut kept = Vec::with_capacity(keys.len());
+        for (i, mut key) in (0u32..).zip(std::mem::take(keys)) {
+            if removed.next_if_eq(&&i).is_some() {
+                continue;
+            }
+            key.place = map(key.place);
+            if key.place == gone {
+                return Err(format!("landmark {i} is kept, its place removed"));
+            }
+            kept.push(key);
+        }
+        *keys = kept;
         Ok(())
     }
 }
@@ -186,6 +342,54 @@ impl Site {
         E: From<LandmarkError>,
     {
         edit_as(dir, what, dry_run, change)
+    }
+}
+
+impl Site {
+    /// [`Site::edit_places`] for a removal ([`PlaceBook::remove`]): the
+    /// book holds each landmark's place and source too, from
+    /// `landmarks.index` (a few MB for a campus) or, when it has none of
+    /// this base, from the base, which is then indexed.
+    pub fn edit_removing<T, E>(
+        dir: &Path,
+        what: &str,
+        dry_run: bool,
+        change: impl FnOnce(&mut PlaceBook) -> Result<T, E>,
+    ) -> Result<(PlaceBook, T), E>
+    where
+        E: From<LandmarkError>,
+    {
+        edit_as(dir, what, dry_run, |keyed: &mut Keyed| change(&mut keyed.0))
+            .map(|(keyed, out)| (keyed.0, out))
+    }
+}
+
+/// A [`PlaceBook`] loaded with its landmarks' keys.
+#[derive(Debug)]
+struct Keyed(PlaceBook);
+
+impl Edited for Keyed {
+    type Before = Vec<Place>;
+
+    fn load_shared(dir: &Path) -> Result<Keyed, LandmarkError> {
+        let _lock = SiteLock::shared(dir)?;
+        PlaceBook::load_keyed(dir, true, false).map(|(book, _)| Keyed(book))
+    }
+
+    fn load_stored(dir: &Path) -> Result<(Keyed, Stored), LandmarkError> {
+        PlaceBook::load_keyed(dir, true, true).map(|(book, stored)| (Keyed(book), stored))
+    }
+
+    fn before(&self) -> Vec<Place> {
+        self.0.before()
+    }
+
+    fn names(&self) -> &SpokenNames {
+        &self.0.names
+    }
+
+    fn commit(&self, before: &Vec<Place>, stored: &Stored) -> Result<(), LandmarkError> {
+        self.0.commit(before, stored)
     }
 }
 
@@ -210,18 +414,38 @@ impl Edited for PlaceBook {
     }
 
     /// Append what changed since `before` (the places as loaded, with
-    /// `stored` on disk) to the journal. Adding never compacts: it grows
-    /// the live landmarks as much as the files (see [`super::journal`]).
+    /// `stored` on disk) to the journal; or, when the files would then hold
+    /// as many removed landmarks as live ones, write the site whole, as
+    /// [`Site::edit`] does (adding never does: it grows the live landmarks
+    /// as much as the files; see [`super::journal`]).
     fn commit(&self, before: &Vec<Place>, stored: &Stored) -> Result<(), LandmarkError> {
-        if self.places == *before && self.added.is_empty() {
+        if self.places == *before && self.added.is_empty() && self.removed.is_empty() {
             return Ok(());
         }
-        // `rename`, `relabel` and `append_from` keep every place where it was.
-        let delta = Delta::growing(before, &self.places, self.landmarks, self.added.clone())
-            .ok_or_else(|| LandmarkError::Invalid {
-                path: self.dir.clone(),
-                reason: "an edit of the places removed or moved one".into(),
-            })?;
+        let delta = Delta::of_places(
+            before,
+            &self.places,
+            self.place_map.clone(),
+            self.landmarks,
+            self.removed.clone(),
+            self.added.clone(),
+        )
+        .ok_or_else(|| LandmarkError::Invalid {
+            path: self.dir.clone(),
+            reason: "an edit of the places moved two places to one".into(),
+        })?;
+        let on_disk = stored.base_landmarks + stored.journal.added + self.added.len() as u64;
+        if on_disk >= 2 * self.landmark_count() as u64 {
+            // Under the writer's lock: the site is as `before` was.
+            let mut site = Site::load_whole_unlocked(&self.dir)?;
+            delta
+                .apply(&mut site.places, &mut site.landmarks)
+                .map_err(|reason| LandmarkError::Invalid {
+                    path: self.dir.clone(),
+                    reason,
+                })?;
+            return site.save_landmarks();
+        }
         let record = delta.record(stored.base, &stored.shape);
         Ok(journal::append(&self.dir, &stored.journal, &record)?)
     }
@@ -309,6 +533,7 @@ pub(super) fn relabel(
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+    use crate::recognizer::binfile::Stamp;
     use crate::recognizer::journal::JOURNAL_FILE;
     use crate::recognizer::landmarks::tests::tiny_model;
     use proptest::prelude::*;
@@ -348,6 +573,9 @@ mod tests {
         RelabelFloor(u32, u32),
         Enrol(u32),
         Remove(u32),
+        /// One frame of a place: `walk.mp4#k`.
+        RemoveFrame(u32, u32),
+        Undo,
     }
 
     fn label_of(places: &[Place], i: u32) -> String {
@@ -356,8 +584,8 @@ mod tests {
 
     /// `op` on `dir`: renames, relabels and enrolments through
     /// `edit_places` when `light` (an enrolment into a site loaded by
-    /// `load_to_enrol`, as `enroll` does), else through `Site::edit`;
-    /// removals always through `Site::edit`. Whether it was refused.
+    /// `load_to_enrol`, as `enroll` does) and removals through
+    /// `edit_removing`, else through `Site::edit`. Whether it was refused.
     fn apply(dir: &Path, op: &Op, light: bool) -> bool {
         let places = Site::load(dir).unwrap().places;
         let result: Result<(), LandmarkError> = match op {
@@ -374,6 +602,21 @@ mod tests {
                     Site::edit(dir, "enroll", false, |s| s.add(&label, None, source, d)).map(drop)
                 }
             }
+            Op::Undo => Site::undo(dir).map(drop),
+            Op::RemoveFrame(i, k) if light => Site::edit_removing(dir, "remove", false, |b| {
+                b.remove(&label_of(&places, *i), Some(&format!("walk.mp4#{k}")))
+                    .map(drop)
+            })
+            .map(drop),
+            Op::RemoveFrame(i, k) => Site::edit(dir, "remove", false, |s| {
+                s.remove(&label_of(&places, *i), Some(&format!("walk.mp4#{k}")));
+                Ok(())
+            })
+            .map(drop),
+            Op::Remove(i) if light => Site::edit_removing(dir, "remove", false, |b| {
+                b.remove(&label_of(&places, *i), None).map(drop)
+            })
+            .map(drop),
             Op::Remove(i) => Site::edit(dir, "remove", false, |s| {
                 s.remove(&label_of(&places, *i), None);
                 Ok(())
@@ -511,6 +754,62 @@ mod tests {
     }
 
     #[test]
+    fn a_removal_reads_the_index_and_without_one_reads_the_base_and_indexes_it() {
+        let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        site(a.path(), 30);
+        site(b.path(), 30);
+        let index = a.path().join(landmark_index::INDEX_FILE);
+        assert!(index.exists(), "a whole write indexes the base");
+        let remove = |dir: &Path, place: &str, light: bool| {
+            if light {
+                Site::edit_removing(dir, "remove", false, |b| b.remove(place, None))
+                    .unwrap()
+                    .1
+            } else {
+                Site::edit(dir, "remove", false, |s| {
+                    Ok::<_, LandmarkError>(s.remove(place, None))
+                })
+                .unwrap()
+                .1
+            }
+        };
+        let base = inode(&a.path().join(LANDMARKS_FILE));
+        assert_eq!(remove(a.path(), "floor1__room4", true), 3);
+        assert_eq!(remove(b.path(), "floor1__room4", false), 3);
+        assert_eq!(inode(&a.path().join(LANDMARKS_FILE)), base);
+        assert_eq!(state(a.path()), state(b.path()));
+        // A damaged index is read past, and written again.
+        std::fs::write(&index, b"RSLMINDX and then nothing of use").unwrap();
+        assert_eq!(remove(a.path(), "floor2__room8", true), 3);
+        assert_eq!(remove(b.path(), "floor2__room8", false), 3);
+        assert_eq!(state(a.path()), state(b.path()));
+        let base = Stamp::of(&std::fs::read(a.path().join(LANDMARKS_FILE)).unwrap());
+        assert_eq!(
+            landmark_index::read(a.path(), base, 90).map(|k| k.len()),
+            Some(90)
+        );
+        // An undo leaves no index naming the base it undid.
+        Site::undo(a.path()).unwrap();
+        Site::undo(b.path()).unwrap();
+        assert_eq!(remove(a.path(), "floor0__room0", true), 3);
+        assert_eq!(remove(b.path(), "floor0__room0", false), 3);
+        assert_eq!(state(a.path()), state(b.path()));
+        // A place's own frame, and a frame it does not have.
+        let err = Site::edit_removing(a.path(), "remove", false, |b| {
+            let n = b.remove("floor1__room1", Some("walk.mp4#99"))?;
+            if n == 0 {
+                return Err(anyhow::anyhow!(
+                    "has {}",
+                    b.recordings_of("floor1__room1").join("; ")
+                ));
+            }
+            Ok(n)
+        })
+        .unwrap_err();
+        assert_eq!(err.to_string(), "has walk.mp4");
+    }
+
+    #[test]
     fn a_dry_run_or_a_refused_change_writes_nothing_and_keeps_no_history() {
         let dir = tempfile::tempdir().unwrap();
         site(dir.path(), 6);
@@ -588,6 +887,8 @@ mod tests {
             (0..4u32, 0..5u32).prop_map(|(a, b)| Op::RelabelFloor(a, b)),
             (0..9u32).prop_map(Op::Enrol),
             (0..40u32).prop_map(Op::Remove),
+            (0..40u32, 0..24u32).prop_map(|(i, k)| Op::RemoveFrame(i, k)),
+            Just(Op::Undo),
         ]
     }
 
