@@ -14,7 +14,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use super::binfile::{self, FileError};
+use super::binfile::{self, FileError, Header, Stamp};
 use super::journal::{self, Delta, GONE};
 use super::landmark_index::{self, Key};
 use super::landmarks::{
@@ -217,20 +217,8 @@ impl PlaceBook {
             source,
         })?;
         let keys = match keys {
+            true => Some(keys_of_base(dir, base, &shape, places.len(), index)?),
             false => None,
-            true => Some(match landmark_index::read(dir, base, shape.count) {
-                Some(keys) => keys,
-                None => {
-                    let keys = base_keys(&path)?;
-                    if index {
-                        let pairs = keys.iter().map(|k| (k.place, k.source.as_str()));
-                        if let Err(e) = landmark_index::write(dir, base, &shape, pairs) {
-                            tracing::warn!(error = %e, "could not write the landmarks' index");
-                        }
-                    }
-                    keys
-                }
-            }),
         };
         let mut sink = Landmarks {
             count: shape.count as usize,
@@ -256,6 +244,33 @@ impl PlaceBook {
         };
         Ok((book, stored))
     }
+}
+
+/// Each landmark's place and source of the base `base` (`shape` its
+/// header, `places` its places): from the index, or read from the base
+/// and then (when `index`) indexed.
+fn keys_of_base(
+    dir: &Path,
+    base: Stamp,
+    shape: &Header,
+    places: usize,
+    index: bool,
+) -> Result<Vec<Key>, LandmarkError> {
+    // An index naming a place the base does not have is not this base's,
+    // whatever its stamp says.
+    let indexed = landmark_index::read(dir, base, shape.count)
+        .filter(|keys| keys.iter().all(|k| (k.place as usize) < places));
+    if let Some(keys) = indexed {
+        return Ok(keys);
+    }
+    let keys = base_keys(&dir.join(LANDMARKS_FILE))?;
+    if index {
+        let pairs = keys.iter().map(|k| (k.place, k.source.as_str()));
+        if let Err(e) = landmark_index::write(dir, base, shape, pairs) {
+            tracing::warn!(error = %e, "could not write the landmarks' index");
+        }
+    }
+    Ok(keys)
 }
 
 /// Each landmark's place and source, read from the base whole (its
@@ -533,7 +548,6 @@ pub(super) fn relabel(
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::recognizer::binfile::Stamp;
     use crate::recognizer::journal::JOURNAL_FILE;
     use crate::recognizer::landmarks::tests::tiny_model;
     use proptest::prelude::*;
