@@ -909,6 +909,31 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(24))]
 
+        /// An index cut short or with a byte changed is read past: the
+        /// removal is still that of the whole site.
+        #[test]
+        fn a_damaged_index_never_misleads_a_removal(
+            at in 0usize..4096,
+            xor in 1u8..,
+            cut in proptest::bool::ANY,
+        ) {
+            let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+            site(a.path(), 8);
+            site(b.path(), 8);
+            let index = a.path().join(landmark_index::INDEX_FILE);
+            let mut bytes = std::fs::read(&index).unwrap();
+            let at = at % bytes.len();
+            if cut {
+                bytes.truncate(at);
+            } else {
+                bytes[at] ^= xor;
+            }
+            std::fs::write(&index, &bytes).unwrap();
+            prop_assert!(!apply(a.path(), &Op::Remove(3), true));
+            prop_assert!(!apply(b.path(), &Op::Remove(3), false));
+            prop_assert_eq!(state(a.path()), state(b.path()));
+        }
+
         /// Any mix of edits makes the same site whether its renames and
         /// relabels are edits of the places or whole edits.
         #[test]
