@@ -803,12 +803,12 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 outln!("dry run: would undo `{}`; nothing written", entry.what);
             } else {
                 let entry = Site::undo(site)?;
-                let now = Site::load(site)?;
+                let now = roomsense::recognizer::place_edits::PlaceBook::read(site)?;
                 outln!(
                     "undid `{}`: {} places, {} landmarks (`systemctl reload roomsense` makes a running daemon use them)",
                     entry.what,
-                    now.places.len(),
-                    now.landmarks.len()
+                    now.places().len(),
+                    now.landmark_count()
                 );
             }
         }

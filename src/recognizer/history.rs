@@ -22,11 +22,13 @@ use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
 /// The site's files an edit may replace (or, the journal, append to).
-pub const EDITED_FILES: [&str; 4] = [
+pub const EDITED_FILES: [&str; 5] = [
     "landmarks.bin",
     super::journal::JOURNAL_FILE,
     "names.toml",
     "floors.json",
+    // Kept with the base it indexes, so an undo restores both.
+    super::landmark_index::INDEX_FILE,
 ];
 /// Where an entry records the journal's length before the edit.
 const JOURNAL_LENGTH_FILE: &str = "journal-length";

@@ -10,9 +10,10 @@
 //!
 //! It is not a commit point and holds nothing the base does not: it is
 //! removed before every whole write of `landmarks.bin` and written after
-//! it, and one missing, damaged or naming another base (a crash between
-//! the two, an undo) is ignored: the keys are then read from the base, and
-//! the index written again under the writer's lock.
+//! it, and kept in the history with its base (an undo restores both). One
+//! missing, damaged or naming another base (a crash between the two) is
+//! ignored: the keys are then read from the base, and the index written
+//! again under the writer's lock.
 
 use std::path::Path;
 

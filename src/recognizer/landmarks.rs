@@ -818,15 +818,10 @@ impl Site {
             }
         }
         super::history::restore(dir, &entry)?;
-        // The index names the base the edit left; a removal reads the
-        // restored one's keys (and indexes it) instead.
-        if let Err(e) = landmark_index::remove(dir) {
-            tracing::warn!(error = %e, "could not remove the landmarks' index");
-        }
         Ok(entry)
     }
 
-    fn require_site(dir: &Path) -> Result<(), LandmarkError> {
+    pub(super) fn require_site(dir: &Path) -> Result<(), LandmarkError> {
         let lm_path = dir.join(LANDMARKS_FILE);
         match std::fs::metadata(&lm_path) {
             Ok(_) => Ok(()),

@@ -49,6 +49,13 @@ pub struct PlaceBook {
 }
 
 impl PlaceBook {
+    /// The places of the site in `dir` as they are (under the reader's
+    /// lock), without reading its landmarks.
+    pub fn read(dir: &Path) -> Result<PlaceBook, LandmarkError> {
+        Site::require_site(dir)?;
+        <PlaceBook as Edited>::load_shared(dir)
+    }
+
     pub fn places(&self) -> &[Place] {
         &self.places
     }
@@ -802,9 +809,12 @@ mod tests {
             landmark_index::read(a.path(), base, 90).map(|k| k.len()),
             Some(90)
         );
-        // An undo leaves no index naming the base it undid.
+        // An undo puts back the index with the base it indexes.
         Site::undo(a.path()).unwrap();
         Site::undo(b.path()).unwrap();
+        let base = std::fs::read(a.path().join(LANDMARKS_FILE)).unwrap();
+        let count = u32::from_le_bytes(base[20..24].try_into().unwrap());
+        assert!(landmark_index::read(a.path(), Stamp::of(&base), count).is_some());
         assert_eq!(remove(a.path(), "floor0__room0", true), 3);
         assert_eq!(remove(b.path(), "floor0__room0", false), 3);
         assert_eq!(state(a.path()), state(b.path()));
