@@ -98,7 +98,7 @@ fn rename_a_floor(site: &mut Site, _: &mut ChaCha8Rng) {
 }
 
 fn rename_a_places_name(book: &mut PlaceBook) {
-    book.rename(&label(1234), "the seminar room");
+    assert!(book.rename(&label(1234), "the seminar room").unwrap());
 }
 
 fn relabel_a_floors_places(book: &mut PlaceBook) {

@@ -183,7 +183,7 @@ pub fn enroll(args: &EnrollArgs) -> anyhow::Result<()> {
         Site::edit_places(&args.site, &what, args.dry_run, |book| {
             book.append_from(scratch, from)?;
             if let Some((place, name)) = rename {
-                book.rename(place, name);
+                book.rename(place, name)?;
             }
             anyhow::Ok(())
         })
@@ -728,7 +728,7 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 match language {
                     Some(l) => book.names.set(l.code(), place, name),
                     None => {
-                        book.rename(place, name);
+                        book.rename(place, name)?;
                     }
                 }
                 Ok(())

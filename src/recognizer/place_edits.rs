@@ -1,11 +1,13 @@
-//! Edits that read no landmark: a place's spoken name (in the site's own
-//! language or another), a floor's or a kind of area's label, and an
-//! enrolment (landmarks added, places added). They read the places at the
-//! head of `landmarks.bin` (its header checked, its stored checksum read
-//! from its end) and the journal's records since, and append one record:
-//! the places changed, the landmarks added. Renaming a place of a 200 MB
-//! campus reads a few hundred KB instead of loading the site (see the
-//! README's cost section).
+//! Edits that read no landmark's descriptor: a place's spoken name (in
+//! the site's own language or another), a floor's or a kind of area's
+//! label, an enrolment (landmarks and places added) and a removal. They
+//! read the places at the head of `landmarks.bin` (its header checked, its
+//! stored checksum read from its end) and the journal's records since (a
+//! removal also each landmark's place and source, from
+//! [`super::landmark_index`]), and append one record: the places changed,
+//! the landmarks removed and added. Renaming a place of a 200 MB campus
+//! reads a few hundred KB instead of loading the site (see the README's
+//! cost section).
 //!
 //! The landmarks' checksum is not checked here (it covers bytes not read);
 //! the daemon's load checks it, as it always did. The model file must be
@@ -19,8 +21,8 @@ use super::journal::{self, Delta, GONE};
 use super::landmark_index::{self, Key};
 use super::landmarks::{
     Edited, LANDMARKS_FILE, LANDMARKS_MAGIC, LANDMARKS_VERSION, Landmark, LandmarkError,
-    LandmarkSink, Level, Place, Site, SiteLock, Stored, check_text, edit_as, model_file,
-    parse_places, recording, source_matches,
+    LandmarkSink, Level, Place, Site, SiteLock, Stored, check_spoken, check_text, edit_as,
+    model_file, parse_places, recording, source_matches,
 };
 use super::names::SpokenNames;
 use crate::speech::wording::spoken_name;
@@ -167,15 +169,20 @@ impl PlaceBook {
     }
 
     /// Give the place `label` the spoken name `spoken`; false (changing
-    /// nothing) when the site has no such place.
-    pub fn rename(&mut self, label: &str, spoken: &str) -> bool {
-        match self.places.iter_mut().find(|p| p.label == label) {
+    /// nothing) when the site has no such place. A name that says nothing
+    /// is refused, as a site's file refuses it.
+    pub fn rename(&mut self, label: &str, spoken: &str) -> Result<bool, LandmarkError> {
+        check_spoken(spoken).map_err(|reason| LandmarkError::Invalid {
+            path: self.dir.clone(),
+            reason: format!("name {spoken:?} {reason}"),
+        })?;
+        Ok(match self.places.iter_mut().find(|p| p.label == label) {
             Some(place) => {
                 place.spoken = spoken.to_owned();
                 true
             }
             None => false,
-        }
+        })
     }
 
     /// [`Site::relabel`] on the places alone.
@@ -644,8 +651,7 @@ mod tests {
             })
             .map(drop),
             Op::Rename(i, name) if light => Site::edit_places(dir, "rename", false, |b| {
-                b.rename(&label_of(&places, *i), name);
-                Ok(())
+                b.rename(&label_of(&places, *i), name).map(drop)
             })
             .map(drop),
             Op::Rename(i, name) => Site::edit(dir, "rename", false, |s| {
@@ -849,13 +855,12 @@ mod tests {
         };
         let before = (files(), super::super::history::entries(dir.path()).len());
         let (book, ()) = Site::edit_places(dir.path(), "dry", true, |b| {
-            b.rename("floor0__room0", "somewhere");
-            Ok::<_, LandmarkError>(())
+            b.rename("floor0__room0", "somewhere").map(drop)
         })
         .unwrap();
         assert_eq!(book.places()[0].spoken, "somewhere");
         let err = Site::edit_places(dir.path(), "refused", false, |b| -> anyhow::Result<()> {
-            b.rename("floor0__room0", "somewhere");
+            b.rename("floor0__room0", "somewhere")?;
             Err(anyhow::anyhow!("the helper changed their mind"))
         })
         .unwrap_err();
@@ -894,8 +899,7 @@ mod tests {
         let model = model_file(dir.path(), tiny_model().fingerprint());
         std::fs::remove_file(&model).unwrap();
         let err = Site::edit_places(dir.path(), "rename", false, |b| {
-            b.rename("floor0__room0", "x");
-            Ok::<_, LandmarkError>(())
+            b.rename("floor0__room0", "x").map(drop)
         })
         .unwrap_err();
         assert!(
