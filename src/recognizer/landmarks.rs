@@ -558,7 +558,7 @@ impl LandmarkSink for Gallery {
 
 /// [`LandmarkSink::keep`] for a sink that `retain`s its landmarks in order
 /// by a `keep(index, &mut place)` it is given.
-fn keep_landmarks(
+pub(super) fn keep_landmarks(
     removed: &[u32],
     map: &dyn Fn(u32) -> u32,
     gone: u32,
@@ -667,11 +667,27 @@ impl Edited for Site {
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Stored {
     pub(super) base: binfile::Stamp,
-    /// The base's header: the model and descriptors its journal's records name.
+    /// The base's header: the model and descriptors its journal's records
+    /// name, and how many landmarks the base holds (live or removed by the
+    /// journal since).
     pub(super) shape: Header,
-    /// Landmarks in the base (live or removed by the journal since).
-    pub(super) base_landmarks: u64,
     pub(super) journal: journal::Replayed,
+}
+
+impl Stored {
+    /// Whether an edit adding `added` landmarks and leaving `live` ones
+    /// would leave the files holding as many removed landmarks as live
+    /// ones, or more: then it writes the site whole (see [`super::journal`]).
+    pub(super) fn compacts(&self, added: usize, live: usize) -> bool {
+        let on_disk = u64::from(self.shape.count) + self.journal.added + added as u64;
+        on_disk >= 2 * live as u64
+    }
+
+    /// Append `delta` to the journal in `dir`: the edit's commit point.
+    pub(super) fn append(&self, dir: &Path, delta: &Delta) -> Result<(), LandmarkError> {
+        let record = delta.record(self.base, &self.shape);
+        Ok(journal::append(dir, &self.journal, &record)?)
+    }
 }
 
 /// A level of a place label (`floor10__hallway`): its floor or its kind of area.
@@ -865,28 +881,14 @@ impl Site {
         Site::require_site(dir)?;
         let _lock = SiteLock::shared(dir)?;
         let (book, stored) = super::place_edits::PlaceBook::load(dir)?;
-        let model_path = model_file(dir, stored.shape.fingerprint);
-        let (_, model, _) =
-            binfile::read_streamed(&model_path, MODEL_MAGIC, MODEL_VERSION, |h, r| {
-                SiteModel::from_file(&model_path, h, r)
-            })?;
-        let lm_path = dir.join(LANDMARKS_FILE);
+        let model = read_model(dir, stored.shape.fingerprint)?;
         let fingerprint = model.fingerprint();
-        if fingerprint != stored.shape.fingerprint {
-            return Err(LandmarkError::ModelMismatch {
-                path: lm_path,
-                found: stored.shape.fingerprint,
-                expected: fingerprint,
-            });
-        }
-        if stored.shape.dim as usize != model.encoder.len()
-            || stored.shape.kind != model.encoder.kind().code()
-        {
-            return Err(LandmarkError::Invalid {
-                path: lm_path,
-                reason: "its descriptors are not of the kind and length its model makes".into(),
-            });
-        }
+        check_model_fits(
+            &dir.join(LANDMARKS_FILE),
+            &stored.shape,
+            &model,
+            fingerprint,
+        )?;
         let landmarks_on_disk = Some(book.landmark_count());
         let (places, names) = book.into_places();
         Ok(Site {
@@ -903,11 +905,7 @@ impl Site {
     }
 
     /// [`Site::load`] without taking the lock: for a writer that holds it.
-    pub(super) fn load_whole_unlocked(dir: &Path) -> Result<Site, LandmarkError> {
-        Site::load_unlocked(dir)
-    }
-
-    fn load_unlocked(dir: &Path) -> Result<Site, LandmarkError> {
+    pub(super) fn load_unlocked(dir: &Path) -> Result<Site, LandmarkError> {
         Site::load_stored(dir).map(|(site, _)| site)
     }
 
@@ -941,12 +939,8 @@ impl Site {
         // Errors are reported as if read in turn: the landmarks file's
         // own, then the model's, its fingerprint, its shape, the journal's.
         let named = binfile::read_header(&lm_path, LANDMARKS_MAGIC, LANDMARKS_VERSION)?;
-        let model_path = model_file(dir, named.fingerprint);
-        // Streamed too: each array is read straight into what holds it.
-        let model = match binfile::read_streamed(&model_path, MODEL_MAGIC, MODEL_VERSION, |h, r| {
-            SiteModel::from_file(&model_path, h, r)
-        }) {
-            Ok((_, model, _)) => model,
+        let model = match read_model(dir, named.fingerprint) {
+            Ok(model) => model,
             Err(model_error) => {
                 read_landmarks(make)?;
                 return Err(model_error);
@@ -962,12 +956,11 @@ impl Site {
                 read_landmarks(make).map(|(lm_header, (mut places, mut landmarks), base)| {
                     let shaped = lm_header.dim as usize == model.encoder.len()
                         && lm_header.kind == model.encoder.kind().code();
-                    let base_landmarks = landmarks.count() as u64;
                     // Checked against the model's own fingerprint below.
                     let journal = shaped.then(|| {
                         journal::replay(dir, base, &lm_header, &mut places, &mut landmarks)
                     });
-                    (lm_header, places, landmarks, base, base_landmarks, journal)
+                    (lm_header, places, landmarks, base, journal)
                 });
             let fingerprint = match hashing {
                 Some(thread) => thread
@@ -977,27 +970,10 @@ impl Site {
             };
             (loaded, fingerprint)
         });
-        let (lm_header, places, landmarks, base, base_landmarks, journal) = loaded?;
-        if fingerprint != lm_header.fingerprint {
-            return Err(LandmarkError::ModelMismatch {
-                path: lm_path,
-                found: lm_header.fingerprint,
-                expected: fingerprint,
-            });
-        }
-        let Some(journal) = journal else {
-            return Err(LandmarkError::Invalid {
-                path: lm_path,
-                reason: format!(
-                    "descriptors of kind {} and length {}, the model makes kind {} of length {}",
-                    lm_header.kind,
-                    lm_header.dim,
-                    model.encoder.kind().code(),
-                    model.encoder.len()
-                ),
-            });
-        };
-        let journal = journal?;
+        let (lm_header, places, landmarks, base, journal) = loaded?;
+        check_model_fits(&lm_path, &lm_header, &model, fingerprint)?;
+        // Replayed whenever the model fits (checked just above).
+        let journal = journal.ok_or_else(|| unfit_descriptors(&lm_path, &lm_header, &model))??;
         let site = Site {
             dir: dir.to_owned(),
             model,
@@ -1012,7 +988,6 @@ impl Site {
         let stored = Stored {
             base,
             shape: lm_header,
-            base_landmarks,
             journal,
         };
         Ok((site, landmarks, stored))
@@ -1025,14 +1000,10 @@ impl Site {
     fn commit(&self, before: &Snapshot, stored: &Stored) -> Result<(), LandmarkError> {
         match Delta::between(before, self) {
             Some(delta) if delta.is_empty() => Ok(()),
-            Some(delta) => {
-                let on_disk = stored.base_landmarks + stored.journal.added + delta.added() as u64;
-                if on_disk >= 2 * self.landmarks.len() as u64 {
-                    return self.save_landmarks();
-                }
-                let record = delta.record(stored.base, &stored.shape);
-                Ok(journal::append(&self.dir, &stored.journal, &record)?)
+            Some(delta) if stored.compacts(delta.added(), self.landmarks.len()) => {
+                self.save_landmarks()
             }
+            Some(delta) => stored.append(&self.dir, &delta),
             None => self.save_landmarks(),
         }
     }
@@ -1289,6 +1260,51 @@ impl Site {
     }
 }
 
+/// The model `<dir>/model-<fingerprint>.bin`, streamed: each array is read
+/// straight into what holds it.
+fn read_model(dir: &Path, fingerprint: u64) -> Result<SiteModel, LandmarkError> {
+    let path = model_file(dir, fingerprint);
+    binfile::read_streamed(&path, MODEL_MAGIC, MODEL_VERSION, |h, r| {
+        SiteModel::from_file(&path, h, r)
+    })
+    .map(|(_, model, _)| model)
+}
+
+/// That the landmarks file at `path` (its header `header`) belongs to
+/// `model`, whose fingerprint is `fingerprint`: the fingerprint it names,
+/// then its descriptors' kind and length.
+fn check_model_fits(
+    path: &Path,
+    header: &Header,
+    model: &SiteModel,
+    fingerprint: u64,
+) -> Result<(), LandmarkError> {
+    if fingerprint != header.fingerprint {
+        return Err(LandmarkError::ModelMismatch {
+            path: path.to_owned(),
+            found: header.fingerprint,
+            expected: fingerprint,
+        });
+    }
+    if header.dim as usize != model.encoder.len() || header.kind != model.encoder.kind().code() {
+        return Err(unfit_descriptors(path, header, model));
+    }
+    Ok(())
+}
+
+fn unfit_descriptors(path: &Path, header: &Header, model: &SiteModel) -> LandmarkError {
+    LandmarkError::Invalid {
+        path: path.to_owned(),
+        reason: format!(
+            "descriptors of kind {} and length {}, the model makes kind {} of length {}",
+            header.kind,
+            header.dim,
+            model.encoder.kind().code(),
+            model.encoder.len()
+        ),
+    }
+}
+
 /// `<dir>/model-<fingerprint>.bin`.
 pub fn model_file(dir: &Path, fingerprint: u64) -> PathBuf {
     dir.join(format!("model-{fingerprint:016x}.bin"))
@@ -1316,7 +1332,7 @@ pub(super) fn parse_places(r: &mut impl Decode) -> Result<Vec<Place>, String> {
 
 /// The places and landmarks of `landmarks.bin`'s payload, the landmarks
 /// into the sink `make` gives for (descriptor length, count).
-fn parse_landmarks<S: LandmarkSink>(
+pub(super) fn parse_landmarks<S: LandmarkSink>(
     path: &Path,
     header: &Header,
     r: &mut impl Decode,

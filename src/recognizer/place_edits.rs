@@ -22,7 +22,7 @@ use super::landmark_index::{self, Key};
 use super::landmarks::{
     Edited, LANDMARKS_FILE, LANDMARKS_MAGIC, LANDMARKS_VERSION, Landmark, LandmarkError,
     LandmarkSink, Level, Place, Site, SiteLock, Stored, check_spoken, check_text, edit_as,
-    model_file, parse_places, recording, source_matches,
+    keep_landmarks, model_file, parse_landmarks, parse_places, recording, source_matches,
 };
 use super::names::SpokenNames;
 use crate::speech::wording::spoken_name;
@@ -253,7 +253,6 @@ impl PlaceBook {
         let stored = Stored {
             base,
             shape,
-            base_landmarks: u64::from(shape.count),
             journal,
         };
         Ok((book, stored))
@@ -287,26 +286,17 @@ fn keys_of_base(
     Ok(keys)
 }
 
-/// Each landmark's place and source, read from the base whole (its
-/// checksum checked); the descriptors are read past.
+/// Each landmark's place and source, read from the base whole (checked
+/// as a whole load checks it); the descriptors are read past.
 fn base_keys(path: &Path) -> Result<Vec<Key>, LandmarkError> {
-    let invalid = |reason: String| LandmarkError::Invalid {
-        path: path.to_owned(),
-        reason,
-    };
-    let (_, keys, _) = binfile::read_streamed(path, LANDMARKS_MAGIC, LANDMARKS_VERSION, |h, r| {
-        parse_places(r).map_err(invalid)?;
-        let mut keys = Vec::new();
-        for i in 0..h.count {
-            let l = Landmark::read(r, h.dim).map_err(|e| invalid(format!("landmark {i}: {e}")))?;
-            keys.push(Key {
-                place: l.place,
-                source: l.source,
-            });
-        }
-        Ok::<_, LandmarkError>(keys)
-    })?;
-    Ok(keys)
+    let (_, (_, landmarks), _) =
+        binfile::read_streamed(path, LANDMARKS_MAGIC, LANDMARKS_VERSION, |header, r| {
+            parse_landmarks(path, header, r, |_, count| Landmarks {
+                count: 0,
+                keys: Some(Vec::with_capacity(count)),
+            })
+        })?;
+    Ok(landmarks.keys.unwrap_or_default())
 }
 
 /// The landmarks as a count and, for a removal, their keys: what the
@@ -338,20 +328,14 @@ impl LandmarkSink for Landmarks {
         let Some(keys) = &mut self.keys else {
             return Ok(());
         };
-        let mut removed = removed.iter().peekable();
-        let mut kept = Vec::with_capacity(keys.len());
-        for (i, mut key) in (0u32..).zip(std::mem::take(keys)) {
-            if removed.next_if_eq(&&i).is_some() {
-                continue;
-            }
-            key.place = map(key.place);
-            if key.place == gone {
-                return Err(format!("landmark {i} is kept, its place removed"));
-            }
-            kept.push(key);
-        }
-        *keys = kept;
-        Ok(())
+        keep_landmarks(removed, map, gone, |keep| {
+            let mut index = 0;
+            keys.retain_mut(|k| {
+                let kept = keep(index, &mut k.place);
+                index += 1;
+                kept
+            });
+        })
     }
 }
 
@@ -463,10 +447,9 @@ impl Edited for PlaceBook {
             path: self.dir.clone(),
             reason: "an edit of the places moved two places to one".into(),
         })?;
-        let on_disk = stored.base_landmarks + stored.journal.added + self.added.len() as u64;
-        if on_disk >= 2 * self.landmark_count() as u64 {
+        if stored.compacts(self.added.len(), self.landmark_count()) {
             // Under the writer's lock: the site is as `before` was.
-            let mut site = Site::load_whole_unlocked(&self.dir)?;
+            let mut site = Site::load_unlocked(&self.dir)?;
             delta
                 .apply(&mut site.places, &mut site.landmarks)
                 .map_err(|reason| LandmarkError::Invalid {
@@ -475,8 +458,7 @@ impl Edited for PlaceBook {
                 })?;
             return site.save_landmarks();
         }
-        let record = delta.record(stored.base, &stored.shape);
-        Ok(journal::append(&self.dir, &stored.journal, &record)?)
+        stored.append(&self.dir, &delta)
     }
 }
 
