@@ -448,6 +448,23 @@ impl Decode for StreamReader {
     }
 }
 
+/// Remove `path` if it is there, and fsync its folder so the removal
+/// survives a crash: what [`write_atomic`] does for a write.
+pub fn remove_durably(path: &Path) -> Result<(), FileError> {
+    let err = |source| FileError::Write {
+        path: path.to_owned(),
+        source,
+    };
+    match std::fs::remove_file(path) {
+        Ok(()) => {
+            let dir = path.parent().unwrap_or(Path::new("."));
+            File::open(dir).and_then(|d| d.sync_all()).map_err(err)
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(source) => Err(err(source)),
+    }
+}
+
 /// Replace `path` with `bytes` atomically (temp file, fsync, rename, fsync dir).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
     let err = |source| FileError::Write {

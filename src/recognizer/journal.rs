@@ -577,14 +577,7 @@ pub fn append(dir: &Path, replayed: &Replayed, record: &[u8]) -> Result<(), File
 /// Delete the journal (after the site was written whole) and fsync the
 /// folder, so the deletion outlives a crash.
 pub fn remove(dir: &Path) -> Result<(), FileError> {
-    let path = dir.join(JOURNAL_FILE);
-    match std::fs::remove_file(&path) {
-        Ok(()) => std::fs::File::open(dir)
-            .and_then(|d| d.sync_all())
-            .map_err(|source| FileError::Write { path, source }),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
-        Err(source) => Err(FileError::Write { path, source }),
-    }
+    binfile::remove_durably(&dir.join(JOURNAL_FILE))
 }
 
 #[cfg(test)]

@@ -32,12 +32,7 @@ pub struct Key {
 
 /// Remove the index (before the base it indexes is written again).
 pub fn remove(dir: &Path) -> Result<(), FileError> {
-    let path = dir.join(INDEX_FILE);
-    match std::fs::remove_file(&path) {
-        Ok(()) => Ok(()),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
-        Err(source) => Err(FileError::Write { path, source }),
-    }
+    binfile::remove_durably(&dir.join(INDEX_FILE))
 }
 
 /// Write the index of the base `base` (whose header is `shape`).
