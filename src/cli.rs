@@ -472,6 +472,34 @@ pub struct EvalArgs {
     /// With --window-seconds: average the queries only, not the gallery.
     #[arg(long, requires = "window_seconds")]
     pub window_queries_only: bool,
+    /// An experiment (not what the daemon does): in the gallery, each
+    /// frame's VLAD words whose block has a cosine above COSINE with the
+    /// same word of a training frame on another floor count for nothing
+    /// (Knopp et al.'s confusing features, per word). VLAD descriptors of
+    /// one pyramid level with whitening (the default) only; see the README.
+    #[arg(
+        long,
+        value_name = "COSINE",
+        value_parser = parse_cosine,
+        conflicts_with_all = ["site", "scores", "window_seconds"]
+    )]
+    pub suppress_confusing: Option<f32>,
+    /// With --suppress-confusing: only the words that also resemble another
+    /// floor more than any other clip of their own floor (Knopp et al.'s
+    /// far-against-near comparison).
+    #[arg(long, requires = "suppress_confusing")]
+    pub suppress_relative: bool,
+    /// An experiment (not what the daemon does): leave out of the gallery
+    /// each frame whose descriptor correlates above CORRELATION with a
+    /// training frame on another floor (each clip keeps its least confusing
+    /// frame). See the README.
+    #[arg(
+        long,
+        value_name = "CORRELATION",
+        value_parser = parse_cosine,
+        conflicts_with_all = ["site", "scores", "window_seconds", "suppress_confusing"]
+    )]
+    pub drop_confusing: Option<f32>,
     /// Sequence protocols (or --scores): replay each walk from SECONDS,
     /// 2 x SECONDS, ... into it instead of from its start, as when the
     /// daemon starts, or the camera comes back, with the wearer already in
@@ -548,6 +576,16 @@ fn parse_seconds(text: &str) -> Result<f64, String> {
     }
 }
 
+/// `--suppress-confusing`: a cosine in (-1, 1].
+fn parse_cosine(text: &str) -> Result<f32, String> {
+    let c: f32 = text.trim().parse().map_err(|e| format!("{e}"))?;
+    if c > -1.0 && c <= 1.0 {
+        Ok(c)
+    } else {
+        Err(format!("is {c}, must be a cosine in (-1, 1]"))
+    }
+}
+
 /// `--start-into`: at least a frame apart (closer starts repeat the same
 /// walks, and there are as many walks as starts), at most an hour.
 fn parse_start_into(text: &str) -> Result<f64, String> {
@@ -604,13 +642,33 @@ mod tests {
         );
     }
 
+    fn eval(extra: &[&str]) -> Result<Cli, clap::Error> {
+        let mut args = vec!["roomsense", "eval", "--data", "labels.csv"];
+        args.extend_from_slice(extra);
+        Cli::try_parse_from(args)
+    }
+
+    #[test]
+    fn the_confusing_features_experiments_take_a_cosine_and_exclude_each_other() {
+        for bad in ["NaN", "-1", "1.5", "inf"] {
+            let arg = format!("--suppress-confusing={bad}");
+            assert!(
+                eval(&[&arg]).is_err(),
+                "--suppress-confusing {bad} accepted"
+            );
+            let arg = format!("--drop-confusing={bad}");
+            assert!(eval(&[&arg]).is_err(), "--drop-confusing {bad} accepted");
+        }
+        assert!(eval(&["--suppress-confusing", "0.8", "--suppress-relative"]).is_ok());
+        assert!(eval(&["--drop-confusing", "0.4"]).is_ok());
+        assert!(eval(&["--suppress-relative"]).is_err());
+        assert!(eval(&["--drop-confusing", "0.4", "--suppress-confusing", "0.8"]).is_err());
+        assert!(eval(&["--drop-confusing", "0.4", "--scores", "s.json"]).is_err());
+        assert!(eval(&["--drop-confusing", "0.4", "--window-seconds", "9"]).is_err());
+    }
+
     #[test]
     fn the_eval_window_is_a_sane_duration_over_descriptors_it_computes() {
-        let eval = |extra: &[&str]| {
-            let mut args = vec!["roomsense", "eval", "--data", "labels.csv"];
-            args.extend_from_slice(extra);
-            Cli::try_parse_from(args)
-        };
         for bad in ["NaN", "0", "-3", "1e300"] {
             let window = format!("--window-seconds={bad}");
             assert!(eval(&[&window]).is_err(), "--window-seconds {bad} accepted");

@@ -4,6 +4,7 @@ use std::str::FromStr;
 
 use anyhow::{Context, anyhow, bail};
 use roomsense::dataset::Dataset;
+use roomsense::eval::confusers::{Confusers, ConfusingLandmarks, ConfusingWords};
 use roomsense::eval::protocol::Protocol;
 use roomsense::eval::report::{JsonReport, render};
 use roomsense::eval::window::TemporalWindow;
@@ -33,6 +34,17 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     } else {
         roomsense::eval::run_from_scores(&spec, &args.scores)?
     };
+    match &spec.confusers {
+        Some(Confusers::Words(c)) => println!(
+            "Experiment: the gallery's words with a cosine above {} to another floor's suppressed, not what the daemon does",
+            c.threshold
+        ),
+        Some(Confusers::Landmarks(c)) => println!(
+            "Experiment: the gallery's frames correlating above {} with another floor's left out, not what the daemon does",
+            c.threshold
+        ),
+        None => {}
+    }
     if let Some(w) = &spec.window {
         println!(
             "Experiment: each frame's descriptor averaged over the {} s before it ({}), not what the daemon does",
@@ -226,11 +238,26 @@ fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
         dump_scores: args.dump_scores.clone(),
         pressure_sim: args.pressure_sim,
         window,
+        confusers: confusers_of(args),
         start_into: args.start_into,
         buildings: args
             .buildings
             .as_deref()
             .map(roomsense::recognizer::buildings::Buildings::read)
             .transpose()?,
+    })
+}
+
+/// The confusing-features experiment the arguments ask for, if any (clap
+/// keeps the two apart).
+fn confusers_of(args: &EvalArgs) -> Option<Confusers> {
+    if let Some(threshold) = args.drop_confusing {
+        return Some(Confusers::Landmarks(ConfusingLandmarks { threshold }));
+    }
+    args.suppress_confusing.map(|threshold| {
+        Confusers::Words(ConfusingWords {
+            threshold,
+            relative: args.suppress_relative,
+        })
     })
 }

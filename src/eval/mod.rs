@@ -11,6 +11,7 @@
 //! frame with each descriptor, and classify each fold's queries by k-NN on
 //! Pearson correlation and by a linear SVM.
 
+pub mod confusers;
 pub mod metrics;
 pub mod npy;
 pub mod plots;
@@ -41,6 +42,7 @@ use crate::recognizer::filter::DecisionOptions;
 use crate::recognizer::matcher::{Gallery, Match, QueryScratch, knn_vote, rank_scores};
 use crate::recognizer::quality::QualitySpec;
 use crate::recognizer::svm::{LinearSvm, SvmSpec};
+use confusers::{Confusers, Enrolled};
 use metrics::{Confusion, mean_std, precision_at};
 use protocol::{Plan, Protocol, ProtocolError, WalkKind};
 use window::TemporalWindow;
@@ -128,6 +130,9 @@ pub struct EvalSpec {
     /// An experiment: descriptors averaged over the seconds before each
     /// frame (`--window-seconds`), which the daemon does not do.
     pub window: Option<TemporalWindow>,
+    /// An experiment: the gallery's words that look alike on other floors
+    /// suppressed (`--suppress-confusing`), which the daemon does not do.
+    pub confusers: Option<Confusers>,
     /// Sequence protocols: replay each walk from every this many seconds
     /// into it instead of from its start ([`sequence::started_into`]).
     pub start_into: Option<f64>,
@@ -421,7 +426,7 @@ fn train_and_encode(
     label: &str,
     timing: &mut Timing,
     progress: &dyn Progress,
-) -> Result<(Codebook, Vec<f32>, usize), EvalError> {
+) -> Result<(Encoder, Vec<f32>), EvalError> {
     let training: Vec<LocalFeatures<'_>> = training.iter().map(|&i| views[i]).collect();
     let codebook = match codebook {
         Some(cb) => cb,
@@ -444,7 +449,7 @@ fn train_and_encode(
     let (descriptors, seconds) = encode_all(&encoder, views, progress);
     progress.finish_stage();
     *timing.encode.entry(choice.name.clone()).or_default() += seconds;
-    Ok((codebook, descriptors, encoder.len()))
+    Ok((encoder, descriptors))
 }
 
 /// Table 1: single frames classified by k-NN and the SVM.
@@ -455,6 +460,7 @@ fn run_table(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, Eva
     let extracted = Extracted::new(spec, &dataset.frames, progress)?;
     let mut timing = extracted.timing();
     let views = extracted.views();
+    let origins = confusers::Origins::of(&dataset.frames, place_column(&dataset, &spec.label));
 
     let mut cells: Vec<CellResult> = Vec::new();
     let runs = spec.runs.max(1);
@@ -470,7 +476,7 @@ fn run_table(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, Eva
                 .find(|(k, _)| *k == key)
                 .map(|(_, cb)| cb.clone());
             let is_new = cached.is_none();
-            let (codebook, descriptors, dim) = train_and_encode(
+            let (encoder, descriptors) = train_and_encode(
                 spec,
                 choice,
                 views,
@@ -482,8 +488,16 @@ fn run_table(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, Eva
                 progress,
             )?;
             if is_new {
-                codebooks.push((key, codebook));
+                codebooks.push((key, encoder.codebook().clone()));
             }
+            let dim = encoder.len();
+            let enrolled = enrolled_rows(
+                spec,
+                &encoder,
+                (views, &descriptors),
+                &origins,
+                &plan.training,
+            );
             let keypoints: Vec<KeypointSet> = match choice.spec.verify {
                 Some(_) => views
                     .par_iter()
@@ -504,6 +518,7 @@ fn run_table(spec: &EvalSpec, progress: &dyn Progress) -> Result<EvalOutput, Eva
                     seed,
                     choice.spec.verify.map(|n| (n, keypoints.as_slice())),
                     spec.window.as_ref().map(|w| (w, dataset.frames.as_slice())),
+                    enrolled.as_ref(),
                 );
                 let per_query = t.elapsed().as_secs_f64() / outcomes.len().max(1) as f64;
                 if classifier == Classifier::Knn {
@@ -597,6 +612,7 @@ fn run_sequences(
     let mut timing = extracted.timing();
     let views = extracted.views();
     let usable: Vec<bool> = extracted.times.iter().map(|t| t.usable).collect();
+    let origins = confusers::Origins::of(&dataset.frames, "place");
     let runs = spec.runs.max(1);
     let mut sequences: Vec<SequenceResult> = Vec::new();
     for run in 0..runs {
@@ -605,7 +621,7 @@ fn run_sequences(
             let views = &views[extracted.set_of(spec, choice)];
             let mut clips = Vec::new();
             for (k, plan) in plans.iter().enumerate() {
-                let (_, descriptors, dim) = train_and_encode(
+                let (encoder, descriptors) = train_and_encode(
                     spec,
                     choice,
                     views,
@@ -616,6 +632,14 @@ fn run_sequences(
                     &mut timing,
                     progress,
                 )?;
+                let dim = encoder.len();
+                let enrolled = enrolled_rows(
+                    spec,
+                    &encoder,
+                    (views, &descriptors),
+                    &origins,
+                    &plan.training,
+                );
                 clips.extend(sequence::clip_scores(
                     plan,
                     &dataset.frames,
@@ -625,6 +649,7 @@ fn run_sequences(
                     dim,
                     &usable,
                     spec.window.as_ref(),
+                    enrolled.as_ref(),
                 ));
             }
             if let Some(dir) = &spec.dump_scores {
@@ -812,6 +837,57 @@ fn rerank(ranked: &mut [Match], n: usize, q: usize, gallery: &[usize], sets: &[K
     }
 }
 
+/// With `--suppress-confusing` or `--drop-confusing`: the gallery as the
+/// experiment holds it, else `None` (the gallery holds what queries see).
+/// Says on stderr how much was suppressed or left out.
+fn enrolled_rows(
+    spec: &EvalSpec,
+    encoder: &Encoder,
+    (views, descriptors): (&[LocalFeatures<'_>], &[f32]),
+    origins: &confusers::Origins,
+    training: &[usize],
+) -> Option<Enrolled> {
+    let dim = encoder.len();
+    match spec.confusers.as_ref()? {
+        Confusers::Words(words) => {
+            let Some((rows, s)) = words.gallery_rows(encoder, views, origins, training) else {
+                eprintln!(
+                    "suppress-confusing: {} is not a whitened VLAD of one pyramid level, left as it is",
+                    encoder.spec()
+                );
+                return None;
+            };
+            eprintln!(
+                "suppress-confusing {}: {} of {} words present in frames suppressed ({:.1} %)",
+                words.threshold,
+                s.suppressed,
+                s.present,
+                100.0 * s.suppressed as f64 / s.present.max(1) as f64
+            );
+            Some(Enrolled {
+                rows: Some(rows),
+                dropped: Vec::new(),
+                dim,
+            })
+        }
+        Confusers::Landmarks(landmarks) => {
+            let dropped = landmarks.dropped(descriptors, dim, origins, training);
+            let n = dropped.iter().filter(|&&d| d).count();
+            eprintln!(
+                "drop-confusing {}: {n} of {} frames left out of the gallery ({:.1} %)",
+                landmarks.threshold,
+                dropped.len(),
+                100.0 * n as f64 / dropped.len().max(1) as f64
+            );
+            Some(Enrolled {
+                rows: None,
+                dropped,
+                dim,
+            })
+        }
+    }
+}
+
 /// Encode every frame (parallel); returns the row-major descriptors and the
 /// mean seconds per frame one core spent.
 fn encode_all(
@@ -846,6 +922,7 @@ fn classify(
     seed: u64,
     verify: Option<(usize, &[KeypointSet])>,
     window: Option<(&TemporalWindow, &[LabelledFrame])>,
+    enrolled: Option<&Enrolled>,
 ) -> Vec<QueryOutcome> {
     let top_n = PRECISION_AT[PRECISION_AT.len() - 1];
     let mut outcomes = Vec::new();
@@ -861,11 +938,14 @@ fn classify(
             None => Cow::Borrowed(descriptors),
         };
         let row = |i: usize| &rows[i * dim..(i + 1) * dim];
+        let enrolled_row = |i: usize| enrolled.map_or(Some(row(i)), |e| e.row(i, row(i)));
         match classifier {
             Classifier::Knn => {
                 let mut gallery = Gallery::new(dim);
                 for &i in &fold.gallery {
-                    gallery.push(row(i), truth[i]);
+                    if let Some(r) = enrolled_row(i) {
+                        gallery.push(r, truth[i]);
+                    }
                 }
                 let fold_out: Vec<QueryOutcome> = fold
                     .queries
@@ -902,9 +982,16 @@ fn classify(
                 let x: Vec<f32> = fold
                     .gallery
                     .iter()
-                    .flat_map(|&i| row(i).iter().copied())
+                    .filter_map(|&i| enrolled_row(i))
+                    .flatten()
+                    .copied()
                     .collect();
-                let y: Vec<u32> = fold.gallery.iter().map(|&i| truth[i]).collect();
+                let y: Vec<u32> = fold
+                    .gallery
+                    .iter()
+                    .filter(|&&i| enrolled_row(i).is_some())
+                    .map(|&i| truth[i])
+                    .collect();
                 let svm = LinearSvm::train(&x, dim, &y, n_classes, &SvmSpec { seed, ..spec.svm });
                 outcomes.extend(fold.queries.iter().map(|&q| QueryOutcome {
                     frame: q,

@@ -108,6 +108,7 @@ pub fn clip_scores(
     dim: usize,
     usable: &[bool],
     window: Option<&TemporalWindow>,
+    enrolled: Option<&super::confusers::Enrolled>,
 ) -> Vec<ClipScores> {
     let mut out = Vec::new();
     for fold in &plan.folds {
@@ -122,6 +123,7 @@ pub fn clip_scores(
             None => Cow::Borrowed(descriptors),
         };
         let row = |i: usize| &rows[i * dim..(i + 1) * dim];
+        let enrolled_row = |i: usize| enrolled.map_or(Some(row(i)), |e| e.row(i, row(i)));
         // The fold's site: the places its gallery holds, in global order.
         let mut enrolled: Vec<u32> = fold.gallery.iter().map(|&i| place_of[i]).collect();
         enrolled.sort_unstable();
@@ -137,7 +139,9 @@ pub fn clip_scores(
         let hierarchy = Arc::new(Hierarchy::from_labels(&labels));
         let mut gallery = Gallery::new(dim);
         for &i in &fold.gallery {
-            gallery.push(row(i), local[place_of[i] as usize]);
+            if let Some(r) = enrolled_row(i) {
+                gallery.push(r, local[place_of[i] as usize]);
+            }
         }
         let (mut scratch, mut scores, mut per_place) =
             (QueryScratch::default(), Vec::new(), Vec::new());
