@@ -379,6 +379,13 @@ pub struct EvalArgs {
     /// descriptors: the decision and its calibration alone, in seconds.
     #[arg(long, num_args = 1.., value_name = "FILE.json", conflicts_with_all = ["gallery", "queries"])]
     pub scores: Vec<PathBuf>,
+    /// With --scores of several dumps (e.g. the runs of `--runs N`, one
+    /// codebook each): calibrate the decision on all of them at once, each
+    /// clip held out of every dump together, so that the chosen setting holds
+    /// the worst row over every codebook (with --pressure-sim: the floor
+    /// level's settings too, each walk held out of every dump together).
+    #[arg(long, requires = "scores")]
+    pub pool_scores: bool,
     /// Gallery CSV(s): every row is enrolled (split ignored).
     #[arg(long, num_args = 1.., requires = "queries", conflicts_with = "site")]
     pub gallery: Vec<PathBuf>,
@@ -665,6 +672,17 @@ mod tests {
         assert!(eval(&["--drop-confusing", "0.4", "--suppress-confusing", "0.8"]).is_err());
         assert!(eval(&["--drop-confusing", "0.4", "--scores", "s.json"]).is_err());
         assert!(eval(&["--drop-confusing", "0.4", "--window-seconds", "9"]).is_err());
+    }
+
+    #[test]
+    fn pooled_scores_parse_with_score_files() {
+        let scores = |extra: &[&str]| {
+            let mut args = vec!["roomsense", "eval", "--scores", "a.json", "b.json"];
+            args.extend_from_slice(extra);
+            Cli::try_parse_from(args)
+        };
+        assert!(scores(&["--pool-scores"]).is_ok());
+        assert!(scores(&["--pool-scores", "--pressure-sim"]).is_ok());
     }
 
     #[test]

@@ -78,6 +78,14 @@ fn a_replay_where_no_frame_decodes_fails() {
 }
 
 #[test]
+fn pooled_scores_without_score_files_are_refused_before_reading_anything() {
+    let out = roomsense(&["eval", "--data", "/nonexistent/labels.csv", "--pool-scores"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("--pool-scores pools the dumps"), "{stderr}");
+}
+
+#[test]
 fn train_codebook_refuses_an_existing_site_before_reading_anything() {
     let dir = tempfile::tempdir().unwrap();
     common::tiny_site(dir.path());

@@ -102,6 +102,12 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
 }
 
 fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
+    // Said here: clap's `requires` lets a flag through beside --data.
+    if args.pool_scores && args.scores.is_empty() {
+        bail!(
+            "--pool-scores pools the dumps given to --scores: name them (--scores A.json B.json ...)"
+        );
+    }
     if args.site.is_none() && !args.queries.is_empty() && args.gallery.is_empty() {
         bail!(
             "--queries needs --gallery CSV (train and enrol from it) or --site DIR (an enrolled site)"
@@ -239,6 +245,7 @@ fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
         pressure_sim: args.pressure_sim,
         window,
         confusers: confusers_of(args),
+        pool_scores: args.pool_scores,
         start_into: args.start_into,
         buildings: args
             .buildings

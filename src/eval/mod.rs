@@ -133,6 +133,8 @@ pub struct EvalSpec {
     /// An experiment: the gallery's words that look alike on other floors
     /// suppressed (`--suppress-confusing`), which the daemon does not do.
     pub confusers: Option<Confusers>,
+    /// `--scores` of several dumps calibrated as one pool of clips.
+    pub pool_scores: bool,
     /// Sequence protocols: replay each walk from every this many seconds
     /// into it instead of from its start ([`sequence::started_into`]).
     pub start_into: Option<f64>,
@@ -656,7 +658,7 @@ fn run_sequences(
                 sequence::dump(dir, &choice.name, run, &clips)?;
             }
             progress.stage(&format!("run {}/{runs}: {} walks", run + 1, choice.name), 1);
-            let result = sequence_result(&choice.name, &walks(spec, clips)?, spec, run == 0);
+            let result = sequence_result(&choice.name, &[&walks(spec, clips)?], spec, run == 0);
             progress.finish_stage();
             merge_sequence(&mut sequences, result);
         }
@@ -683,12 +685,30 @@ fn run_sequences(
 pub fn run_from_scores(spec: &EvalSpec, paths: &[PathBuf]) -> Result<EvalOutput, EvalError> {
     let started = Instant::now();
     let mut sequences: Vec<SequenceResult> = Vec::new();
-    for path in paths {
-        let (descriptor, clips) = sequence::load_dump(path)?;
-        merge_sequence(
-            &mut sequences,
-            sequence_result(&descriptor, &walks(spec, clips)?, spec, true),
-        );
+    if spec.pool_scores {
+        // One pool per descriptor; the same clip of every dump shares a
+        // name, so the nested calibration holds them out together.
+        let mut pools: Vec<(String, Vec<Vec<sequence::ClipScores>>)> = Vec::new();
+        for path in paths {
+            let (descriptor, clips) = sequence::load_dump(path)?;
+            let clips = walks(spec, clips)?;
+            match pools.iter_mut().find(|(d, _)| *d == descriptor) {
+                Some((_, pool)) => pool.push(clips),
+                None => pools.push((descriptor, vec![clips])),
+            }
+        }
+        for (descriptor, pool) in pools {
+            let runs: Vec<&[sequence::ClipScores]> = pool.iter().map(Vec::as_slice).collect();
+            sequences.push(sequence_result(&descriptor, &runs, spec, true));
+        }
+    } else {
+        for path in paths {
+            let (descriptor, clips) = sequence::load_dump(path)?;
+            merge_sequence(
+                &mut sequences,
+                sequence_result(&descriptor, &[&walks(spec, clips)?], spec, true),
+            );
+        }
     }
     let timing = Timing {
         total_seconds: started.elapsed().as_secs_f64(),
@@ -734,22 +754,31 @@ fn walks(
     })
 }
 
+/// The rows of `runs` (one dump's or run's clips each), calibrated on all of
+/// them at once (one run, or `--pool-scores`).
 fn sequence_result(
     descriptor: &str,
-    clips: &[sequence::ClipScores],
+    runs: &[&[sequence::ClipScores]],
     spec: &EvalSpec,
     keep_on_all: bool,
 ) -> SequenceResult {
-    let fixed = sequence::replay_all(clips, &spec.decision);
+    let clips: Vec<sequence::ClipScores> = runs.iter().flat_map(|r| r.iter().cloned()).collect();
+    let fixed = sequence::replay_all(&clips, &spec.decision);
     let sequence::Calibration {
         nested,
         chosen,
         on_all,
-    } = sequence::calibrate(clips, &spec.decision, spec.target_precision);
+    } = sequence::calibrate(&clips, &spec.decision, spec.target_precision);
     let (walks, walks_calibrated) = if spec.pressure_sim {
+        let mut rows = walks::WalkRows::default();
+        for run in runs {
+            for (way, r) in walks::replay_all(run, &spec.decision, spec.seed) {
+                rows.entry(way).or_default().merge(&r);
+            }
+        }
         (
-            walks::replay_all(clips, &spec.decision, spec.seed),
-            walks::calibrate(clips, &spec.decision, spec.target_precision, spec.seed),
+            rows,
+            walks::calibrate_pooled(runs, &spec.decision, spec.target_precision, spec.seed),
         )
     } else {
         Default::default()

@@ -799,23 +799,21 @@ pub fn calibrate(clips: &[ClipScores], base: &DecisionOptions, target: f64) -> C
     }
 }
 
-/// The clips a nested calibration holds out at once: each clip alone, but
-/// the walks [`started_into`] one clip (`name@S`, of one kind) together, so
-/// that no walk is calibrated on the same frames walked from elsewhere.
+/// The clips a nested calibration holds out at once: the walks of one clip
+/// of one kind, together, so that no walk is calibrated on the same frames
+/// walked from elsewhere: those [`started_into`] it (`name@S`), and the same
+/// clip of every dump of a pooled calibration (`eval --pool-scores`; one
+/// dump holds each clip once a kind).
 fn held_out_together(clips: &[ClipScores]) -> Vec<Vec<usize>> {
     let mut groups: Vec<Vec<usize>> = Vec::new();
-    let mut started: BTreeMap<(WalkKind, &str), usize> = BTreeMap::new();
+    let mut of_clip: BTreeMap<(WalkKind, &str), usize> = BTreeMap::new();
     for (i, c) in clips.iter().enumerate() {
-        match c.name.rsplit_once('@') {
-            Some((source, _)) => {
-                let g = *started.entry((c.kind, source)).or_insert_with(|| {
-                    groups.push(Vec::new());
-                    groups.len() - 1
-                });
-                groups[g].push(i);
-            }
-            None => groups.push(vec![i]),
-        }
+        let source = c.name.rsplit_once('@').map_or(c.name.as_str(), |(s, _)| s);
+        let g = *of_clip.entry((c.kind, source)).or_insert_with(|| {
+            groups.push(Vec::new());
+            groups.len() - 1
+        });
+        groups[g].push(i);
     }
     groups
 }
@@ -1043,17 +1041,23 @@ mod tests {
         );
         assert_eq!((started[0].kind, started[0].truth), (c.kind, c.truth));
         assert!(started_into(std::slice::from_ref(&c), 4.0).is_empty());
-        // The nested calibration holds out the walks into one clip together.
+        // The nested calibration holds out the walks into one clip together,
+        // and with them the clip itself (as a pooled dump holds it), but not
+        // the same clip of another kind.
         let d = ClipScores {
             name: "d".into(),
             ..c.clone()
         };
         let mut walks = started_into(&[c.clone(), d], 1.0);
-        walks.push(c);
-        assert_eq!(walks.len(), 7);
+        walks.push(c.clone());
+        walks.push(ClipScores {
+            kind: WalkKind::Route,
+            ..c
+        });
+        assert_eq!(walks.len(), 8);
         assert_eq!(
             held_out_together(&walks),
-            [vec![0, 1, 2], vec![3, 4, 5], vec![6]]
+            [vec![0, 1, 2, 6], vec![3, 4, 5], vec![7]]
         );
     }
 
@@ -1135,7 +1139,10 @@ mod tests {
             } else {
                 WalkKind::Route
             };
-            clips.push(clip_of(kind, truth, frames));
+            clips.push(ClipScores {
+                name: format!("c{k}"),
+                ..clip_of(kind, truth, frames)
+            });
         }
         let base = DecisionOptions::default();
         let calibration = calibrate(&clips, &base, 0.9);

@@ -187,7 +187,7 @@ pub fn run_on_site(
     } else {
         spec
     };
-    let sequences = vec![sequence_result(&name, &walks(spec, clips)?, spec, true)];
+    let sequences = vec![sequence_result(&name, &[&walks(spec, clips)?], spec, true)];
     let timing = Timing {
         decode: 0.0,
         dsift: 0.0,

@@ -303,28 +303,58 @@ pub fn calibrate(
     target: f64,
     seed: u64,
 ) -> WalkCalibration {
+    calibrate_pooled(&[clips], base, target, seed)
+}
+
+/// [`calibrate`] over the walks of several dumps at once (one codebook
+/// each, `eval --pool-scores`): each dump's walks are built and simulated as
+/// alone (the same walk of every dump rides the same track), and a walk is
+/// held out with every walk that shares a clip with it, by name, in any dump.
+pub fn calibrate_pooled(
+    runs: &[&[ClipScores]],
+    base: &DecisionOptions,
+    target: f64,
+    seed: u64,
+) -> WalkCalibration {
     use rayon::prelude::*;
     let mut out = WalkCalibration::default();
-    let walks = walks(clips);
-    let Some(first) = walks.first() else {
+    // (dump, walk within it, its clips)
+    let walks: Vec<(usize, usize, [usize; 3])> = runs
+        .iter()
+        .enumerate()
+        .flat_map(|(r, clips)| {
+            walks(clips)
+                .into_iter()
+                .enumerate()
+                .map(move |(w, parts)| (r, w, parts))
+        })
+        .collect();
+    let Some(&(r0, _, first)) = walks.first() else {
         return out;
     };
-    let heights = enrolled_heights(&clips[first[0]].hierarchy, seed);
+    let heights = enrolled_heights(&runs[r0][first[0]].hierarchy, seed);
     let grid = height_grid(base);
-    let parts_of = |w: &[usize; 3]| [&clips[w[0]], &clips[w[1]], &clips[w[2]]];
+    let parts_of = |&(r, _, w): &(usize, usize, [usize; 3])| {
+        let clips = runs[r];
+        [&clips[w[0]], &clips[w[1]], &clips[w[2]]]
+    };
+    let shares_a_clip = |a: &(usize, usize, [usize; 3]), b: &(usize, usize, [usize; 3])| {
+        let (a, b) = (parts_of(a), parts_of(b));
+        a.iter()
+            .any(|x| b.iter().any(|y| x.kind == y.kind && x.name == y.name))
+    };
     let per: Vec<Vec<[SequenceCounts; 3]>> = grid
         .par_iter()
         .map(|o| {
             walks
                 .iter()
-                .enumerate()
-                .map(|(w, parts)| {
+                .map(|walk| {
                     replay_walk(
-                        &parts_of(parts),
+                        &parts_of(walk),
                         o,
                         &heights,
                         Barometer::Present,
-                        seed.wrapping_add(w as u64),
+                        seed.wrapping_add(walk.1 as u64),
                     )
                 })
                 .collect()
@@ -332,7 +362,7 @@ pub fn calibrate(
         .collect();
     for (w, walk) in walks.iter().enumerate() {
         let others: Vec<usize> = (0..walks.len())
-            .filter(|&v| walks[v].iter().all(|c| !walk.contains(c)))
+            .filter(|&v| !shares_a_clip(&walks[v], walk))
             .collect();
         let rows: Vec<Rows> = per
             .iter()

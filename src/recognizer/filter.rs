@@ -89,7 +89,11 @@ pub const DEFAULT_MAX_FRAME_EVIDENCE: f64 = 1000.0;
 /// below keeps a second visit's alike-floor frames from adding up.
 pub const DEFAULT_HEIGHT_MIN_MARGIN: f64 = 0.05;
 pub const DEFAULT_HEIGHT_FULL_MARGIN: f64 = 0.2;
-pub const DEFAULT_HEIGHT_MAX_FRAME_EVIDENCE: f64 = 8.0;
+/// 2 nats, not 8: chosen on the walks of four codebooks at once (`eval
+/// --scores ... --pool-scores --pressure-sim`, the value the held-out
+/// calibration chose most). With 8, chosen on codebook seed 0's walks alone,
+/// other codebooks named a wrong floor on about one enrolled route in nine.
+pub const DEFAULT_HEIGHT_MAX_FRAME_EVIDENCE: f64 = 2.0;
 /// While a barometer is followed, the frames seen on one level (between two
 /// rides) may move the floor belief by at most as much as takes a uniform
 /// belief to this posterior: `ln(p / (1 - p)) + ln(floors - 1)` nats (6.7
