@@ -714,13 +714,10 @@ pub fn run_from_scores(spec: &EvalSpec, paths: &[PathBuf]) -> Result<EvalOutput,
         total_seconds: started.elapsed().as_secs_f64(),
         ..Timing::default()
     };
-    Ok(sequence_output(
-        spec,
-        "scores",
-        Vec::new(),
-        sequences,
-        timing,
-    ))
+    let mut out = sequence_output(spec, "scores", Vec::new(), sequences, timing);
+    // One run per dump (of one codebook each), pooled or not.
+    out.runs = paths.len().max(1);
+    Ok(out)
 }
 
 /// The walks to replay: the clips from their starts, or, with

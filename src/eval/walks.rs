@@ -487,6 +487,43 @@ mod tests {
     }
 
     #[test]
+    fn a_dump_pooled_with_itself_calibrates_each_walk_as_it_did_alone() {
+        // Each walk of the pool is held out with its twin of the other dump
+        // (they share every clip by name), and the walks left count twice,
+        // so every choice, and so every held-out row, is the single dump's.
+        let clear = |hall: usize| {
+            let mut s = [0.3; 6];
+            s[hall] = 0.9;
+            s
+        };
+        let alike = [0.7, 0.3, 0.7, 0.3, 0.7, 0.3];
+        let clips = vec![
+            clip(WalkKind::Route, "floor1__hall", 12, clear(0)),
+            clip(WalkKind::Route, "floor4__hall", 12, clear(2)),
+            clip(WalkKind::SecondVisit, "floor4__hall", 20, alike),
+            clip(WalkKind::SecondVisit, "floor8__hall", 20, clear(4)),
+            clip(WalkKind::SecondVisit, "floor1__lift", 20, alike),
+            clip(WalkKind::SecondVisit, "floor8__lift", 20, clear(4)),
+        ];
+        let o = DecisionOptions::default();
+        let alone = calibrate(&clips, &o, 0.95, 5);
+        let pooled = calibrate_pooled(&[&clips, &clips], &o, 0.95, 5);
+        let mut twice = alone.nested.clone();
+        twice.merge(&alone.nested);
+        assert_eq!(pooled.nested, twice);
+        let doubled: BTreeMap<String, usize> = alone
+            .chosen
+            .iter()
+            .map(|(k, v)| (k.clone(), 2 * v))
+            .collect();
+        assert_eq!(pooled.chosen, doubled);
+        assert_eq!(alone.chosen.values().sum::<usize>(), walks(&clips).len());
+        // Not an empty case: the barometer named floors.
+        let named: usize = alone.nested.0.iter().map(|c| c.floor_announcements).sum();
+        assert!(named > 0, "{:?}", alone.nested);
+    }
+
+    #[test]
     fn every_second_visit_starts_one_walk_after_a_long_route_on_another_floor() {
         let mut clips = vec![
             clip(WalkKind::Route, "floor1__hall", 3, [0.0; 6]),
