@@ -159,8 +159,8 @@ pub struct Suppressed {
 
 impl ConfusingWords {
     /// Every frame's descriptor as the gallery holds it: `encoder`'s, with
-    /// each confusing word replaced by the whitening's mean. `floors[i]`
-    /// names frame `i`'s floor; `training` are the frames compared with.
+    /// each confusing word replaced by the whitening's mean. `origins` say
+    /// each frame's floor and clip; `training` are the frames compared with.
     /// `None` when `encoder` is not a whitened VLAD of one pyramid level
     /// (the only layout whose blocks are words).
     pub fn gallery_rows(
