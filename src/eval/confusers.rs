@@ -36,6 +36,7 @@ use crate::features::descriptor::{DescriptorKind, EncodeWorkspace, Encoder, Loca
 use crate::features::gemm::{Matrix, product};
 use crate::features::quantised::QuantisedQuery;
 use crate::recognizer::landmarks::Level;
+use crate::recognizer::matcher::standardize;
 
 /// How alike two floors' blocks of one word may be before the gallery's
 /// block stops counting.
@@ -98,27 +99,19 @@ impl ConfusingLandmarks {
         training: &[usize],
     ) -> Vec<bool> {
         let n = descriptors.len() / dim.max(1);
-        let centred: Vec<f32> = descriptors
+        // Standardised rows: their dot products are Pearson correlations.
+        let mut standardised = vec![0.0; n * dim];
+        let mut row = Vec::new();
+        for (src, dst) in descriptors
             .chunks_exact(dim)
-            .flat_map(centred_unit)
-            .collect();
-        let train: Vec<f32> = training
-            .iter()
-            .flat_map(|&t| centred[t * dim..(t + 1) * dim].iter().copied())
-            .collect();
-        let corr = product(
-            Matrix::row_major(&centred, n, dim),
-            Matrix::row_major(&train, training.len(), dim).t(),
-        );
-        let worst: Vec<f32> = (0..n)
-            .map(|i| {
-                corr[i * training.len()..(i + 1) * training.len()]
-                    .iter()
-                    .zip(training)
-                    .filter(|&(_, &t)| origins.floor[t] != origins.floor[i])
-                    .map(|(&c, _)| c)
-                    .fold(f32::NEG_INFINITY, f32::max)
-            })
+            .zip(standardised.chunks_exact_mut(dim))
+        {
+            standardize(src, &mut row);
+            dst.copy_from_slice(&row);
+        }
+        let worst: Vec<f32> = nearest_elsewhere(&standardised, dim, origins, training)
+            .into_iter()
+            .map(|(other_floor, _)| other_floor)
             .collect();
         let mut dropped: Vec<bool> = worst.iter().map(|&c| c > self.threshold).collect();
         // Each clip keeps its least confusing frame.
@@ -136,9 +129,41 @@ impl ConfusingLandmarks {
     }
 }
 
-fn centred_unit(row: &[f32]) -> Vec<f32> {
-    let mean = row.iter().sum::<f32>() / row.len().max(1) as f32;
-    unit(&row.iter().map(|v| v - mean).collect::<Vec<f32>>())
+/// Per row of `rows` (`dim` values each, unit or zero), its largest dot
+/// product with a `training` row on another floor, and with one on its own
+/// floor from another clip (`-inf` where there is none).
+fn nearest_elsewhere(
+    rows: &[f32],
+    dim: usize,
+    origins: &Origins,
+    training: &[usize],
+) -> Vec<(f32, f32)> {
+    let (floors, clips) = (&origins.floor, &origins.clip);
+    let n = rows.len() / dim.max(1);
+    let train: Vec<f32> = training
+        .iter()
+        .flat_map(|&t| rows[t * dim..(t + 1) * dim].iter().copied())
+        .collect();
+    let dots = product(
+        Matrix::row_major(rows, n, dim),
+        Matrix::row_major(&train, training.len(), dim).t(),
+    );
+    (0..n)
+        .map(|i| {
+            let (mut other_floor, mut own_floor) = (f32::NEG_INFINITY, f32::NEG_INFINITY);
+            for (&c, &t) in dots[i * training.len()..(i + 1) * training.len()]
+                .iter()
+                .zip(training)
+            {
+                if floors[t] != floors[i] {
+                    other_floor = other_floor.max(c);
+                } else if clips[t] != clips[i] {
+                    own_floor = own_floor.max(c);
+                }
+            }
+            (other_floor, own_floor)
+        })
+        .collect()
 }
 
 /// Where each frame was filmed, as indices: its floor and its clip.
@@ -225,39 +250,19 @@ impl ConfusingWords {
         origins: &Origins,
         training: &[usize],
     ) -> (Vec<bool>, usize) {
-        let (floors, clips) = (&origins.floor, &origins.clip);
         // Unit blocks (intra normalisation made them so up to the frame's
         // overall scale), zero where the word is absent.
         let blocks: Vec<f32> = raw
             .iter()
             .flat_map(|x| unit(&x[w * dim..(w + 1) * dim]))
             .collect();
-        let train: Vec<f32> = training
-            .iter()
-            .flat_map(|&t| blocks[t * dim..(t + 1) * dim].iter().copied())
-            .collect();
-        let n = raw.len();
-        let cosines = product(
-            Matrix::row_major(&blocks, n, dim),
-            Matrix::row_major(&train, training.len(), dim).t(),
-        );
         let present = blocks
             .chunks_exact(dim)
             .filter(|b| b.iter().any(|&v| v != 0.0))
             .count();
-        let flags = (0..n)
-            .map(|i| {
-                let (mut other_floor, mut own_floor) = (f32::NEG_INFINITY, f32::NEG_INFINITY);
-                for (&c, &t) in cosines[i * training.len()..(i + 1) * training.len()]
-                    .iter()
-                    .zip(training)
-                {
-                    if floors[t] != floors[i] {
-                        other_floor = other_floor.max(c);
-                    } else if clips[t] != clips[i] {
-                        own_floor = own_floor.max(c);
-                    }
-                }
+        let flags = nearest_elsewhere(&blocks, dim, origins, training)
+            .into_iter()
+            .map(|(other_floor, own_floor)| {
                 other_floor > self.threshold && (!self.relative || other_floor > own_floor)
             })
             .collect();

@@ -759,7 +759,11 @@ fn sequence_result(
     spec: &EvalSpec,
     keep_on_all: bool,
 ) -> SequenceResult {
-    let clips: Vec<sequence::ClipScores> = runs.iter().flat_map(|r| r.iter().cloned()).collect();
+    // One run is read in place; a pool is copied into one list once.
+    let clips: Cow<'_, [sequence::ClipScores]> = match runs {
+        [one] => Cow::Borrowed(one),
+        _ => Cow::Owned(runs.iter().flat_map(|r| r.iter().cloned()).collect()),
+    };
     let fixed = sequence::replay_all(&clips, &spec.decision);
     let sequence::Calibration {
         nested,
