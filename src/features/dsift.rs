@@ -699,10 +699,12 @@ fn bin_gradient(gx: f32, gy: f32) -> (u32, f32, f32) {
     let position = (f64::from(angle) * BINS_PER_RADIAN) as f32;
     // `vl_floor_f`, for `position` in [0, 8] (its whole range): counting the
     // bin boundaries it has passed vectorises, where a saturating float to
-    // int conversion does not. NaN passes none, like Rust's `as`.
+    // int conversion does not. NaN passes none, like Rust's `as`. A half-open
+    // range: over `1..=8` (an inclusive range, whose iterator carries a flag)
+    // LLVM found no trip count and left the whole pixel loop scalar.
     let mut lower = 0i32;
-    for k in 1..=NUM_ORIENTATIONS {
-        lower += i32::from(position >= k as f32);
+    for k in 0..NUM_ORIENTATIONS {
+        lower += i32::from(position >= (k + 1) as f32);
     }
     let frac = position - lower as f32;
     // `position` can round up to 8.0: the modulo puts it back on bin 0.
