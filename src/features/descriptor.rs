@@ -48,6 +48,7 @@ use std::str::FromStr;
 use super::cmd::{CmdModel, CmdSpec};
 use super::codebook::Codebook;
 use super::gemm::{Matrix, sgemm};
+use super::kernels::l1_norm;
 use super::quantised::QuantisedQuery;
 use super::whiten::Whitening;
 
@@ -343,7 +344,7 @@ pub fn prepare(
         let start = out.len();
         out.extend_from_slice(f);
         if spec.root_sift {
-            let l1: f32 = out[start..].iter().map(|v| v.abs()).sum();
+            let l1 = l1_norm(&out[start..]);
             if l1 > 0.0 {
                 for v in &mut out[start..] {
                     *v = (v.abs() / l1).sqrt();
