@@ -81,9 +81,11 @@ const FEATURES_FORBIDDEN: &[&str] = &[
 const KNOW_TOKIO: &[&str] = &["src/daemon/"];
 
 /// The files that may write `unsafe`: the one SGEMM wrapper, the AVX2
-/// integer products, and the three `dlopen`ed C libraries.
+/// integer products and the AVX2 build of the per-frame loops, and the
+/// three `dlopen`ed C libraries.
 const UNSAFE: &[&str] = &[
     "src/capture/libopenh264.rs",
+    "src/features/avx2.rs",
     "src/features/gemm.rs",
     "src/features/quantised/avx2.rs",
     "src/speech/alsa.rs",

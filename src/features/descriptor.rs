@@ -327,6 +327,7 @@ pub struct EncodeWorkspace {
 /// Apply `spec` to raw SIFT: drop flat patches, RootSIFT. Appends rows of
 /// `features` to `out` and their cell index per pyramid level to `cells`
 /// (`levels` entries per kept feature).
+#[inline(always)]
 pub fn prepare(
     spec: &LocalSpec,
     features: LocalFeatures<'_>,
@@ -468,8 +469,22 @@ impl Encoder {
         ws.raw = raw;
     }
 
-    /// The descriptor before whitening (what whitening is trained on).
+    /// The descriptor before whitening (what whitening is trained on), its
+    /// loops eight lanes wide where the CPU has AVX2 ([`super::avx2`]).
     pub fn encode_raw(
+        &self,
+        features: LocalFeatures<'_>,
+        ws: &mut EncodeWorkspace,
+        out: &mut Vec<f32>,
+    ) {
+        super::avx2::run(
+            #[inline(always)]
+            || self.encode_raw_inlined(features, ws, out),
+        );
+    }
+
+    #[inline(always)]
+    fn encode_raw_inlined(
         &self,
         features: LocalFeatures<'_>,
         ws: &mut EncodeWorkspace,
@@ -564,6 +579,7 @@ impl Encoder {
 
 /// Squared distances `||f_i||^2 + ||c_j||^2 - 2 f_i . c_j` through one
 /// SGEMM: the dominant cost per frame (m x K x 128 multiply-adds).
+#[inline(always)]
 fn distance_table(
     features: &[f32],
     dim: usize,
@@ -606,6 +622,7 @@ const NEAREST_BLOCK: usize = 256;
 /// Every feature's nearest word, into `nearest`, `block` features at a
 /// time (the pair: room for the block's norms and distances; the last
 /// block's distances stay there).
+#[inline(always)]
 fn nearest_words_in_blocks(
     features: &[f32],
     dim: usize,
@@ -630,6 +647,7 @@ fn nearest_words_in_blocks(
 }
 
 /// Nearest centroid of every feature (ties to the lower index), appended.
+#[inline(always)]
 fn nearest_words(distances: &[f32], k: usize, out: &mut Vec<u32>) {
     out.extend(
         distances
@@ -638,30 +656,51 @@ fn nearest_words(distances: &[f32], k: usize, out: &mut Vec<u32>) {
     );
 }
 
-/// Index of the first smallest value of `row` (0 if empty): the smallest
-/// in eight lanes first (a compare-and-select, which vectorises to `minps`;
-/// min is exact, so the order of comparisons cannot change it), then its
-/// first position. The same index as one scan that keeps the first of equal
+/// Index of the first smallest value of `row` (0 if empty), in eight
+/// lanes: each lane keeps its smallest value and where it first saw it (a
+/// compare-and-select, which vectorises), then the lanes' smallest, the
+/// lowest index among equals, then the rest of the row, which lies past
+/// every lane. The same index as one scan that keeps the first of equal
 /// values, for rows without NaN (distances have none: `distance_table`
-/// takes each through `max(0.0)`).
+/// takes each through `max(0.0)`). Finding the smallest first and its
+/// position with a second scan cost a frame about 2 % (the scan is not
+/// vectorised).
+#[inline(always)]
 fn first_smallest(row: &[f32]) -> usize {
-    let mut lanes = [f32::INFINITY; 8];
-    let mut chunks = row.chunks_exact(8);
+    const LANES: usize = 8;
+    let mut lanes = [f32::INFINITY; LANES];
+    let mut at = [0u32; LANES];
+    let mut chunks = row.chunks_exact(LANES);
+    // u32 indices, counted wrapping (no overflow check, which would keep
+    // the loop scalar): a row holds the codebook's k <= 65536 words.
+    let mut base = 0u32;
     for chunk in chunks.by_ref() {
-        for (lane, &d) in lanes.iter_mut().zip(chunk) {
-            if d < *lane {
-                *lane = d;
+        for l in 0..LANES {
+            if chunk[l] < lanes[l] {
+                lanes[l] = chunk[l];
+                at[l] = base.wrapping_add(l as u32);
             }
         }
+        base = base.wrapping_add(LANES as u32);
     }
-    let smallest = lanes
-        .iter()
-        .chain(chunks.remainder())
-        .fold(f32::INFINITY, |m, &d| if d < m { d } else { m });
-    row.iter().position(|&d| d == smallest).unwrap_or(0)
+    let (mut best, mut best_at) = (f32::INFINITY, 0usize);
+    for l in 0..LANES {
+        let i = at[l] as usize;
+        if lanes[l] < best || (lanes[l] == best && i < best_at) {
+            (best, best_at) = (lanes[l], i);
+        }
+    }
+    let rest = row.len() - chunks.remainder().len();
+    for (i, &d) in chunks.remainder().iter().enumerate() {
+        if d < best {
+            (best, best_at) = (d, rest + i);
+        }
+    }
+    best_at
 }
 
 /// HBOF: normalised counts of nearest centroids among the features in the cell.
+#[inline(always)]
 fn hbof(nearest: &[u32], in_cell: impl Fn(usize) -> bool, out: &mut [f32]) {
     out.iter_mut().for_each(|v| *v = 0.0);
     let mut m = 0usize;
@@ -679,6 +718,7 @@ fn hbof(nearest: &[u32], in_cell: impl Fn(usize) -> bool, out: &mut [f32]) {
 
 /// MDT (Eq. 4): per centroid, the smallest distance over the cell's features
 /// (all zeros for an empty cell).
+#[inline(always)]
 fn mdt(distances: &[f32], k: usize, in_cell: impl Fn(usize) -> bool, out: &mut [f32]) {
     out.iter_mut().for_each(|v| *v = f32::INFINITY);
     for (i, row) in distances.chunks_exact(k).enumerate() {
@@ -694,6 +734,7 @@ fn mdt(distances: &[f32], k: usize, in_cell: impl Fn(usize) -> bool, out: &mut [
 
 /// VLAD of the cell's features: residual sums, signed square root, per-word
 /// L2 (intra-normalisation), then L2 of the whole cell.
+#[inline(always)]
 fn vlad(
     features: &[f32],
     dim: usize,

@@ -464,7 +464,15 @@ pub fn compute(
         "dense sift: image of {} pixels given as {width}x{height}",
         image.len()
     );
-    compute_scales(std::slice::from_ref(spec), image, w, h, ws, out, |_| {});
+    compute_scales(
+        std::slice::from_ref(spec),
+        image,
+        w,
+        h,
+        ws,
+        out,
+        None::<fn(&DenseDescriptors)>,
+    );
 }
 
 /// Dense SIFT of `image` at each of `specs` in turn, `each` called with
@@ -483,11 +491,32 @@ pub fn compute_gray_scales(
     gray.clear();
     gray.extend(image.as_raw().iter().map(|&p| f32::from(p) / 255.0));
     let (w, h) = (image.width() as usize, image.height() as usize);
-    compute_scales(specs, &gray, w, h, ws, out, each);
+    compute_scales(specs, &gray, w, h, ws, out, Some(each));
     ws.gray = gray;
 }
 
-/// [`compute_gray_scales`] on a `w` x `h` image in `[0, 1]`.
+/// [`compute_gray_scales`] with every spec's descriptors one after the
+/// other in `out`, in the order of `specs`: written where they stay, not
+/// copied there scale by scale (2.25 MB a frame for the default's three).
+/// `out.grid` is the spec's when there is one, else (0, 0).
+pub fn compute_gray_scales_appended(
+    specs: &[DsiftSpec],
+    image: &image::GrayImage,
+    ws: &mut DsiftWorkspace,
+    out: &mut DenseDescriptors,
+) {
+    let mut gray = std::mem::take(&mut ws.gray);
+    gray.clear();
+    gray.extend(image.as_raw().iter().map(|&p| f32::from(p) / 255.0));
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    compute_scales(specs, &gray, w, h, ws, out, None::<fn(&DenseDescriptors)>);
+    ws.gray = gray;
+}
+
+/// [`compute_gray_scales`] (with `each`) or [`compute_gray_scales_appended`]
+/// (without) on a `w` x `h` image in `[0, 1]`, its loops eight lanes wide
+/// where the CPU has AVX2 ([`super::avx2`]: every function of the pass is
+/// inlined into it for that).
 fn compute_scales(
     specs: &[DsiftSpec],
     image: &[f32],
@@ -495,9 +524,26 @@ fn compute_scales(
     h: usize,
     ws: &mut DsiftWorkspace,
     out: &mut DenseDescriptors,
-    mut each: impl FnMut(&DenseDescriptors),
+    each: Option<impl FnMut(&DenseDescriptors)>,
+) {
+    super::avx2::run(
+        #[inline(always)]
+        || compute_scales_inlined(specs, image, w, h, ws, out, each),
+    );
+}
+
+#[inline(always)]
+fn compute_scales_inlined(
+    specs: &[DsiftSpec],
+    image: &[f32],
+    w: usize,
+    h: usize,
+    ws: &mut DsiftWorkspace,
+    out: &mut DenseDescriptors,
+    mut each: Option<impl FnMut(&DenseDescriptors)>,
 ) {
     ws.prepare(specs, w, h);
+    out.clear();
     // A live spec's frame fits, so the image is >= 4 pixels each way.
     if ws.scales.iter().any(|s| s.live) {
         orientations(
@@ -513,14 +559,22 @@ fn compute_scales(
         column_passes(w, h, ws);
     }
     for (i, spec) in specs.iter().enumerate() {
-        out.clear();
+        if each.is_some() {
+            out.clear();
+        }
         let (nx, ny) = spec.grid(w as u32, h as u32);
-        out.grid = (nx, ny);
         if ws.scales[i].live {
             row_pass(i, w, ws);
             assemble(spec, &ws.scales[i].layout, &ws.centres, nx, ny, out);
         }
-        each(out);
+        match &mut each {
+            Some(each) => {
+                out.grid = (nx, ny);
+                each(out);
+            }
+            None if specs.len() == 1 => out.grid = (nx, ny),
+            None => out.grid = (0, 0),
+        }
     }
 }
 
@@ -532,6 +586,7 @@ fn compute_scales(
 /// every bin size (only how far they run past the top differs, and the
 /// recurrence there is the same), so they are computed once, as far as the
 /// largest bin needs, and each bin size's forward pass reads them.
+#[inline(always)]
 fn column_passes(w: usize, h: usize, ws: &mut DsiftWorkspace) {
     let pad = ws.scales.iter().filter(|s| s.live).map(|s| s.bin).max();
     let Some(pad) = pad else { return };
@@ -542,24 +597,24 @@ fn column_passes(w: usize, h: usize, ws: &mut DsiftWorkspace) {
             // upper share where t is the next one (VLFeat's `grads[t]`).
             let below = ((t + NUM_ORIENTATIONS - 1) % NUM_ORIENTATIONS) as u32;
             let (lower_bin, lower_mag, upper_mag) = (&ws.lower_bin, &ws.lower_mag, &ws.upper_mag);
-            let load_plane_row = |y: usize, dst: &mut [f32]| {
-                let span = y * w + x0..y * w + x0 + strip;
-                plane_row(
-                    dst,
-                    &lower_bin[span.clone()],
-                    &lower_mag[span.clone()],
-                    &upper_mag[span],
-                    t as u32,
-                    below,
-                );
-            };
             integrate_backward(
                 h,
                 strip,
                 pad,
                 &mut ws.column_sums,
                 &mut ws.scratch,
-                load_plane_row,
+                #[inline(always)]
+                |y: usize, dst: &mut [f32]| {
+                    let span = y * w + x0..y * w + x0 + strip;
+                    plane_row(
+                        dst,
+                        &lower_bin[span.clone()],
+                        &lower_mag[span.clone()],
+                        &upper_mag[span],
+                        t as u32,
+                        below,
+                    );
+                },
             );
             for scale in ws.scales.iter_mut().filter(|s| s.live) {
                 let n_rows = scale.layout.rows.len();
@@ -574,6 +629,7 @@ fn column_passes(w: usize, h: usize, ws: &mut DsiftWorkspace) {
                     // Row by row, not `plane[(x0 + x) * n_rows + k]`: the
                     // release build checks each such index's arithmetic for
                     // overflow, a sixth of this function's instructions.
+                    #[inline(always)]
                     |k, values| {
                         let rows = plane[x0 * n_rows..].chunks_exact_mut(n_rows);
                         for (row, &v) in rows.zip(values) {
@@ -589,6 +645,7 @@ fn column_passes(w: usize, h: usize, ws: &mut DsiftWorkspace) {
 /// The second `vl_imconvcoltri_f` of spec `i`: along the rows, only those
 /// that are bin centres (the lanes), sampled at its bin-centre columns into
 /// `ws.centres`.
+#[inline(always)]
 fn row_pass(i: usize, w: usize, ws: &mut DsiftWorkspace) {
     let scale = &ws.scales[i];
     let (n_rows, n_cols) = (scale.layout.rows.len(), scale.layout.cols.len());
@@ -600,6 +657,7 @@ fn row_pass(i: usize, w: usize, ws: &mut DsiftWorkspace) {
             scale.bin,
             &mut ws.row_sums,
             &mut ws.scratch,
+            #[inline(always)]
             |x, dst| {
                 dst.copy_from_slice(&plane[x * n_rows..(x + 1) * n_rows]);
             },
@@ -611,6 +669,7 @@ fn row_pass(i: usize, w: usize, ws: &mut DsiftWorkspace) {
             &mut ws.forward,
             &mut ws.scratch,
             &scale.layout.cols,
+            #[inline(always)]
             |k, values| {
                 let rows = centres.chunks_exact_mut(n_cols * NUM_ORIENTATIONS);
                 for (row, &v) in rows.zip(values) {
@@ -635,6 +694,7 @@ pub fn compute_gray(
 /// Gradient, magnitude and orientation binning of every pixel (the first loop
 /// of `vl_dsift_process`). Needs `w, h >= 2`.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn orientations(
     image: &[f32],
     w: usize,
@@ -677,7 +737,7 @@ fn orientations(
 }
 
 /// [`bin_gradient`] over one row (separate slices, so it vectorises).
-#[inline]
+#[inline(always)]
 fn bin_row(dx: &[f32], dy: &[f32], bins: &mut [u32], lower: &mut [f32], upper: &mut [f32]) {
     let n = bins.len();
     let (dx, dy, lower, upper) = (&dx[..n], &dy[..n], &mut lower[..n], &mut upper[..n]);
@@ -773,6 +833,7 @@ fn mod_two_pi(angle: f32) -> f32 {
 /// neither do its values above `-pad` depend on `pad`: one integral serves
 /// every size up to `pad`. `load(p, row)` writes position `p`'s lanes;
 /// `scratch` holds at least `lanes` values.
+#[inline(always)]
 fn integrate_backward(
     n: usize,
     lanes: usize,
@@ -799,6 +860,7 @@ fn integrate_backward(
 /// and the forward integral into `forward` (`(n + size) * lanes`), and
 /// `out` at the `wanted` positions (ascending), emitted in order with their
 /// index in `wanted`. `scratch` holds at least `lanes` values.
+#[inline(always)]
 fn filter_forward(
     (n, lanes, size, pad): (usize, usize, usize, usize),
     sums: &[f32],
@@ -847,6 +909,7 @@ fn filter_forward(
 }
 
 /// Fill `row` with zeros and return it (the "previous" row of the first step).
+#[inline(always)]
 fn zeros_like(row: &mut [f32]) -> &mut [f32] {
     row.fill(0.0);
     row
@@ -857,7 +920,7 @@ fn zeros_like(row: &mut [f32]) -> &mut [f32] {
 // rounds after every operation, in VLFeat's order.
 
 /// `dst = a + b`.
-#[inline]
+#[inline(always)]
 fn add(dst: &mut [f32], a: &[f32], b: &[f32]) {
     let n = dst.len();
     let (a, b) = (&a[..n], &b[..n]);
@@ -867,7 +930,7 @@ fn add(dst: &mut [f32], a: &[f32], b: &[f32]) {
 }
 
 /// `dst = (cur - ahead) + prev`: D[p] = B[p] - B[p + size], C[p] = D[p] + C[p-1].
-#[inline]
+#[inline(always)]
 fn box_and_integrate(dst: &mut [f32], cur: &[f32], ahead: &[f32], prev: &[f32]) {
     let n = dst.len();
     let (cur, ahead, prev) = (&cur[..n], &ahead[..n], &prev[..n]);
@@ -877,7 +940,7 @@ fn box_and_integrate(dst: &mut [f32], cur: &[f32], ahead: &[f32], prev: &[f32]) 
 }
 
 /// `dst = (cur - last * f) + prev`, the box near the end of the signal.
-#[inline]
+#[inline(always)]
 fn box_end_and_integrate(dst: &mut [f32], cur: &[f32], last: &[f32], f: f32, prev: &[f32]) {
     let n = dst.len();
     let (cur, last, prev) = (&cur[..n], &last[..n], &prev[..n]);
@@ -887,7 +950,7 @@ fn box_end_and_integrate(dst: &mut [f32], cur: &[f32], last: &[f32], f: f32, pre
 }
 
 /// `out = scale * (a - b)`: the second box, normalised.
-#[inline]
+#[inline(always)]
 fn scaled_difference(out: &mut [f32], a: &[f32], b: &[f32], scale: f32) {
     let n = out.len();
     let (a, b) = (&a[..n], &b[..n]);
@@ -898,7 +961,7 @@ fn scaled_difference(out: &mut [f32], a: &[f32], b: &[f32], scale: f32) {
 
 /// One row of orientation plane `t`: the lower share where `t` is the lower
 /// bin, the upper share where `t` is the bin above `below`, else 0.
-#[inline]
+#[inline(always)]
 fn plane_row(dst: &mut [f32], bins: &[u32], lower: &[f32], upper: &[f32], t: u32, below: u32) {
     let n = dst.len();
     let (bins, lower, upper) = (&bins[..n], &lower[..n], &upper[..n]);
@@ -918,6 +981,7 @@ fn plane_row(dst: &mut [f32], bins: &[u32], lower: &[f32], upper: &[f32], t: u32
 /// Sample the filtered planes at every keypoint's 16 bin centres, weight them
 /// by the flat window, and write keypoints, masses and normalised descriptors
 /// (the end of `_vl_dsift_with_flat_window` and of `vl_dsift_process`).
+#[inline(always)]
 fn assemble(
     spec: &DsiftSpec,
     layout: &Layout,
@@ -934,15 +998,17 @@ fn assemble(
     let frame = spec.frame_size();
     let area = (frame * frame) as f32;
 
-    out.grid = (nx as u32, ny as u32);
-    out.values.resize(nx * ny * DESCRIPTOR_LEN, 0.0);
+    // After what `out` holds already (the scales before, appended).
+    let start = out.values.len();
+    out.values.resize(start + nx * ny * DESCRIPTOR_LEN, 0.0);
+    let values = &mut out.values[start..];
     for j in 0..ny {
         for i in 0..nx {
             out.keypoints
                 .push([i as f32 * step + to_centre, j as f32 * step + to_centre]);
         }
     }
-    for (f, d) in out.values.chunks_exact_mut(DESCRIPTOR_LEN).enumerate() {
+    for (f, d) in values.chunks_exact_mut(DESCRIPTOR_LEN).enumerate() {
         let (j, i) = (f / nx, f % nx);
         for by in 0..NUM_SPATIAL_BINS {
             let r = layout.frame_rows[j * NUM_SPATIAL_BINS + by] as usize;
@@ -963,7 +1029,7 @@ fn assemble(
     // in index order, as VLFeat's loops do: the order is part of the result.
     // GROUP descriptors go side by side so that their sums, each sequential,
     // overlap in the pipeline instead of waiting on one another.
-    let mut groups = out.values.chunks_exact_mut(GROUP * DESCRIPTOR_LEN);
+    let mut groups = values.chunks_exact_mut(GROUP * DESCRIPTOR_LEN);
     for g in &mut groups {
         let masses = interleaved_sums(g, |v| v);
         out.norms.extend(masses.iter().map(|&m| m / area));
@@ -985,7 +1051,7 @@ const GROUP: usize = 8;
 
 /// For each of the GROUP descriptors in `g`, the sequential f32 sum of
 /// `f(v)` over its 128 values.
-#[inline]
+#[inline(always)]
 fn interleaved_sums(g: &[f32], f: impl Fn(f32) -> f32) -> [f32; GROUP] {
     let g = &g[..GROUP * DESCRIPTOR_LEN];
     let mut acc = [0.0f32; GROUP];
@@ -998,6 +1064,7 @@ fn interleaved_sums(g: &[f32], f: impl Fn(f32) -> f32) -> [f32; GROUP] {
 }
 
 /// [`normalise`] for GROUP descriptors at once (same operations).
+#[inline(always)]
 fn normalise_group(g: &mut [f32]) {
     let sums = interleaved_sums(g, |v| v * v);
     for (d, sq) in g.chunks_exact_mut(DESCRIPTOR_LEN).zip(sums) {
@@ -1006,12 +1073,14 @@ fn normalise_group(g: &mut [f32]) {
 }
 
 /// `_vl_dsift_normalize_histogram`: divide by `fast_sqrt(sum v^2) + eps`.
+#[inline(always)]
 fn normalise(d: &mut [f32]) {
     let sq = d.iter().fold(0.0f32, |acc, &v| acc + v * v);
     divide(d, fast_sqrt(sq) + EPSILON);
 }
 
 /// Divide (not multiply by the reciprocal: VLFeat divides).
+#[inline(always)]
 fn divide(d: &mut [f32], norm: f32) {
     for v in d.iter_mut() {
         *v /= norm;
@@ -1019,6 +1088,7 @@ fn divide(d: &mut [f32], norm: f32) {
 }
 
 /// Lowe's clamp at 0.2.
+#[inline(always)]
 fn clamp(d: &mut [f32]) {
     for v in d.iter_mut() {
         if *v > CLAMP {

@@ -47,7 +47,7 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
 /// Sum of absolute values (the L1 norm). In lanes: one running sum of 128
 /// values is a chain of 128 dependent adds, the cost of RootSIFT per local
 /// feature.
-#[inline]
+#[inline(always)]
 pub fn l1_norm(a: &[f32]) -> f32 {
     let mut acc = [0f32; LANES];
     let mut ca = a.chunks_exact(LANES);

@@ -8,7 +8,7 @@ use image::GrayImage;
 
 use super::descriptor::LocalFeatures;
 use super::dsift::{
-    DESCRIPTOR_LEN, DenseDescriptors, DsiftSpec, DsiftWorkspace, compute_gray_scales,
+    DESCRIPTOR_LEN, DenseDescriptors, DsiftSpec, DsiftWorkspace, compute_gray_scales_appended,
 };
 
 /// One frame's dense SIFT, all scales.
@@ -45,7 +45,6 @@ impl FrameFeatures {
 #[derive(Debug, Default)]
 pub struct LocalWorkspace {
     dsift: DsiftWorkspace,
-    one: DenseDescriptors,
 }
 
 /// Dense SIFT of `gray` at every spec in `scales`, into `out`.
@@ -55,24 +54,15 @@ pub fn describe(
     ws: &mut LocalWorkspace,
     out: &mut FrameFeatures,
 ) {
-    out.dense.keypoints.clear();
-    out.dense.values.clear();
-    out.dense.norms.clear();
-    out.dense.grid = (0, 0);
     out.width = gray.width();
     out.height = gray.height();
-    compute_gray_scales(scales, gray, &mut ws.dsift, &mut ws.one, |one| {
-        out.extend(one)
-    });
-    if let [single] = scales {
-        out.dense.grid = single.grid(out.width, out.height);
-    }
+    compute_gray_scales_appended(scales, gray, &mut ws.dsift, &mut out.dense);
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::features::dsift::DsiftOptions;
+    use crate::features::dsift::{DsiftOptions, compute_gray_scales};
 
     #[test]
     fn scales_are_concatenated_in_order() {
@@ -103,6 +93,20 @@ mod tests {
             &both.dense.values[..one.dense.values.len()],
             &one.dense.values[..]
         );
+        assert_eq!(one.dense.grid, s4.grid(64, 48));
+        assert_eq!(both.dense.grid, (0, 0));
+        // The second scale, appended, is what it is alone, keypoints and
+        // masses included.
+        let mut second = FrameFeatures::default();
+        describe(&gray, &[s6], &mut ws, &mut second);
+        let n = one.dense.len();
+        assert_eq!(
+            &both.dense.values[n * DESCRIPTOR_LEN..],
+            &second.dense.values[..]
+        );
+        assert_eq!(&both.dense.keypoints[n..], &second.dense.keypoints[..]);
+        assert_eq!(&both.dense.norms[n..], &second.dense.norms[..]);
+        assert_eq!(&both.dense.norms[..n], &one.dense.norms[..]);
     }
 
     #[test]

@@ -5,6 +5,7 @@
 //! function fails once its spec has been validated. Scratch memory is reused
 //! through `&mut` workspaces so the per-frame path does not allocate.
 
+pub mod avx2;
 pub mod cmd;
 pub mod codebook;
 pub mod descriptor;
