@@ -48,7 +48,6 @@ use std::str::FromStr;
 use super::cmd::{CmdModel, CmdSpec};
 use super::codebook::Codebook;
 use super::gemm::{Matrix, sgemm};
-use super::kernels::l1_norm;
 use super::quantised::QuantisedQuery;
 use super::whiten::Whitening;
 
@@ -345,7 +344,7 @@ pub fn prepare(
         let start = out.len();
         out.extend_from_slice(f);
         if spec.root_sift {
-            let l1 = l1_norm(&out[start..]);
+            let l1: f32 = out[start..].iter().map(|v| v.abs()).sum();
             if l1 > 0.0 {
                 for v in &mut out[start..] {
                     *v = (v.abs() / l1).sqrt();
@@ -882,6 +881,16 @@ mod tests {
         assert!((out[0] - 0.75f32.sqrt()).abs() < 1e-6 && (out[1] - 0.25f32.sqrt()).abs() < 1e-6);
         let l2: f32 = out.iter().map(|v| v * v).sum();
         assert!((l2 - 1.0).abs() < 1e-6);
+        // A subnormal norm: zeros stay zeros, no NaN.
+        let tiny = f32::from_bits(1); // the smallest subnormal
+        prepare(
+            &spec,
+            LocalFeatures::values_only(&[tiny, 0.0], 2),
+            1,
+            &mut out,
+            &mut cells,
+        );
+        assert_eq!(out, [1.0, 0.0]);
     }
 
     #[test]

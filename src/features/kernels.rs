@@ -44,24 +44,6 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     combine(acc)
 }
 
-/// Sum of absolute values (the L1 norm). In lanes: one running sum of 128
-/// values is a chain of 128 dependent adds, the cost of RootSIFT per local
-/// feature.
-#[inline(always)]
-pub fn l1_norm(a: &[f32]) -> f32 {
-    let mut acc = [0f32; LANES];
-    let mut ca = a.chunks_exact(LANES);
-    for xa in ca.by_ref() {
-        for l in 0..LANES {
-            acc[l] += xa[l].abs();
-        }
-    }
-    for (l, x) in ca.remainder().iter().enumerate() {
-        acc[l] += x.abs();
-    }
-    combine(acc)
-}
-
 /// Pairwise sum of the lanes: a fixed tree, the same on every target.
 #[inline]
 fn combine(acc: [f32; LANES]) -> f32 {
@@ -85,10 +67,8 @@ mod tests {
             let b: Vec<f32> = a.iter().map(|v| v * 0.5 + 1.0).collect();
             let d: f64 = a.iter().zip(&b).map(|(x, y)| f64::from(x - y).powi(2)).sum();
             let p: f64 = a.iter().zip(&b).map(|(x, y)| f64::from(*x) * f64::from(*y)).sum();
-            let l1: f64 = a.iter().map(|x| f64::from(x.abs())).sum();
             prop_assert!((f64::from(squared_distance(&a, &b)) - d).abs() <= 1e-4 * d.max(1.0));
             prop_assert!((f64::from(dot(&a, &b)) - p).abs() <= 1e-4 * p.abs().max(1.0) * 10.0);
-            prop_assert!((f64::from(l1_norm(&a)) - l1).abs() <= 1e-5 * l1.max(1.0));
         }
     }
 }
