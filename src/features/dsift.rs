@@ -487,12 +487,7 @@ pub fn compute_gray_scales(
     out: &mut DenseDescriptors,
     each: impl FnMut(&DenseDescriptors),
 ) {
-    let mut gray = std::mem::take(&mut ws.gray);
-    gray.clear();
-    gray.extend(image.as_raw().iter().map(|&p| f32::from(p) / 255.0));
-    let (w, h) = (image.width() as usize, image.height() as usize);
-    compute_scales(specs, &gray, w, h, ws, out, Some(each));
-    ws.gray = gray;
+    compute_gray_with(specs, image, ws, out, Some(each));
 }
 
 /// [`compute_gray_scales`] with every spec's descriptors one after the
@@ -505,11 +500,22 @@ pub fn compute_gray_scales_appended(
     ws: &mut DsiftWorkspace,
     out: &mut DenseDescriptors,
 ) {
+    compute_gray_with(specs, image, ws, out, None::<fn(&DenseDescriptors)>);
+}
+
+/// [`compute_scales`] of an 8-bit grey image, scaled to `[0, 1]`.
+fn compute_gray_with(
+    specs: &[DsiftSpec],
+    image: &image::GrayImage,
+    ws: &mut DsiftWorkspace,
+    out: &mut DenseDescriptors,
+    each: Option<impl FnMut(&DenseDescriptors)>,
+) {
     let mut gray = std::mem::take(&mut ws.gray);
     gray.clear();
     gray.extend(image.as_raw().iter().map(|&p| f32::from(p) / 255.0));
     let (w, h) = (image.width() as usize, image.height() as usize);
-    compute_scales(specs, &gray, w, h, ws, out, None::<fn(&DenseDescriptors)>);
+    compute_scales(specs, &gray, w, h, ws, out, each);
     ws.gray = gray;
 }
 
