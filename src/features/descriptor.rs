@@ -797,6 +797,44 @@ mod tests {
         Codebook::from_centroids(2, vec![0.0, 0.0, 1.0, 0.0, 0.0, 1.0]).unwrap()
     }
 
+    /// The dispatched encoder (AVX2 on a CPU that has it) against the same
+    /// loops inlined here, compiled for the baseline: the same bits.
+    #[test]
+    fn the_avx2_build_gives_the_baseline_builds_bits() {
+        let (k, dim) = (16, 128);
+        let mut state = 1u32;
+        let mut next = || {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (state >> 8) as f32 / (1u32 << 24) as f32
+        };
+        let centroids: Vec<f32> = (0..k * dim).map(|_| next()).collect();
+        let feats: Vec<f32> = (0..300 * dim).map(|_| next()).collect();
+        let positions: Vec<[f32; 2]> = (0..300)
+            .map(|i| [(i % 20) as f32, (i / 20) as f32])
+            .collect();
+        let spec = DescriptorSpec {
+            pyramid: 2,
+            ..crate::features::daemon_default()
+        };
+        let enc = Encoder::untrained(spec.kind, Codebook::from_centroids(dim, centroids).unwrap());
+        let enc = Encoder::new(spec, enc.codebook().clone(), enc.cmd().clone(), None);
+        let f = LocalFeatures {
+            values: &feats,
+            dim,
+            positions: &positions,
+            masses: &[],
+            width: 20,
+            height: 15,
+        };
+        let (mut ws, mut dispatched) = (EncodeWorkspace::default(), Vec::new());
+        enc.encode_raw(f, &mut ws, &mut dispatched);
+        let (mut ws, mut baseline) = (EncodeWorkspace::default(), Vec::new());
+        enc.encode_raw_inlined(f, &mut ws, &mut baseline);
+        assert!(baseline.iter().any(|&v| v != 0.0));
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&dispatched), bits(&baseline));
+    }
+
     fn encode_with(spec: DescriptorSpec, feats: &[f32], positions: &[[f32; 2]]) -> Vec<f32> {
         let cmd = CmdModel::per_frame(spec.cmd, 3);
         let enc = Encoder::new(spec, codebook(), cmd, None);

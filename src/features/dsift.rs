@@ -1137,6 +1137,49 @@ mod tests {
         d.iter().map(|v| v * v).sum::<f32>().sqrt()
     }
 
+    /// The dispatched pass (AVX2 on a CPU that has it) against the same
+    /// pass inlined here, compiled for the baseline: the same bits.
+    #[test]
+    fn the_avx2_build_gives_the_baseline_builds_bits() {
+        let (w, h) = (83, 61);
+        let image = noise(w, h, 7);
+        let specs: Vec<DsiftSpec> = [4, 6, 8]
+            .iter()
+            .map(|&bin_size| DsiftOptions { step: 5, bin_size }.validate().unwrap())
+            .collect();
+        let (w, h) = (w as usize, h as usize);
+        let (mut ws, mut dispatched) = (DsiftWorkspace::new(), DenseDescriptors::new());
+        compute_scales(
+            &specs,
+            &image,
+            w,
+            h,
+            &mut ws,
+            &mut dispatched,
+            None::<fn(&DenseDescriptors)>,
+        );
+        let (mut ws, mut baseline) = (DsiftWorkspace::new(), DenseDescriptors::new());
+        compute_scales_inlined(
+            &specs,
+            &image,
+            w,
+            h,
+            &mut ws,
+            &mut baseline,
+            None::<fn(&DenseDescriptors)>,
+        );
+        assert!(!baseline.is_empty());
+        let bits = |d: &DenseDescriptors| {
+            d.values
+                .iter()
+                .chain(&d.norms)
+                .map(|v| v.to_bits())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&dispatched), bits(&baseline));
+        assert_eq!(dispatched.keypoints, baseline.keypoints);
+    }
+
     #[test]
     fn default_is_lazebnik_grid() {
         assert_eq!(
