@@ -10,8 +10,10 @@
 //!
 //! The same bits either way: AVX2 is no licence to reorder or fuse float
 //! operations (Rust never does either on its own; FMA is not enabled), so
-//! each lane computes what the scalar code says, in its order. The tests
-//! that hold dense SIFT to VLFeat's bits run on this machine's AVX2 path.
+//! each lane computes what the scalar code says, in its order. Tests in
+//! `dsift` and `descriptor` hold each dispatched pass to the same pass
+//! compiled for the baseline, bit for bit, and `tests/vlfeat_dsift.rs`
+//! holds dense SIFT to VLFeat's bits on whichever path the CPU takes.
 //!
 //! What is vectorised is only what is inlined: the closure must be
 //! `#[inline(always)]`, and so must the functions it calls, or they stay

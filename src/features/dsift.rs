@@ -573,14 +573,17 @@ fn compute_scales_inlined(
             row_pass(i, w, ws);
             assemble(spec, &ws.scales[i].layout, &ws.centres, nx, ny, out);
         }
-        match &mut each {
-            Some(each) => {
-                out.grid = (nx, ny);
-                each(out);
-            }
-            None if specs.len() == 1 => out.grid = (nx, ny),
-            None => out.grid = (0, 0),
+        if let Some(each) = &mut each {
+            out.grid = (nx, ny);
+            each(out);
         }
+    }
+    if each.is_none() {
+        // Appended: one spec's grid, or none for several.
+        out.grid = match specs {
+            [single] => single.grid(w as u32, h as u32),
+            _ => (0, 0),
+        };
     }
 }
 
