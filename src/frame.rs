@@ -149,4 +149,12 @@ mod tests {
         let g = gray_from_rgb(3, 1, &[255, 0, 0, 0, 255, 0, 255, 255, 255]);
         assert_eq!(g.as_raw(), &vec![76, 150, 255]);
     }
+
+    #[test]
+    fn grey_replicated_to_rgb_is_its_own_luma() {
+        // Decoding takes a grey image as it is on the strength of this.
+        let grey: Vec<u8> = (0..=255).collect();
+        let rgb: Vec<u8> = grey.iter().flat_map(|&l| [l, l, l]).collect();
+        assert_eq!(gray_from_rgb(256, 1, &rgb).as_raw(), &grey);
+    }
 }

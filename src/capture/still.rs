@@ -69,7 +69,14 @@ pub fn decode_gray(bytes: &[u8]) -> Result<GrayImage, String> {
     limits.max_alloc = Some(2 * 4 * u64::from(MAX_IMAGE_SIDE) * u64::from(MAX_IMAGE_SIDE));
     reader.limits(limits);
     let img = reader.decode().map_err(|e| e.to_string())?;
-    let rgb = img.to_rgb8();
+    // Grey and RGB8 images are taken as they are; `to_rgb8` converted them
+    // pixel by pixel through f32 (7 M instructions a 320x180 frame, more
+    // than decoding it) into bytes whose luma is the same: grey replicated
+    // to RGB and back is itself, the weights summing to 2^16 (a test).
+    let rgb = match img {
+        image::DynamicImage::ImageLuma8(gray) => return Ok(gray),
+        other => other.into_rgb8(),
+    };
     Ok(gray_from_rgb(rgb.width(), rgb.height(), rgb.as_raw()))
 }
 
@@ -215,6 +222,28 @@ mod tests {
             .max()
             .unwrap();
         assert!(max_diff <= 6, "max diff {max_diff}");
+    }
+
+    #[test]
+    fn a_png_decodes_to_the_luma_of_its_rgb8_conversion() {
+        // RGB8 is handed over as it is; the other layouts are converted.
+        // Either way, the luma of what `to_rgb8` gives, byte for byte.
+        let rgba = image::RgbaImage::from_fn(37, 21, |x, y| {
+            image::Rgba([(x * 7) as u8, (y * 11) as u8, ((x * y) % 251) as u8, 200])
+        });
+        let images = [
+            image::DynamicImage::ImageRgb8(image::DynamicImage::ImageRgba8(rgba.clone()).to_rgb8()),
+            image::DynamicImage::ImageRgba8(rgba.clone()),
+            image::DynamicImage::ImageLuma8(image::DynamicImage::ImageRgba8(rgba).to_luma8()),
+        ];
+        for img in images {
+            let mut png = Vec::new();
+            img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+                .unwrap();
+            let rgb = img.to_rgb8();
+            let want = gray_from_rgb(rgb.width(), rgb.height(), rgb.as_raw());
+            assert_eq!(decode_gray(&png).unwrap(), want, "{:?}", img.color());
+        }
     }
 
     fn gradient_jpeg(w: u32, h: u32) -> Vec<u8> {

@@ -339,9 +339,11 @@ impl QuantisedQuery {
         }
         self.scale = max / largest;
         let scale = self.scale;
+        // `round` of the clamped value, not `f32::round`: the same integers
+        // (`max` is whole), without a libm call per element (5 % of a frame).
         self.values.extend(
             x.iter()
-                .map(|&v| (v * scale).round().clamp(-max, max) as i16),
+                .map(|&v| round((v * scale).clamp(-max, max)) as i16),
         );
     }
 }
@@ -466,6 +468,19 @@ mod tests {
             // Every representable magnitude up to the rows' largest, halves included.
             let w = f32::from_bits(bits & 0x807f_ffff | 0x3f00_0000) * 32767.0;
             prop_assert_eq!(round(w), w.round() as i32);
+        }
+
+        #[test]
+        fn a_query_is_quantised_as_by_f32_round(x in proptest::collection::vec(-1e3f32..1e3, 1..64)) {
+            for max in [i8::QUERY_MAX, i16::QUERY_MAX] {
+                let mut query = QuantisedQuery::default();
+                query.set(&x, max);
+                let want: Vec<i16> = x
+                    .iter()
+                    .map(|&v| (v * query.scale).round().clamp(-max, max) as i16)
+                    .collect();
+                prop_assert_eq!(&query.values, &want);
+            }
         }
     }
 
