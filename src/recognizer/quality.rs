@@ -190,6 +190,15 @@ pub struct QualityMeasures {
 
 /// Measure mean, relative contrast and sharpness.
 pub fn measure(gray: &GrayImage) -> QualityMeasures {
+    crate::features::avx2::run(
+        #[inline(always)]
+        || measure_inlined(gray),
+    )
+}
+
+/// [`measure`], inlined into the AVX2 build where the CPU has it.
+#[inline(always)]
+fn measure_inlined(gray: &GrayImage) -> QualityMeasures {
     let (w, h) = gray.dimensions();
     let px = gray.as_raw();
     let n = px.len();
@@ -200,11 +209,15 @@ pub fn measure(gray: &GrayImage) -> QualityMeasures {
             sharpness: 0.0,
         };
     }
+    // Exact integer sums, as before, but each run of at most ROW_RUN pixels
+    // summed in 32 bits first (no run's sum can overflow them) and then added
+    // in 64: 32-bit lanes vectorise, 64-bit products did not. The same
+    // totals, to the bit (a test holds them to plain 64-bit sums).
     let (mut sum, mut sum2) = (0u64, 0u64);
-    for &p in px {
-        let p = u64::from(p);
-        sum += p;
-        sum2 += p * p;
+    for run in px.chunks(ROW_RUN) {
+        let (s, s2) = luma_sums(run);
+        sum += u64::from(s);
+        sum2 += u64::from(s2);
     }
     let mean = sum as f64 / n as f64;
     let var = (sum2 as f64 / n as f64 - mean * mean).max(0.0);
@@ -213,21 +226,18 @@ pub fn measure(gray: &GrayImage) -> QualityMeasures {
 
     // Variance of the 4-neighbour Laplacian over the interior pixels.
     let (w, h) = (w as usize, h as usize);
-    let (mut lsum, mut lsum2, mut count) = (0i64, 0i64, 0i64);
+    let (mut lsum, mut lsum2, mut count) = (0i64, 0u64, 0i64);
     if w >= 3 && h >= 3 {
         for y in 1..h - 1 {
             let up = &px[(y - 1) * w..y * w];
             let row = &px[y * w..(y + 1) * w];
             let down = &px[(y + 1) * w..(y + 2) * w];
-            for x in 1..w - 1 {
-                let l = i64::from(up[x])
-                    + i64::from(down[x])
-                    + i64::from(row[x - 1])
-                    + i64::from(row[x + 1])
-                    - 4 * i64::from(row[x]);
-                lsum += l;
-                lsum2 += l * l;
-                count += 1;
+            for x0 in (1..w - 1).step_by(ROW_RUN) {
+                let x1 = (x0 + ROW_RUN).min(w - 1);
+                let (s, s2) = laplacian_sums(&up[x0..x1], &down[x0..x1], &row[x0 - 1..x1 + 1]);
+                lsum += i64::from(s);
+                lsum2 += u64::from(s2);
+                count += (x1 - x0) as i64;
             }
         }
     }
@@ -243,6 +253,41 @@ pub fn measure(gray: &GrayImage) -> QualityMeasures {
         contrast: contrast as f32,
         sharpness: sharpness as f32,
     }
+}
+
+/// Pixels summed in 32 bits before their sums go into 64: 1024 * 255^2
+/// and 1024 * 1020^2 (a Laplacian's largest square) stay below 2^31.
+const ROW_RUN: usize = 1024;
+
+/// Sum and sum of squares of at most [`ROW_RUN`] pixels.
+#[inline(always)]
+fn luma_sums(px: &[u8]) -> (u32, u32) {
+    debug_assert!(px.len() <= ROW_RUN);
+    // Wrapping adds, which cannot wrap within a run: the release build's
+    // overflow checks would keep the loop scalar.
+    px.iter().fold((0u32, 0u32), |(s, s2), &p| {
+        let p = u32::from(p);
+        (s.wrapping_add(p), s2.wrapping_add(p * p))
+    })
+}
+
+/// Sum and sum of squares of the 4-neighbour Laplacian along a run of at
+/// most [`ROW_RUN`] pixels: `up` and `down` the rows above and below, `row`
+/// the run's own row with one pixel more on either side.
+#[inline(always)]
+fn laplacian_sums(up: &[u8], down: &[u8], row: &[u8]) -> (i32, u32) {
+    let n = up.len();
+    debug_assert!(n <= ROW_RUN && down.len() == n && row.len() == n + 2);
+    let (down, row) = (&down[..n], &row[..n + 2]);
+    let (mut s, mut s2) = (0i32, 0u32);
+    for x in 0..n {
+        let l = i32::from(up[x]) + i32::from(down[x]) + i32::from(row[x]) + i32::from(row[x + 2])
+            - 4 * i32::from(row[x + 1]);
+        // As above: no run's sum wraps.
+        s = s.wrapping_add(l);
+        s2 = s2.wrapping_add(l.unsigned_abs() * l.unsigned_abs());
+    }
+    (s, s2)
 }
 
 /// Classify measures against thresholds: Dark, then Covered, then Blurred.
@@ -279,6 +324,66 @@ mod tests {
             let grad = (x * 120 / w) as u8;
             Luma([40 + grad + checker])
         })
+    }
+
+    /// The measures as plain 64-bit sums pixel by pixel compute them.
+    fn measure_in_64_bits(gray: &GrayImage) -> QualityMeasures {
+        let (w, h) = (gray.width() as usize, gray.height() as usize);
+        let px = gray.as_raw();
+        let n = px.len() as f64;
+        let sum: u64 = px.iter().map(|&p| u64::from(p)).sum();
+        let sum2: u64 = px.iter().map(|&p| u64::from(p) * u64::from(p)).sum();
+        let mean = sum as f64 / n;
+        let std = (sum2 as f64 / n - mean * mean).max(0.0).sqrt();
+        let (mut lsum, mut lsum2, mut count) = (0i64, 0i64, 0i64);
+        for y in 1..h - 1 {
+            for x in 1..w - 1 {
+                let at = |x: usize, y: usize| i64::from(px[y * w + x]);
+                let l = at(x, y - 1) + at(x, y + 1) + at(x - 1, y) + at(x + 1, y) - 4 * at(x, y);
+                (lsum, lsum2, count) = (lsum + l, lsum2 + l * l, count + 1);
+            }
+        }
+        let lmean = lsum as f64 / count as f64;
+        let lvar = (lsum2 as f64 / count as f64 - lmean * lmean).max(0.0);
+        QualityMeasures {
+            mean: mean as f32,
+            contrast: if mean > 0.0 { (std / mean) as f32 } else { 0.0 },
+            sharpness: if std > 0.0 {
+                (lvar.sqrt() / std) as f32
+            } else {
+                0.0
+            },
+        }
+    }
+
+    #[test]
+    fn run_sums_are_the_plain_64_bit_sums() {
+        // Wider than a run (its seams), the worst Laplacians (a 0/255
+        // checker), noise, and the processing width.
+        let checker = GrayImage::from_fn(2500, 5, |x, y| Luma([255 * ((x + y) % 2) as u8]));
+        let mut state = 7u32;
+        let noise = GrayImage::from_fn(1100, 9, |_, _| {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            Luma([(state >> 24) as u8])
+        });
+        for img in [checker, noise, scene(320, 180), scene(3, 3)] {
+            let (got, want) = (measure(&img), measure_in_64_bits(&img));
+            assert_eq!(
+                (
+                    got.mean.to_bits(),
+                    got.contrast.to_bits(),
+                    got.sharpness.to_bits()
+                ),
+                (
+                    want.mean.to_bits(),
+                    want.contrast.to_bits(),
+                    want.sharpness.to_bits()
+                ),
+                "{}x{}",
+                img.width(),
+                img.height()
+            );
+        }
     }
 
     fn box_blur(img: &GrayImage, radius: u32, passes: u32) -> GrayImage {
