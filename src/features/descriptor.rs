@@ -588,7 +588,8 @@ fn distance_table(
     distances: &mut Vec<f32>,
 ) {
     let (m, k) = (features.len() / dim, codebook.k());
-    distances.clear();
+    // Not cleared first: SGEMM writes every distance without reading it, and
+    // zeroing 128 KB a block cost more than the nearest-word search.
     distances.resize(m * k, 0.0);
     feature_norms.clear();
     feature_norms.extend(

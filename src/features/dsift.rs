@@ -1007,32 +1007,28 @@ fn assemble(
     let frame = spec.frame_size();
     let area = (frame * frame) as f32;
 
-    // After what `out` holds already (the scales before, appended).
+    // After what `out` holds already (the scales before, appended). Each
+    // descriptor's 16 bins of 8 orientations are appended in their order
+    // (spatial row, column, orientation), not written into zeros: zeroing
+    // the frame's 2.25 MB first cost as much as the whole quality gate.
     let start = out.values.len();
-    out.values.resize(start + nx * ny * DESCRIPTOR_LEN, 0.0);
-    let values = &mut out.values[start..];
+    out.values.reserve(nx * ny * DESCRIPTOR_LEN);
     for j in 0..ny {
         for i in 0..nx {
             out.keypoints
                 .push([i as f32 * step + to_centre, j as f32 * step + to_centre]);
-        }
-    }
-    for (f, d) in values.chunks_exact_mut(DESCRIPTOR_LEN).enumerate() {
-        let (j, i) = (f / nx, f % nx);
-        for by in 0..NUM_SPATIAL_BINS {
-            let r = layout.frame_rows[j * NUM_SPATIAL_BINS + by] as usize;
-            for bx in 0..NUM_SPATIAL_BINS {
-                let c = layout.frame_cols[i * NUM_SPATIAL_BINS + bx] as usize;
-                let weight = spec.bin_weights[by * NUM_SPATIAL_BINS + bx];
-                let src = &centres[(r * n_cols + c) * NUM_ORIENTATIONS..][..NUM_ORIENTATIONS];
-                let dst =
-                    &mut d[(by * NUM_SPATIAL_BINS + bx) * NUM_ORIENTATIONS..][..NUM_ORIENTATIONS];
-                for (o, &s) in dst.iter_mut().zip(src) {
-                    *o = weight * s;
+            for by in 0..NUM_SPATIAL_BINS {
+                let r = layout.frame_rows[j * NUM_SPATIAL_BINS + by] as usize;
+                for bx in 0..NUM_SPATIAL_BINS {
+                    let c = layout.frame_cols[i * NUM_SPATIAL_BINS + bx] as usize;
+                    let weight = spec.bin_weights[by * NUM_SPATIAL_BINS + bx];
+                    let src = &centres[(r * n_cols + c) * NUM_ORIENTATIONS..][..NUM_ORIENTATIONS];
+                    out.values.extend(src.iter().map(|&s| weight * s));
                 }
             }
         }
     }
+    let values = &mut out.values[start..];
 
     // Mass, normalise, clamp, normalise. Every sum runs over one descriptor
     // in index order, as VLFeat's loops do: the order is part of the result.
