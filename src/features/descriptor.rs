@@ -588,8 +588,8 @@ fn distance_table(
     distances: &mut Vec<f32>,
 ) {
     let (m, k) = (features.len() / dim, codebook.k());
-    // Not cleared first: SGEMM writes every distance without reading it, and
-    // zeroing 128 KB a block cost more than the nearest-word search.
+    // Not cleared first: SGEMM writes every distance without reading it, so
+    // zeroing 128 KB a block (18 blocks a frame) was work thrown away.
     distances.resize(m * k, 0.0);
     feature_norms.clear();
     feature_norms.extend(

@@ -1009,8 +1009,8 @@ fn assemble(
 
     // After what `out` holds already (the scales before, appended). Each
     // descriptor's 16 bins of 8 orientations are appended in their order
-    // (spatial row, column, orientation), not written into zeros: zeroing
-    // the frame's 2.25 MB first cost as much as the whole quality gate.
+    // (spatial row, column, orientation), not written into zeros (zeroing
+    // the frame's 2.25 MB first was about 1 M instructions thrown away).
     let start = out.values.len();
     out.values.reserve(nx * ny * DESCRIPTOR_LEN);
     for j in 0..ny {

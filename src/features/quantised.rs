@@ -340,7 +340,7 @@ impl QuantisedQuery {
         self.scale = max / largest;
         let scale = self.scale;
         // `round` of the clamped value, not `f32::round`: the same integers
-        // (`max` is whole), without a libm call per element (5 % of a frame).
+        // (`max` is whole), without a libm call per element (0.8 M instructions a frame).
         self.values.extend(
             x.iter()
                 .map(|&v| round((v * scale).clamp(-max, max)) as i16),
