@@ -226,8 +226,13 @@ fn measure_inlined(gray: &GrayImage) -> QualityMeasures {
 
     // Variance of the 4-neighbour Laplacian over the interior pixels.
     let (w, h) = (w as usize, h as usize);
-    let (mut lsum, mut lsum2, mut count) = (0i64, 0u64, 0i64);
-    if w >= 3 && h >= 3 {
+    let (mut lsum, mut lsum2) = (0i64, 0u64);
+    let count = if w >= 3 && h >= 3 {
+        (w - 2) * (h - 2)
+    } else {
+        0
+    };
+    if count > 0 {
         for y in 1..h - 1 {
             let up = &px[(y - 1) * w..y * w];
             let row = &px[y * w..(y + 1) * w];
@@ -237,7 +242,6 @@ fn measure_inlined(gray: &GrayImage) -> QualityMeasures {
                 let (s, s2) = laplacian_sums(&up[x0..x1], &down[x0..x1], &row[x0 - 1..x1 + 1]);
                 lsum += i64::from(s);
                 lsum2 += u64::from(s2);
-                count += (x1 - x0) as i64;
             }
         }
     }
