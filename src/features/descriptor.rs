@@ -48,6 +48,7 @@ use std::str::FromStr;
 use super::cmd::{CmdModel, CmdSpec};
 use super::codebook::Codebook;
 use super::gemm::{Matrix, sgemm};
+use super::kernels::{SIDE_BY_SIDE, row_sums, side_by_side_sums};
 use super::quantised::QuantisedQuery;
 use super::whiten::Whitening;
 
@@ -336,28 +337,69 @@ pub fn prepare(
 ) {
     out.clear();
     cells.clear();
-    let dim = features.dim;
-    for (i, f) in features.values.chunks_exact(dim).enumerate() {
-        if spec.min_mass > 0.0 && features.masses.get(i).is_some_and(|&m| m < spec.min_mass) {
-            continue;
+    let dim = features.dim.max(1);
+    if !spec.root_sift {
+        for (i, row) in features.values.chunks_exact(dim).enumerate() {
+            push_feature(spec, &features, levels, (i, row, None), (out, cells));
         }
-        let start = out.len();
-        out.extend_from_slice(f);
-        if spec.root_sift {
-            let l1: f32 = out[start..].iter().map(|v| v.abs()).sum();
-            if l1 > 0.0 {
-                for v in &mut out[start..] {
-                    *v = (v.abs() / l1).sqrt();
-                }
-            }
+        return;
+    }
+    // RootSIFT's L1 sums SIDE_BY_SIDE rows at a time, each in index order;
+    // each kept row is copied and made RootSIFT while it is in cache (a
+    // copy of the frame's 2.25 MB, then a pass over it, read it twice).
+    let mut groups = features.values.chunks_exact(SIDE_BY_SIDE * dim);
+    let mut i = 0;
+    for g in groups.by_ref() {
+        let l1s = side_by_side_sums::<SIDE_BY_SIDE>(g, dim, f32::abs);
+        for (row, l1) in g.chunks_exact(dim).zip(l1s) {
+            push_feature(spec, &features, levels, (i, row, Some(l1)), (out, cells));
+            i += 1;
         }
-        let [x, y] = features.positions.get(i).copied().unwrap_or([0.0, 0.0]);
-        for level in 1..=levels {
-            let cx = ((x / features.width.max(1) as f32) * level as f32)
-                .clamp(0.0, level as f32 - 1.0) as u32;
-            let cy = ((y / features.height.max(1) as f32) * level as f32)
-                .clamp(0.0, level as f32 - 1.0) as u32;
-            cells.push(cy * level + cx);
+    }
+    for row in groups.remainder().chunks_exact(dim) {
+        let [l1] = side_by_side_sums::<1>(row, dim, f32::abs);
+        push_feature(spec, &features, levels, (i, row, Some(l1)), (out, cells));
+        i += 1;
+    }
+}
+
+/// [`prepare`] of feature `i` (`row`, its RootSIFT when its L1 norm is
+/// given), unless its mass drops it: appended, and its cells. A function,
+/// not a closure: a closure is not always inlined, and then it is compiled
+/// for the baseline, outside [`super::avx2::run`] (2 % of a frame's time).
+#[inline(always)]
+fn push_feature(
+    spec: &LocalSpec,
+    features: &LocalFeatures<'_>,
+    levels: u32,
+    (i, row, l1): (usize, &[f32], Option<f32>),
+    (out, cells): (&mut Vec<f32>, &mut Vec<u32>),
+) {
+    if spec.min_mass > 0.0 && features.masses.get(i).is_some_and(|&m| m < spec.min_mass) {
+        return;
+    }
+    let start = out.len();
+    out.extend_from_slice(row);
+    if let Some(l1) = l1 {
+        root_sift(&mut out[start..], l1);
+    }
+    let [x, y] = features.positions.get(i).copied().unwrap_or([0.0, 0.0]);
+    for level in 1..=levels {
+        let cx = ((x / features.width.max(1) as f32) * level as f32).clamp(0.0, level as f32 - 1.0)
+            as u32;
+        let cy = ((y / features.height.max(1) as f32) * level as f32).clamp(0.0, level as f32 - 1.0)
+            as u32;
+        cells.push(cy * level + cx);
+    }
+}
+
+/// RootSIFT (Arandjelović & Zisserman 2012) of a row whose L1 norm is `l1`,
+/// in place: `sqrt(|v| / l1)`; a row of zero mass stays as it is.
+#[inline(always)]
+fn root_sift(row: &mut [f32], l1: f32) {
+    if l1 > 0.0 {
+        for v in row {
+            *v = (v.abs() / l1).sqrt();
         }
     }
 }
@@ -592,11 +634,7 @@ fn distance_table(
     // zeroing 128 KB a block (18 blocks a frame) was work thrown away.
     distances.resize(m * k, 0.0);
     feature_norms.clear();
-    feature_norms.extend(
-        features
-            .chunks_exact(dim)
-            .map(|f| f.iter().map(|v| v * v).sum::<f32>()),
-    );
+    row_sums(features, dim, |v| v * v, feature_norms);
     // The centroids are k x dim, read transposed as dim x k.
     sgemm(
         -2.0,
@@ -778,6 +816,52 @@ mod tests {
     use proptest::prelude::*;
 
     proptest! {
+        /// RootSIFT with its sums side by side: the bits of one row at a
+        /// time (any number of rows, rows of zero mass and rows dropped
+        /// for their mass among them), and each kept row's cells.
+        #[test]
+        fn prepared_rows_are_the_row_by_row_root_sift(
+            rows in proptest::collection::vec(
+                proptest::collection::vec(prop_oneof![Just(0.0f32), -1.0f32..1.0], 5),
+                0..30,
+            ),
+            masses in proptest::collection::vec(0.0f32..1.0, 30),
+            zero_row in 0usize..30,
+        ) {
+            let mut rows = rows;
+            if let Some(r) = rows.get_mut(zero_row) {
+                r.iter_mut().for_each(|v| *v = 0.0);
+            }
+            let values: Vec<f32> = rows.concat();
+            let positions: Vec<[f32; 2]> = (0..rows.len()).map(|i| [i as f32, 0.0]).collect();
+            let spec = LocalSpec { root_sift: true, min_mass: 0.3 };
+            let kept: Vec<usize> = (0..rows.len()).filter(|&i| masses[i] >= 0.3).collect();
+            let expected: Vec<u32> = kept
+                .iter()
+                .flat_map(|&i| {
+                    let r = &rows[i];
+                    let l1: f32 = r.iter().map(|v| v.abs()).sum();
+                    r.iter()
+                        .map(move |&v| if l1 > 0.0 { (v.abs() / l1).sqrt() } else { v })
+                        .collect::<Vec<_>>()
+                })
+                .map(f32::to_bits)
+                .collect();
+            let features = LocalFeatures {
+                values: &values,
+                dim: 5,
+                positions: &positions,
+                masses: &masses[..rows.len()],
+                width: 30,
+                height: 1,
+            };
+            let (mut out, mut cells) = (Vec::new(), Vec::new());
+            prepare(&spec, features, 2, &mut out, &mut cells);
+            prop_assert_eq!(out.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), expected);
+            let expected_cells: Vec<u32> = kept.iter().flat_map(|&i| [0, u32::from(i >= 15)]).collect();
+            prop_assert_eq!(cells, expected_cells);
+        }
+
         #[test]
         fn first_smallest_is_the_scan_keeping_the_first_minimum(
             // Few distinct values, so ties are common.

@@ -74,6 +74,7 @@
 //! approximation) or is all zero. Inputs may have any scale, but VLFeat's
 //! absolute thresholds (1e-8 above, the contrast threshold) assume `[0, 1]`.
 
+use super::kernels::{SIDE_BY_SIDE, side_by_side_sums};
 use crate::options::InvalidValue;
 
 /// Spatial bins along each axis (VLFeat's `numBinX = numBinY = 4`, Lowe's grid).
@@ -1036,7 +1037,7 @@ fn assemble(
     // overlap in the pipeline instead of waiting on one another.
     let mut groups = values.chunks_exact_mut(GROUP * DESCRIPTOR_LEN);
     for g in &mut groups {
-        let masses = interleaved_sums(g, |v| v);
+        let masses = side_by_side_sums::<GROUP>(g, DESCRIPTOR_LEN, |v| v);
         out.norms.extend(masses.iter().map(|&m| m / area));
         normalise_group(g);
         clamp(g);
@@ -1052,26 +1053,12 @@ fn assemble(
 }
 
 /// Descriptors normalised side by side in [`assemble`].
-const GROUP: usize = 8;
-
-/// For each of the GROUP descriptors in `g`, the sequential f32 sum of
-/// `f(v)` over its 128 values.
-#[inline(always)]
-fn interleaved_sums(g: &[f32], f: impl Fn(f32) -> f32) -> [f32; GROUP] {
-    let g = &g[..GROUP * DESCRIPTOR_LEN];
-    let mut acc = [0.0f32; GROUP];
-    for k in 0..DESCRIPTOR_LEN {
-        for (j, a) in acc.iter_mut().enumerate() {
-            *a += f(g[j * DESCRIPTOR_LEN + k]);
-        }
-    }
-    acc
-}
+const GROUP: usize = SIDE_BY_SIDE;
 
 /// [`normalise`] for GROUP descriptors at once (same operations).
 #[inline(always)]
 fn normalise_group(g: &mut [f32]) {
-    let sums = interleaved_sums(g, |v| v * v);
+    let sums = side_by_side_sums::<GROUP>(g, DESCRIPTOR_LEN, |v| v * v);
     for (d, sq) in g.chunks_exact_mut(DESCRIPTOR_LEN).zip(sums) {
         divide(d, fast_sqrt(sq) + EPSILON);
     }
