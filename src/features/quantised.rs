@@ -46,6 +46,10 @@ pub trait Value: Copy + Default + PartialEq + std::fmt::Debug {
     fn dot_kernel() -> fn(&[Self], &[i16]) -> i64 {
         dot::<Self>
     }
+    /// The fastest kernel of [`dot4`] this CPU has (all give the same sums).
+    fn dot4_kernel() -> fn([&[Self]; 4], &[i16]) -> [i64; 4] {
+        dot4::<Self>
+    }
 }
 
 impl Value for i8 {
@@ -68,6 +72,13 @@ impl Value for i8 {
             return kernel;
         }
         dot::<i8>
+    }
+    fn dot4_kernel() -> fn([&[i8]; 4], &[i16]) -> [i64; 4] {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(kernel) = avx2::dot4_i8_kernel() {
+            return kernel;
+        }
+        dot4::<i8>
     }
 }
 
@@ -93,6 +104,13 @@ impl Value for i16 {
             return kernel;
         }
         dot::<i16>
+    }
+    fn dot4_kernel() -> fn([&[i16]; 4], &[i16]) -> [i64; 4] {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(kernel) = avx2::dot4_i16_kernel() {
+            return kernel;
+        }
+        dot4::<i16>
     }
 }
 
@@ -275,14 +293,30 @@ impl<T: Value> QuantisedRows<T> {
             return;
         }
         let inv = 1.0 / f64::from(query.scale);
-        let dot = T::dot_kernel();
+        let value = |sum: i64, scale: f32| (sum as f64 * f64::from(scale) * inv) as f32;
+        let (dot, dot4) = (T::dot_kernel(), T::dot4_kernel());
         let cols = self.cols.max(1);
         for r in rows {
+            let (values, scales) = (
+                &self.values[r.start * cols..r.end * cols],
+                &self.scales[r.clone()],
+            );
+            // Four rows at a time share each load of the query, then the rest.
+            let mut quads = values.chunks_exact(4 * cols);
+            let mut quad_scales = scales.chunks_exact(4);
+            for (quad, s) in quads.by_ref().zip(quad_scales.by_ref()) {
+                let sums = dot4(
+                    std::array::from_fn(|i| &quad[i * cols..(i + 1) * cols]),
+                    &query.values,
+                );
+                out.extend(sums.iter().zip(s).map(|(&sum, &s)| value(sum, s)));
+            }
             out.extend(
-                self.values[r.start * cols..r.end * cols]
+                quads
+                    .remainder()
                     .chunks_exact(cols)
-                    .zip(&self.scales[r.clone()])
-                    .map(|(r, &s)| (dot(r, &query.values) as f64 * f64::from(s) * inv) as f32),
+                    .zip(quad_scales.remainder())
+                    .map(|(row, &s)| value(dot(row, &query.values), s)),
             );
         }
     }
@@ -369,6 +403,11 @@ pub fn dot<T: Value>(a: &[T], b: &[i16]) -> i64 {
     total
 }
 
+/// [`dot`] of four rows with one query.
+pub fn dot4<T: Value>(rows: [&[T]; 4], b: &[i16]) -> [i64; 4] {
+    rows.map(|r| dot(r, b))
+}
+
 /// The SIMD sum of at most `T::FLUSH` values, a multiple of [`LANES`].
 #[inline]
 fn simd_block<T: Value>(a: &[T], b: &[i16]) -> i64 {
@@ -403,6 +442,40 @@ mod tests {
             let a16: Vec<i16> = pairs.iter().map(|p| p.1.max(-32767)).collect();
             let b16: Vec<i16> = pairs.iter().map(|p| p.2).collect();
             prop_assert_eq!(dot(&a16, &b16), exact(&a16, &b16));
+        }
+
+        /// Rows four at a time and one at a time: the same values, bit
+        /// for bit, in row order, whatever the ranges.
+        #[test]
+        fn four_rows_at_a_time_are_each_rows_product(
+            values in proptest::collection::vec(-3.0f32..3.0, 0..=11 * 37),
+            x in proptest::collection::vec(-1.0f32..1.0, 37..=37),
+            split in 0usize..12,
+        ) {
+            let n = values.len() / 37;
+            let q8 = QuantisedRows::<i8>::quantise(&values[..n * 37], 37);
+            let q16 = QuantisedRows::<i16>::quantise(&values[..n * 37], 37);
+            let split = split.min(n);
+            let ranges = [0..split, split..n];
+            let mut query = QuantisedQuery::default();
+            let (mut got8, mut got16) = (Vec::new(), Vec::new());
+            q8.dot_query_rows(&ranges, &x, &mut query, &mut got8);
+            q16.dot_query_rows(&ranges, &x, &mut query, &mut got16);
+            fn one_by_one<T: Value>(q: &QuantisedRows<T>, x: &[f32]) -> Vec<u32> {
+                let mut query = QuantisedQuery::default();
+                query.set(x, T::QUERY_MAX);
+                let inv = 1.0 / f64::from(query.scale);
+                (0..q.rows())
+                    .map(|r| {
+                        let row = &q.values()[r * q.cols()..(r + 1) * q.cols()];
+                        let sum = dot(row, &query.values) as f64;
+                        ((sum * f64::from(q.scales()[r]) * inv) as f32).to_bits()
+                    })
+                    .collect()
+            }
+            let bits = |v: &[f32]| v.iter().map(|s| s.to_bits()).collect::<Vec<_>>();
+            prop_assert_eq!(bits(&got8), one_by_one(&q8, &x));
+            prop_assert_eq!(bits(&got16), one_by_one(&q16, &x));
         }
 
         #[test]
