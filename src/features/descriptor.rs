@@ -685,13 +685,15 @@ fn nearest_words_in_blocks(
 }
 
 /// Nearest centroid of every feature (ties to the lower index), appended.
+/// A loop, not `extend` of a `map`: `extend`'s fold is a function of its
+/// own, not inlined, so it was compiled for the baseline, outside
+/// [`super::avx2::run`] (1.4 % of a frame's time, in four lanes).
 #[inline(always)]
 fn nearest_words(distances: &[f32], k: usize, out: &mut Vec<u32>) {
-    out.extend(
-        distances
-            .chunks_exact(k)
-            .map(|row| first_smallest(row) as u32),
-    );
+    out.reserve(distances.len() / k.max(1));
+    for row in distances.chunks_exact(k) {
+        out.push(first_smallest(row) as u32);
+    }
 }
 
 /// Index of the first smallest value of `row` (0 if empty), in eight
