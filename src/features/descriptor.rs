@@ -366,7 +366,8 @@ pub fn prepare(
 /// [`prepare`] of feature `i` (`row`, its RootSIFT when its L1 norm is
 /// given), unless its mass drops it: appended, and its cells. A function,
 /// not a closure: a closure is not always inlined, and then it is compiled
-/// for the baseline, outside [`super::avx2::run`] (2 % of a frame's time).
+/// for the baseline, outside [`super::avx2::run`] (2 % of the ratio bench's
+/// samples).
 #[inline(always)]
 fn push_feature(
     spec: &LocalSpec,
@@ -687,7 +688,7 @@ fn nearest_words_in_blocks(
 /// Nearest centroid of every feature (ties to the lower index), appended.
 /// A loop, not `extend` of a `map`: `extend`'s fold is a function of its
 /// own, not inlined, so it was compiled for the baseline, outside
-/// [`super::avx2::run`] (1.4 % of a frame's time, in four lanes).
+/// [`super::avx2::run`], in four lanes (1.4 % of the ratio bench's samples).
 #[inline(always)]
 fn nearest_words(distances: &[f32], k: usize, out: &mut Vec<u32>) {
     out.reserve(distances.len() / k.max(1));

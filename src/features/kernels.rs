@@ -65,9 +65,9 @@ pub const SIDE_BY_SIDE: usize = 8;
 /// (row-major), the sum of `f(v)` over the row in index order, from 0.0:
 /// the bits of a sequential `fold`, which is part of some results (dense
 /// SIFT's, VLFeat's order). The rows go side by side so their sums, each
-/// still sequential, overlap instead of waiting on one another: one row at
-/// a time, a frame's RootSIFT sums and feature norms took 0.4-0.5 ms, side
-/// by side 0.15-0.3 ms (README, "Cost").
+/// still sequential, overlap instead of waiting on one another (a frame's
+/// 4 400 feature norms alone: 0.42-0.54 ms one at a time, 0.14-0.29 ms side
+/// by side; the whole recognition about 3 % faster, README "Cost").
 #[inline(always)]
 pub fn side_by_side_sums<const G: usize>(
     rows: &[f32],

@@ -126,8 +126,8 @@ avx2_dot!(dot_i16_avx2, i16, load_i16);
 
 /// Four rows' sums with the query, each 16 query values loaded once for
 /// the four rows (one row at a time, the 32 KB i16 query of the whitening
-/// is read again for every row, from L2: a frame's whitening took 0.3-0.5 ms
-/// one row at a time, 0.25-0.4 ms four at a time). Each row has one
+/// is read again for every row, from L2: a frame's whitening took 0.43-0.47
+/// ms one row at a time, 0.25-0.29 ms four at a time). Each row has one
 /// accumulator, flushed to i64 every `T::FLUSH` values: the lane bound of
 /// [`Value::FLUSH`]. The last fewer than 16 values in plain i64.
 macro_rules! avx2_dot4 {
