@@ -681,7 +681,7 @@ pub fn landmarks(args: &LandmarksArgs) -> anyhow::Result<()> {
                 let n = book.remove(place, source.as_deref())?;
                 if n == 0 {
                     // Nothing was removed: the place's recordings are as they were.
-                    let recordings = book.recordings_of(place);
+                    let recordings = book.recordings_of(place)?;
                     match source {
                         Some(s) if !recordings.is_empty() => bail!(
                             "no landmark of {place:?} from {s:?} in {} (sources are matched whole; {place:?} has: {})",

@@ -1097,7 +1097,8 @@ impl Site {
         // the old base and is ignored.
         journal::remove(&self.dir)?;
         let keys = self.landmarks.iter().map(|l| (l.place, l.source.as_str()));
-        if let Err(e) = landmark_index::write(&self.dir, Stamp::of(&bytes), &header, keys) {
+        let of_place = landmark_index::grouped(self.places.len(), keys);
+        if let Err(e) = landmark_index::write(&self.dir, Stamp::of(&bytes), &header, &of_place) {
             // The edit is saved; a removal will read the base instead.
             tracing::warn!(error = %e, "could not write the landmarks' index");
         }

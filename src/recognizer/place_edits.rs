@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 
 use super::binfile::{self, FileError, Header, Stamp};
 use super::journal::{self, Delta, GONE};
-use super::landmark_index::{self, Key};
+use super::landmark_index::{self, Directory, Indexed};
 use super::landmarks::{
     Edited, LANDMARKS_FILE, LANDMARKS_MAGIC, LANDMARKS_VERSION, Landmark, LandmarkError,
     LandmarkSink, Level, Place, Site, SiteLock, Stored, check_spoken, check_text, edit_as,
@@ -43,7 +43,7 @@ pub struct PlaceBook {
     added: Vec<Landmark>,
     /// Each landmark's place and source, for a removal
     /// ([`Site::edit_removing`]); `None` for the other edits.
-    keys: Option<Vec<Key>>,
+    keys: Option<Keys>,
     /// What this edit removes: landmarks (increasing indices) and, when a
     /// place went with its last landmark, where each place moves.
     removed: Vec<u32>,
@@ -77,24 +77,27 @@ impl PlaceBook {
             path: self.dir.clone(),
             reason: reason.into(),
         };
-        let Some(keys) = &self.keys else {
+        if self.keys.is_none() {
             return Err(invalid(
                 "a removal needs the site loaded by Site::edit_removing",
             ));
-        };
+        }
         if !self.removed.is_empty() || self.place_map.is_some() || !self.added.is_empty() {
             return Err(invalid("one removal per edit, and nothing added with it"));
         }
         let Some(p) = self.places.iter().position(|x| x.label == label) else {
             return Ok(0);
         };
-        let of_place = |k: &Key| k.place as usize == p;
-        let removed: Vec<u32> = (0u32..)
-            .zip(keys)
-            .filter(|(_, k)| of_place(k) && source.is_none_or(|s| source_matches(&k.source, s)))
-            .map(|(i, _)| i)
+        let of_place = self
+            .keys
+            .as_mut()
+            .map_or(Ok(Vec::new()), |k| k.of_place(p))?;
+        let removed: Vec<u32> = of_place
+            .iter()
+            .filter(|(_, s)| source.is_none_or(|wanted| source_matches(s, wanted)))
+            .map(|&(i, _)| i)
             .collect();
-        if keys.iter().filter(|k| of_place(k)).count() == removed.len() {
+        if of_place.len() == removed.len() {
             let gone = p as u32;
             let map = (0..self.places.len() as u32)
                 .map(|q| match q.cmp(&gone) {
@@ -113,20 +116,21 @@ impl PlaceBook {
 
     /// The distinct recordings of the place `label` (for an error that
     /// says what there is); empty without the keys.
-    pub fn recordings_of(&self, label: &str) -> Vec<&str> {
-        let Some(p) = self.places.iter().position(|x| x.label == label) else {
-            return Vec::new();
+    pub fn recordings_of(&mut self, label: &str) -> Result<Vec<String>, LandmarkError> {
+        let (Some(p), Some(keys)) = (
+            self.places.iter().position(|x| x.label == label),
+            self.keys.as_mut(),
+        ) else {
+            return Ok(Vec::new());
         };
-        let mut out: Vec<&str> = self
-            .keys
+        let mut out: Vec<String> = keys
+            .of_place(p)?
             .iter()
-            .flatten()
-            .filter(|k| k.place as usize == p)
-            .map(|k| recording(&k.source))
+            .map(|(_, source)| recording(source).to_owned())
             .collect();
         out.sort_unstable();
         out.dedup();
-        out
+        Ok(out)
     }
 
     pub(super) fn into_places(self) -> (Vec<Place>, SpokenNames) {
@@ -204,10 +208,10 @@ impl PlaceBook {
     }
 
     /// The places at the head of the base, the journal's edits applied to
-    /// them and to a count of the landmarks; with `keys`, to each
-    /// landmark's place and source too, from the index or (when it has
-    /// none of this base) from the base itself, the index then written
-    /// when `index` (under the writer's lock).
+    /// them and to a count of the landmarks; with `keys`, to what a removal
+    /// reads of each landmark's place and source too ([`Keys`]), the index
+    /// written when `index` (under the writer's lock) if it has none of
+    /// this base.
     pub(super) fn load(dir: &Path) -> Result<(PlaceBook, Stored), LandmarkError> {
         PlaceBook::load_keyed(dir, false, false)
     }
@@ -230,10 +234,7 @@ impl PlaceBook {
             path: model,
             source,
         })?;
-        let keys = match keys {
-            true => Some(keys_of_base(dir, base, &shape, places.len(), index)?),
-            false => None,
-        };
+        let keys = keys.then(|| Keys::of_base(dir, base, shape, places.len(), index));
         let mut sink = Landmarks {
             count: shape.count as usize,
             keys,
@@ -259,51 +260,213 @@ impl PlaceBook {
     }
 }
 
-/// Each landmark's place and source of the base `base` (`shape` its
-/// header, `places` its places): from the index, or read from the base
-/// and then (when `index`) indexed.
-fn keys_of_base(
-    dir: &Path,
-    base: Stamp,
-    shape: &Header,
-    places: usize,
-    index: bool,
-) -> Result<Vec<Key>, LandmarkError> {
-    // An index naming a place the base does not have is not this base's,
-    // whatever its stamp says.
-    let indexed = landmark_index::read(dir, base, shape.count)
-        .filter(|keys| keys.iter().all(|k| (k.place as usize) < places));
-    if let Some(keys) = indexed {
-        return Ok(keys);
-    }
-    let keys = base_keys(&dir.join(LANDMARKS_FILE))?;
-    if index {
-        let pairs = keys.iter().map(|k| (k.place, k.source.as_str()));
-        if let Err(e) = landmark_index::write(dir, base, shape, pairs) {
-            tracing::warn!(error = %e, "could not write the landmarks' index");
-        }
-    }
-    Ok(keys)
+/// A landmark's place and source.
+#[derive(Debug, Clone)]
+struct Key {
+    place: u32,
+    source: String,
 }
 
-/// Each landmark's place and source, read from the base whole (checked
-/// as a whole load checks it); the descriptors are read past.
-fn base_keys(path: &Path) -> Result<Vec<Key>, LandmarkError> {
-    let (_, (_, landmarks), _) =
-        binfile::read_streamed(path, LANDMARKS_MAGIC, LANDMARKS_VERSION, |header, r| {
-            parse_landmarks(path, header, r, |_, count| Landmarks {
-                count: 0,
-                keys: Some(Vec::with_capacity(count)),
-            })
-        })?;
-    Ok(landmarks.keys.unwrap_or_default())
+/// What a removal reads of the landmarks' places and sources: of the
+/// base's, those of one place at a time from `landmarks.index`, the
+/// journal's edits applied to the place each is of and to where it is (a
+/// removal then costs the place it removes, not the site); the landmarks
+/// the journal added, whole (they are in the journal read anyway).
+#[derive(Debug, Clone)]
+struct Keys {
+    dir: PathBuf,
+    base: Stamp,
+    shape: Header,
+    /// The base's landmarks by place: from the index, or read from the
+    /// base (no index of it, or a block that did not read).
+    of_base: BaseKeys,
+    /// Where each of the base's places is now (`GONE` once removed).
+    now: Vec<u32>,
+    /// The base's landmarks the journal removed (increasing).
+    removed: Vec<u32>,
+    /// The landmarks the journal added and kept, in order: after the
+    /// base's that are kept.
+    added: Vec<Key>,
+    /// Write the index when the base is read (under the writer's lock).
+    index: bool,
+}
+
+#[derive(Debug, Clone)]
+enum BaseKeys {
+    Indexed(Directory),
+    /// To be read from the base when first asked for.
+    Unread,
+    Read(Vec<Vec<Indexed>>),
+}
+
+impl Keys {
+    /// The keys of the base `base` (`shape` its header, `places` its
+    /// places), from its index when it has one; else read when first asked
+    /// for ([`Keys::of_place`]).
+    fn of_base(dir: &Path, base: Stamp, shape: Header, places: usize, index: bool) -> Keys {
+        let of_base = match landmark_index::open(dir, base, shape.count, places) {
+            Some(directory) => BaseKeys::Indexed(directory),
+            None => BaseKeys::Unread,
+        };
+        Keys {
+            dir: dir.to_owned(),
+            base,
+            shape,
+            of_base,
+            now: (0..places as u32).collect(),
+            removed: Vec::new(),
+            added: Vec::new(),
+            index,
+        }
+    }
+
+    /// The base's landmarks of its place `place`.
+    fn base_block(&mut self, place: usize) -> Result<Vec<Indexed>, LandmarkError> {
+        if let BaseKeys::Indexed(directory) = &self.of_base {
+            match directory.block(place) {
+                Some(block) => return Ok(block),
+                None => self.of_base = BaseKeys::Unread,
+            }
+        }
+        if let BaseKeys::Unread = self.of_base {
+            self.of_base = BaseKeys::Read(self.read_base()?);
+        }
+        match &self.of_base {
+            BaseKeys::Read(read) => Ok(read.get(place).cloned().unwrap_or_default()),
+            BaseKeys::Indexed(_) | BaseKeys::Unread => unreachable!("read above"),
+        }
+    }
+
+    /// The base's keys read whole (checked as a whole load checks it; the
+    /// descriptors are read past), grouped by place, and indexed when
+    /// `index`.
+    fn read_base(&self) -> Result<Vec<Vec<Indexed>>, LandmarkError> {
+        let path = self.dir.join(LANDMARKS_FILE);
+        let (_, (places, keys), _) =
+            binfile::read_streamed(&path, LANDMARKS_MAGIC, LANDMARKS_VERSION, |header, r| {
+                parse_landmarks(&path, header, r, |_, count| {
+                    KeyList(Vec::with_capacity(count))
+                })
+            })?;
+        let pairs = keys.0.iter().map(|k| (k.place, k.source.as_str()));
+        let of_place = landmark_index::grouped(places.len(), pairs);
+        if self.index {
+            if let Err(e) = landmark_index::write(&self.dir, self.base, &self.shape, &of_place) {
+                tracing::warn!(error = %e, "could not write the landmarks' index");
+            }
+        }
+        Ok(of_place)
+    }
+
+    /// The landmarks of the place `place` as they are now: where each is
+    /// (increasing) and its source.
+    fn of_place(&mut self, place: usize) -> Result<Vec<(u32, String)>, LandmarkError> {
+        let mut out = Vec::new();
+        // At most one of the base's places is this one: the journal's maps
+        // move no two places to one.
+        if let Some(b) = self.now.iter().position(|&q| q as usize == place) {
+            for l in self.base_block(b)? {
+                if self.removed.binary_search(&l.index).is_err() {
+                    out.push((l.index - self.removed_before(l.index), l.source));
+                }
+            }
+        }
+        let kept_of_base = self.shape.count - self.removed.len() as u32;
+        for (i, k) in (kept_of_base..).zip(&self.added) {
+            if k.place as usize == place {
+                out.push((i, k.source.clone()));
+            }
+        }
+        Ok(out)
+    }
+
+    /// How many of the base's landmarks before its `index`th the journal
+    /// removed.
+    fn removed_before(&self, index: u32) -> u32 {
+        self.removed.partition_point(|&r| r < index) as u32
+    }
+
+    /// [`LandmarkSink::keep`]: the landmarks at `removed` (where they are
+    /// now, increasing) dropped, the places moved through `map`; a
+    /// landmark kept in a place mapped to `gone` is an error naming it.
+    fn keep(&mut self, removed: &[u32], map: &dyn Fn(u32) -> u32, gone: u32) -> Result<(), String> {
+        let kept_of_base = self.shape.count - self.removed.len() as u32;
+        let (of_base, of_added) = removed.split_at(removed.partition_point(|&r| r < kept_of_base));
+        // Where each removed one is in the base: the nth kept landmark is
+        // the nth index the journal has not removed.
+        let mut earlier = self.removed.iter().copied().peekable();
+        let mut skipped = 0;
+        let mut newly = Vec::with_capacity(of_base.len());
+        for &r in of_base {
+            while earlier.next_if(|&x| x <= r + skipped).is_some() {
+                skipped += 1;
+            }
+            newly.push(r + skipped);
+        }
+        self.removed.extend(newly);
+        self.removed.sort_unstable();
+        let of_added: Vec<u32> = of_added.iter().map(|r| r - kept_of_base).collect();
+        let mut added = KeyList(std::mem::take(&mut self.added));
+        let kept = added.keep(&of_added, map, gone);
+        self.added = added.0;
+        kept.map_err(|reason| format!("{reason} (of those the journal added)"))?;
+        for b in 0..self.now.len() {
+            if self.now[b] == gone {
+                continue;
+            }
+            self.now[b] = map(self.now[b]);
+            if self.now[b] == gone {
+                // A place removed: its landmarks must have gone with it.
+                let block = self.base_block(b).map_err(|e| e.to_string())?;
+                if let Some(l) = block
+                    .iter()
+                    .find(|l| self.removed.binary_search(&l.index).is_err())
+                {
+                    return Err(format!(
+                        "landmark {} of the base stays in a removed place",
+                        l.index
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Landmarks' keys in order, as a [`LandmarkSink`] (a base read whole, the
+/// landmarks a journal added).
+#[derive(Debug, Default)]
+struct KeyList(Vec<Key>);
+
+impl LandmarkSink for KeyList {
+    fn count(&self) -> usize {
+        self.0.len()
+    }
+
+    fn push(&mut self, landmark: Landmark) {
+        self.0.push(Key {
+            place: landmark.place,
+            source: landmark.source,
+        });
+    }
+
+    fn keep(&mut self, removed: &[u32], map: &dyn Fn(u32) -> u32, gone: u32) -> Result<(), String> {
+        keep_landmarks(removed, map, gone, |keep| {
+            let mut index = 0;
+            self.0.retain_mut(|k| {
+                let kept = keep(index, &mut k.place);
+                index += 1;
+                kept
+            });
+        })
+    }
 }
 
 /// The landmarks as a count and, for a removal, their keys: what the
 /// journal's edits do to them.
 struct Landmarks {
     count: usize,
-    keys: Option<Vec<Key>>,
+    keys: Option<Keys>,
 }
 
 impl LandmarkSink for Landmarks {
@@ -314,7 +477,7 @@ impl LandmarkSink for Landmarks {
     fn push(&mut self, landmark: Landmark) {
         self.count += 1;
         if let Some(keys) = &mut self.keys {
-            keys.push(Key {
+            keys.added.push(Key {
                 place: landmark.place,
                 source: landmark.source,
             });
@@ -325,17 +488,10 @@ impl LandmarkSink for Landmarks {
     /// ([`Delta::apply`]: increasing, below it).
     fn keep(&mut self, removed: &[u32], map: &dyn Fn(u32) -> u32, gone: u32) -> Result<(), String> {
         self.count -= removed.len();
-        let Some(keys) = &mut self.keys else {
-            return Ok(());
-        };
-        keep_landmarks(removed, map, gone, |keep| {
-            let mut index = 0;
-            keys.retain_mut(|k| {
-                let kept = keep(index, &mut k.place);
-                index += 1;
-                kept
-            });
-        })
+        match &mut self.keys {
+            Some(keys) => keys.keep(removed, map, gone),
+            None => Ok(()),
+        }
     }
 }
 
@@ -793,16 +949,17 @@ mod tests {
         assert_eq!(remove(b.path(), "floor2__room8", false), 3);
         assert_eq!(state(a.path()), state(b.path()));
         let base = Stamp::of(&std::fs::read(a.path().join(LANDMARKS_FILE)).unwrap());
-        assert_eq!(
-            landmark_index::read(a.path(), base, 90).map(|k| k.len()),
-            Some(90)
-        );
+        let indexed = |base, count| {
+            landmark_index::open(a.path(), base, count, 30)
+                .map(|d| (0..30).map(|p| d.count(p)).sum::<u32>())
+        };
+        assert_eq!(indexed(base, 90), Some(90));
         // An undo puts back the index with the base it indexes.
         Site::undo(a.path()).unwrap();
         Site::undo(b.path()).unwrap();
         let base = std::fs::read(a.path().join(LANDMARKS_FILE)).unwrap();
         let count = u32::from_le_bytes(base[20..24].try_into().unwrap());
-        assert!(landmark_index::read(a.path(), Stamp::of(&base), count).is_some());
+        assert_eq!(indexed(Stamp::of(&base), count), Some(count));
         assert_eq!(remove(a.path(), "floor0__room0", true), 3);
         assert_eq!(remove(b.path(), "floor0__room0", false), 3);
         assert_eq!(state(a.path()), state(b.path()));
@@ -812,13 +969,46 @@ mod tests {
             if n == 0 {
                 return Err(anyhow::anyhow!(
                     "has {}",
-                    b.recordings_of("floor1__room1").join("; ")
+                    b.recordings_of("floor1__room1")?.join("; ")
                 ));
             }
             Ok(n)
         })
         .unwrap_err();
         assert_eq!(err.to_string(), "has walk.mp4");
+    }
+
+    #[test]
+    fn a_removal_reads_the_block_of_the_place_it_removes_and_no_other() {
+        let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        site(a.path(), 30);
+        site(b.path(), 30);
+        // Damage a landmark of floor2__room8 (walk.mp4#24-26) in the index.
+        let index = a.path().join(landmark_index::INDEX_FILE);
+        let mut bytes = std::fs::read(&index).unwrap();
+        let at = bytes.windows(11).position(|w| w == b"walk.mp4#25").unwrap();
+        bytes[at + 10] = b'7';
+        std::fs::write(&index, &bytes).unwrap();
+        let remove = |dir: &Path, place: &str| {
+            Site::edit_removing(dir, "remove", false, |b| b.remove(place, None))
+                .unwrap()
+                .1
+        };
+        // Another place's removal reads its own block: the damage is not
+        // seen, so the base is not read and the index not written again.
+        assert_eq!(remove(a.path(), "floor1__room4"), 3);
+        assert_eq!(std::fs::read(&index).unwrap(), bytes);
+        // The damaged place's own block fails its checksum: the removal
+        // reads the base instead and writes the index again.
+        assert_eq!(remove(a.path(), "floor2__room8"), 3);
+        assert_ne!(std::fs::read(&index).unwrap(), bytes);
+        for place in ["floor1__room4", "floor2__room8"] {
+            Site::edit(b.path(), "remove", false, |s| {
+                Ok::<_, LandmarkError>(s.remove(place, None))
+            })
+            .unwrap();
+        }
+        assert_eq!(state(a.path()), state(b.path()));
     }
 
     #[test]
