@@ -47,7 +47,7 @@ use std::str::FromStr;
 
 use super::cmd::{CmdModel, CmdSpec};
 use super::codebook::Codebook;
-use super::gemm::{Matrix, sgemm};
+use super::gemm::{Matrix, Packed, sgemm_packed};
 use super::kernels::{SIDE_BY_SIDE, row_sums, side_by_side_sums};
 use super::quantised::QuantisedQuery;
 use super::whiten::Whitening;
@@ -410,6 +410,8 @@ fn root_sift(row: &mut [f32], l1: f32) {
 pub struct Encoder {
     spec: DescriptorSpec,
     codebook: Codebook,
+    /// The codebook's words packed for the features' distances to them.
+    words: Packed,
     centroid_norms: Vec<f32>,
     cmd: CmdModel,
     whitening: Option<Whitening>,
@@ -436,6 +438,7 @@ impl Encoder {
         };
         Encoder {
             spec,
+            words: Packed::new(codebook.centroids(), codebook.k(), codebook.dim()),
             codebook,
             centroid_norms,
             cmd,
@@ -561,7 +564,7 @@ impl Encoder {
         nearest_words_in_blocks(
             &ws.prepared,
             dim,
-            &self.codebook,
+            &self.words,
             &self.centroid_norms,
             block,
             (&mut ws.feature_norms, &mut ws.distances),
@@ -610,7 +613,7 @@ impl Encoder {
         distance_table(
             &ws.prepared,
             dim,
-            &self.codebook,
+            &self.words,
             &self.centroid_norms,
             &mut ws.feature_norms,
             &mut ws.distances,
@@ -625,24 +628,19 @@ impl Encoder {
 fn distance_table(
     features: &[f32],
     dim: usize,
-    codebook: &Codebook,
+    words: &Packed,
     centroid_norms: &[f32],
     feature_norms: &mut Vec<f32>,
     distances: &mut Vec<f32>,
 ) {
-    let (m, k) = (features.len() / dim, codebook.k());
+    let (m, k) = (features.len() / dim, words.rows());
     // Not cleared first: SGEMM writes every distance without reading it, so
     // zeroing 128 KB a block (18 blocks a frame) was work thrown away.
     distances.resize(m * k, 0.0);
     feature_norms.clear();
     row_sums(features, dim, |v| v * v, feature_norms);
-    // The centroids are k x dim, read transposed as dim x k.
-    sgemm(
-        -2.0,
-        Matrix::row_major(features, m, dim),
-        Matrix::row_major(codebook.centroids(), k, dim).t(),
-        distances,
-    );
+    // The words are k x dim: the product is by their transpose.
+    sgemm_packed(-2.0, Matrix::row_major(features, m, dim), words, distances);
     for (row, &fnorm) in distances.chunks_exact_mut(k).zip(feature_norms.iter()) {
         for (d, &cnorm) in row.iter_mut().zip(centroid_norms) {
             // Rounding can take a true zero slightly negative.
@@ -665,7 +663,7 @@ const NEAREST_BLOCK: usize = 256;
 fn nearest_words_in_blocks(
     features: &[f32],
     dim: usize,
-    codebook: &Codebook,
+    words: &Packed,
     centroid_norms: &[f32],
     block: usize,
     (feature_norms, distances): (&mut Vec<f32>, &mut Vec<f32>),
@@ -673,15 +671,8 @@ fn nearest_words_in_blocks(
 ) {
     nearest.clear();
     for block in features.chunks(block.max(1) * dim) {
-        distance_table(
-            block,
-            dim,
-            codebook,
-            centroid_norms,
-            feature_norms,
-            distances,
-        );
-        nearest_words(distances, codebook.k(), nearest);
+        distance_table(block, dim, words, centroid_norms, feature_norms, distances);
+        nearest_words(distances, words.rows(), nearest);
     }
 }
 
@@ -1083,7 +1074,7 @@ mod tests {
         ) {
             // 16 words of 8 values; 700 features: blocks of 256, 256, 188.
             let (centroids, features) = values.split_at(16 * 8);
-            let cb = Codebook::from_centroids(8, centroids.to_vec()).unwrap();
+            let cb = Packed::new(centroids, 16, 8);
             let norms: Vec<f32> = centroids.chunks_exact(8).map(|c| c.iter().map(|v| v * v).sum()).collect();
             let (mut fnorms, mut table, mut whole) = (Vec::new(), Vec::new(), Vec::new());
             distance_table(features, 8, &cb, &norms, &mut fnorms, &mut table);

@@ -2,8 +2,12 @@
 //! its shape and strides, and [`sgemm`] checks that the shapes agree and that
 //! every slice holds what the strides reach before the one `unsafe` call.
 //!
-//! Architecture invariant: this is the only `unsafe` in `features`
-//! (`tests/tidy.rs` keeps it so). The checks are `assert!`s, not
+//! [`Packed`] and [`sgemm_packed`] are the products by one matrix used for
+//! every frame (the codebook's words): it is packed once, and an FMA kernel
+//! gives the bits `matrixmultiply`'s would (see [`sgemm_packed`]).
+//!
+//! Architecture invariant: this and the AVX2 files of `features` are the
+//! only `unsafe` in it (`tests/tidy.rs` keeps it so). The checks are `assert!`s, not
 //! `debug_assert!`s: they are what makes the call sound, and they cost
 //! nothing next to the m x k x n multiply-adds.
 
@@ -111,6 +115,184 @@ pub fn product(a: Matrix<'_>, b: Matrix<'_>) -> Vec<f32> {
     c
 }
 
+/// Columns of [`Packed`] a kernel tile takes: two AVX registers.
+const TILE_COLS: usize = 16;
+/// Rows of `a` a kernel tile takes: 6 x 2 accumulators, two values of the
+/// packed matrix and one broadcast are 15 of the 16 AVX registers.
+const TILE_ROWS: usize = 6;
+/// `matrixmultiply`'s depth block for f32 (`S_KC`): up to it, each of its
+/// sums is one chain of FMAs; past it, a block's sum is added to the last.
+const ONE_BLOCK: usize = 256;
+
+/// A row-major `rows x cols` matrix `b` kept as it is and packed for
+/// [`sgemm_packed`], which multiplies by its transpose: in tiles of 16 of
+/// its rows (the last padded with zeros), each tile column by column, so
+/// each step of the kernel loads 16 consecutive values.
+#[derive(Debug, Clone)]
+pub struct Packed {
+    rows: usize,
+    cols: usize,
+    data: Vec<f32>,
+    packed: Vec<f32>,
+}
+
+impl Packed {
+    /// # Panics
+    /// When `data` holds fewer than `rows * cols` values.
+    pub fn new(data: &[f32], rows: usize, cols: usize) -> Packed {
+        let b = Matrix::row_major(data, rows, cols);
+        let tiles = rows.div_ceil(TILE_COLS);
+        let mut packed = vec![0.0; tiles * cols * TILE_COLS];
+        for (r, row) in b.data.chunks_exact(cols.max(1)).take(rows).enumerate() {
+            let tile = &mut packed[(r / TILE_COLS) * cols * TILE_COLS..];
+            for (p, &v) in row.iter().enumerate() {
+                tile[p * TILE_COLS + r % TILE_COLS] = v;
+            }
+        }
+        Packed {
+            rows,
+            cols,
+            data: data[..rows * cols].to_vec(),
+            packed,
+        }
+    }
+
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+}
+
+/// `c = alpha * a · bᵀ`, bit for bit what [`sgemm`] gives for
+/// `(alpha, a, Matrix::row_major(b).t(), c)` on this CPU (a proptest holds
+/// them equal). `matrixmultiply` with FMA and AVX2 computes each value as
+/// one chain of FMAs in the order of the depth, from zero, then `alpha`
+/// times it by an FMA onto zero (for depths up to its block, 256); this
+/// kernel does the same in tiles of 6 x 16 values, with no packing of `a`
+/// and `b` packed once. Elsewhere (no FMA, a deeper product, arm64) it is
+/// that [`sgemm`]. For the features' distances to the words: about 8 % of
+/// the ratio bench's samples were the SGEMM and its packing of the
+/// codebook, 18 times a frame.
+///
+/// # Panics
+/// When `a.cols() != b`'s columns, or `c` does not hold `a.rows() x
+/// b.rows()` values.
+pub fn sgemm_packed(alpha: f32, a: Matrix<'_>, b: &Packed, c: &mut [f32]) {
+    let (m, k, n) = (a.rows, a.cols, b.rows);
+    assert_eq!(
+        k, b.cols,
+        "a {m} x {k} matrix by a {k} x {n} one's transpose"
+    );
+    assert_eq!(
+        Some(c.len()),
+        m.checked_mul(n),
+        "sgemm's output must hold {m} x {n} values"
+    );
+    #[cfg(target_arch = "x86_64")]
+    if a.col_stride == 1
+        && (1..=ONE_BLOCK).contains(&k)
+        && std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma")
+    {
+        // SAFETY: the CPU has just said it has AVX2 and FMA; the shapes
+        // were checked above, and `a` is row-major with k columns.
+        unsafe { packed_avx2(alpha, a, b, c) };
+        return;
+    }
+    sgemm(alpha, a, Matrix::row_major(&b.data, n, k).t(), c);
+}
+
+/// [`sgemm_packed`] in tiles of 6 rows of `a` by 16 of `b`, each written
+/// straight into `c` when whole.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA; `a` must be row-major (`col_stride`
+/// 1) with `b.cols` columns, and `c` hold `a.rows x b.rows` values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn packed_avx2(alpha: f32, a: Matrix<'_>, b: &Packed, c: &mut [f32]) {
+    use std::arch::x86_64::_mm256_storeu_ps;
+    let (m, k, n) = (a.rows, b.cols, b.rows);
+    let zeros = vec![0.0; k];
+    for (i, c_rows) in (0..m).step_by(TILE_ROWS).zip(c.chunks_mut(TILE_ROWS * n)) {
+        let rows: [&[f32]; TILE_ROWS] = std::array::from_fn(|r| match i + r < m {
+            true => &a.data[(i + r) * a.row_stride..][..k],
+            false => &zeros[..],
+        });
+        let whole_rows = c_rows.len() == TILE_ROWS * n;
+        for (t, tile) in b.packed.chunks_exact(k * TILE_COLS).enumerate() {
+            // SAFETY: AVX2 and FMA are there (the caller's promise); each
+            // of `rows` holds k values and `tile` k x 16.
+            let sums = unsafe { tile_6x16(alpha, rows, tile) };
+            let j = t * TILE_COLS;
+            if whole_rows && j + TILE_COLS <= n {
+                for (r, [lo, hi]) in sums.into_iter().enumerate() {
+                    let at = &mut c_rows[r * n + j..][..TILE_COLS];
+                    // SAFETY: `at` holds 16 values.
+                    unsafe {
+                        _mm256_storeu_ps(at.as_mut_ptr(), lo);
+                        _mm256_storeu_ps(at.as_mut_ptr().add(8), hi);
+                    }
+                }
+                continue;
+            }
+            let cols = j..(j + TILE_COLS).min(n);
+            for (row, [lo, hi]) in c_rows.chunks_exact_mut(n).zip(sums) {
+                let mut all = [0.0; TILE_COLS];
+                // SAFETY: `all` holds 16 values.
+                unsafe {
+                    _mm256_storeu_ps(all.as_mut_ptr(), lo);
+                    _mm256_storeu_ps(all.as_mut_ptr().add(8), hi);
+                }
+                row[cols.clone()].copy_from_slice(&all[..cols.len()]);
+            }
+        }
+    }
+}
+
+/// One tile: `alpha * (rows[r] · column j of tile)` for 6 rows and 16
+/// columns, each sum one chain of FMAs in the order of the depth, then
+/// scaled as matrixmultiply scales (an FMA onto zero: its beta is 0).
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA; each row must hold `k` values and
+/// `tile` `k x 16`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn tile_6x16(
+    alpha: f32,
+    rows: [&[f32]; TILE_ROWS],
+    tile: &[f32],
+) -> [[std::arch::x86_64::__m256; 2]; TILE_ROWS] {
+    use std::arch::x86_64::{_mm256_fmadd_ps, _mm256_loadu_ps, _mm256_set1_ps, _mm256_setzero_ps};
+    let k = tile.len() / TILE_COLS;
+    debug_assert!(rows.iter().all(|r| r.len() == k));
+    let t = tile.as_ptr();
+    // SAFETY: AVX2 and FMA are there (the caller's promise); p < k, the
+    // length of every row, and the tile holds k x 16 values.
+    unsafe {
+        let mut acc = [[_mm256_setzero_ps(); 2]; TILE_ROWS];
+        for p in 0..k {
+            let b0 = _mm256_loadu_ps(t.add(p * TILE_COLS));
+            let b1 = _mm256_loadu_ps(t.add(p * TILE_COLS + 8));
+            for r in 0..TILE_ROWS {
+                let av = _mm256_set1_ps(*rows[r].get_unchecked(p));
+                acc[r][0] = _mm256_fmadd_ps(av, b0, acc[r][0]);
+                acc[r][1] = _mm256_fmadd_ps(av, b1, acc[r][1]);
+            }
+        }
+        // A loop, not a closure: a closure does not take this function's
+        // target features.
+        let (alpha, zero) = (_mm256_set1_ps(alpha), _mm256_setzero_ps());
+        for sums in &mut acc {
+            for v in sums {
+                *v = _mm256_fmadd_ps(alpha, *v, zero);
+            }
+        }
+        acc
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -150,6 +332,39 @@ mod tests {
             sgemm(-2.0, x, y, &mut c);
             assert_eq!(c, naive(-2.0, &x, &y));
             assert_eq!(product(x, y), naive(1.0, &x, &y));
+        }
+    }
+
+    proptest::proptest! {
+        /// The packed kernel gives sgemm's bits: any shape (tiles cut off
+        /// in rows and columns, depths past the unrolling), zeros of
+        /// either sign among the values.
+        #[test]
+        fn the_packed_product_is_sgemm_bit_for_bit(
+            (m, k, n) in (0usize..20, 1usize..300, 1usize..40),
+            seed in proptest::prelude::any::<u64>(),
+            alpha in proptest::prop_oneof![proptest::strategy::Just(-2.0f32), -3.0f32..3.0],
+        ) {
+            let mut state = seed | 1;
+            let mut next = || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                match state % 11 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    _ => (state >> 40) as f32 / (1u64 << 23) as f32 - 1.0,
+                }
+            };
+            let a: Vec<f32> = (0..m * k).map(|_| next()).collect();
+            let b: Vec<f32> = (0..n * k).map(|_| next()).collect();
+            let (x, packed) = (Matrix::row_major(&a, m, k), Packed::new(&b, n, k));
+            let mut expected = vec![f32::NAN; m * n];
+            sgemm(alpha, x, Matrix::row_major(&b, n, k).t(), &mut expected);
+            let mut got = vec![f32::NAN; m * n];
+            sgemm_packed(alpha, x, &packed, &mut got);
+            let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+            proptest::prop_assert_eq!(bits(&got), bits(&expected));
         }
     }
 
