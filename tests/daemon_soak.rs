@@ -152,7 +152,10 @@ fn soak(frames: u64, width: u32, max_growth_kb: u64) {
                     // About a thousand a second: pressure, not a benchmark.
                     std::thread::sleep(Duration::from_millis(1));
                 }
-                if asked % 2000 < 20 {
+                // A burst at the start, then every 2000 requests: a faster
+                // daemon's run of 1000 frames is over in 2-3 s, about 2000
+                // requests, and reached none past the first.
+                if hups == 0 || asked % 2000 < 20 {
                     for _ in 0..10 {
                         let pid = std::process::id().to_string();
                         let _ = std::process::Command::new("kill")
