@@ -47,7 +47,7 @@ use std::str::FromStr;
 
 use super::cmd::{CmdModel, CmdSpec};
 use super::codebook::Codebook;
-use super::gemm::{Matrix, Packed, sgemm_packed};
+use super::gemm::{Matrix, Packed, nearest_rows, sgemm_packed};
 use super::kernels::{SIDE_BY_SIDE, row_sums, side_by_side_sums};
 use super::quantised::QuantisedQuery;
 use super::whiten::Whitening;
@@ -554,22 +554,28 @@ impl Encoder {
         if m == 0 {
             return;
         }
-        // VLAD reads each feature's nearest word alone: no whole table. The
-        // other kinds read the whole table (left in `ws.distances`) below.
-        let block = if self.spec.kind == DescriptorKind::Vlad {
-            NEAREST_BLOCK
-        } else {
-            m
-        };
-        nearest_words_in_blocks(
-            &ws.prepared,
-            dim,
-            &self.words,
-            &self.centroid_norms,
-            block,
-            (&mut ws.feature_norms, &mut ws.distances),
-            &mut ws.nearest,
-        );
+        // VLAD reads each feature's nearest word alone: no table, where
+        // the FMA kernel is there, else blocks of it. The other kinds read
+        // the whole table (left in `ws.distances`) below.
+        let is_vlad = self.spec.kind == DescriptorKind::Vlad;
+        let fused = is_vlad
+            && nearest_words_fused(
+                &ws.prepared,
+                dim,
+                self,
+                (&mut ws.feature_norms, &mut ws.nearest),
+            );
+        if !fused {
+            nearest_words_in_blocks(
+                &ws.prepared,
+                dim,
+                &self.words,
+                &self.centroid_norms,
+                if is_vlad { NEAREST_BLOCK } else { m },
+                (&mut ws.feature_norms, &mut ws.distances),
+                &mut ws.nearest,
+            );
+        }
         let mut offset = 0;
         for level in 1..=levels {
             for cell in 0..level * level {
@@ -674,6 +680,28 @@ fn nearest_words_in_blocks(
         distance_table(block, dim, words, centroid_norms, feature_norms, distances);
         nearest_words(distances, words.rows(), nearest);
     }
+}
+
+/// Every feature's nearest word, as [`nearest_words_in_blocks`] finds it (the same words, ties to the
+/// lower index: a proptest) but without the table of distances
+/// ([`nearest_rows`]), into `nearest`; false where the CPU has not the
+/// kernel.
+#[inline(always)]
+fn nearest_words_fused(
+    features: &[f32],
+    dim: usize,
+    encoder: &Encoder,
+    (feature_norms, nearest): (&mut Vec<f32>, &mut Vec<u32>),
+) -> bool {
+    feature_norms.clear();
+    row_sums(features, dim, |v| v * v, feature_norms);
+    nearest.clear();
+    nearest_rows(
+        Matrix::row_major(features, features.len() / dim.max(1), dim),
+        &encoder.words,
+        (feature_norms, &encoder.centroid_norms),
+        nearest,
+    )
 }
 
 /// Nearest centroid of every feature (ties to the lower index), appended.
@@ -1088,6 +1116,32 @@ mod tests {
             let mut full = Vec::new();
             distance_table(features, 8, &cb, &norms, &mut fnorms, &mut full);
             prop_assert!(full[512 * 16..].iter().zip(&last).all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+
+        /// The kernel's nearest words are the table's: 20 words of 8 values
+        /// (a tile of 16 and a part), with ties to the lower index in a
+        /// lane (words 16-19 repeat words 0-3) and across lanes (word 15
+        /// repeats word 7), and any number of features.
+        #[test]
+        fn nearest_words_without_the_table_are_the_tables(
+            values in proptest::collection::vec(prop_oneof![Just(0.0f32), -1.0f32..1.0], 15 * 8 + 300 * 8),
+            features in 0usize..300,
+        ) {
+            let (words, values) = values.split_at(15 * 8);
+            let words = [words, &words[7 * 8..8 * 8], &words[..4 * 8]].concat();
+            let features = &values[..features * 8];
+            let cb = Packed::new(&words, 20, 8);
+            let norms: Vec<f32> = words.chunks_exact(8).map(|c| c.iter().map(|v| v * v).sum()).collect();
+            let (mut fnorms, mut table, mut from_table) = (Vec::new(), Vec::new(), Vec::new());
+            nearest_words_in_blocks(features, 8, &cb, &norms, NEAREST_BLOCK, (&mut fnorms, &mut table), &mut from_table);
+            let mut fnorms = Vec::new();
+            row_sums(features, 8, |v| v * v, &mut fnorms);
+            let mut fused = vec![99];
+            if nearest_rows(Matrix::row_major(features, features.len() / 8, 8), &cb, (&fnorms, &norms), &mut fused) {
+                prop_assert_eq!(&fused[1..], &from_table[..]);
+            } else {
+                prop_assert_eq!(fused, vec![99]);
+            }
         }
 
         #[test]

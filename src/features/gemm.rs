@@ -249,6 +249,129 @@ unsafe fn packed_avx2(alpha: f32, a: Matrix<'_>, b: &Packed, c: &mut [f32]) {
     }
 }
 
+/// For each row `i` of `a`, the first `j` (the lowest among equals) with
+/// the smallest `max((-2 a_i · b_j + a_norms[i]) + b_norms[j], 0)`, each
+/// value rounded as [`sgemm_packed`] then those additions round it (the
+/// features' squared distances to the words, as `descriptor` computes them
+/// from a table), appended to `out`; without the table, which is 128 KB a
+/// block of 256 features, written and read again. False, appending
+/// nothing, where the FMA kernel is not there (the caller then makes the
+/// table). A proptest holds it to the table's nearest words, ties among
+/// them.
+///
+/// # Panics
+/// When the shapes or the norms' lengths do not agree.
+pub fn nearest_rows(
+    a: Matrix<'_>,
+    b: &Packed,
+    (a_norms, b_norms): (&[f32], &[f32]),
+    out: &mut Vec<u32>,
+) -> bool {
+    let (m, k, n) = (a.rows, a.cols, b.rows);
+    assert_eq!(
+        k, b.cols,
+        "a {m} x {k} matrix by a {k} x {n} one's transpose"
+    );
+    assert_eq!((a_norms.len(), b_norms.len()), (m, n), "a norm per row");
+    #[cfg(target_arch = "x86_64")]
+    if a.col_stride == 1
+        && (1..=ONE_BLOCK).contains(&k)
+        && n > 0
+        && std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma")
+    {
+        // Padded columns lie past every value: +inf is never smaller.
+        let mut padded = b_norms.to_vec();
+        padded.resize(n.div_ceil(TILE_COLS) * TILE_COLS, f32::INFINITY);
+        out.reserve(m);
+        // SAFETY: the CPU has just said it has AVX2 and FMA; the shapes
+        // were checked above, `padded` holds a norm per packed column.
+        unsafe { nearest_avx2(a, b, (a_norms, &padded), out) };
+        return true;
+    }
+    let _ = out;
+    false
+}
+
+/// [`nearest_rows`] in tiles of 6 rows by 16 columns: each lane keeps its
+/// smallest value and the first column it saw it in (tiles in column
+/// order, replaced only by a smaller one), then the 16 lanes' smallest,
+/// the lowest column among equals.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA; `a` must be row-major with `b.cols`
+/// columns, `a_norms` hold `a.rows` values and `b_norms` one per packed
+/// column.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn nearest_avx2(
+    a: Matrix<'_>,
+    b: &Packed,
+    (a_norms, b_norms): (&[f32], &[f32]),
+    out: &mut Vec<u32>,
+) {
+    use std::arch::x86_64::{
+        _CMP_LT_OQ, _mm256_add_epi32, _mm256_add_ps, _mm256_blendv_epi8, _mm256_blendv_ps,
+        _mm256_castps_si256, _mm256_cmp_ps, _mm256_loadu_ps, _mm256_max_ps, _mm256_set1_epi32,
+        _mm256_set1_ps, _mm256_setr_epi32, _mm256_setzero_ps, _mm256_storeu_ps,
+        _mm256_storeu_si256,
+    };
+    let (m, k) = (a.rows, b.cols);
+    let zeros = vec![0.0; k];
+    // SAFETY: AVX2 and FMA are there (the caller's promise); `b_norms`
+    // holds 16 norms a tile; stores are of 8 values into arrays of 8.
+    unsafe {
+        let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        for i in (0..m).step_by(TILE_ROWS) {
+            let rows: [&[f32]; TILE_ROWS] = std::array::from_fn(|r| match i + r < m {
+                true => &a.data[(i + r) * a.row_stride..][..k],
+                false => &zeros[..],
+            });
+            let row_norms: [_; TILE_ROWS] =
+                std::array::from_fn(|r| _mm256_set1_ps(a_norms.get(i + r).copied().unwrap_or(0.0)));
+            let mut best = [[_mm256_set1_ps(f32::INFINITY); 2]; TILE_ROWS];
+            let mut at = [[_mm256_set1_epi32(0); 2]; TILE_ROWS];
+            for (t, tile) in b.packed.chunks_exact(k * TILE_COLS).enumerate() {
+                let sums = tile_6x16(-2.0, rows, tile);
+                let j = t * TILE_COLS;
+                let col_norms = [
+                    _mm256_loadu_ps(b_norms.as_ptr().add(j)),
+                    _mm256_loadu_ps(b_norms.as_ptr().add(j + 8)),
+                ];
+                let cols = [
+                    _mm256_add_epi32(lanes, _mm256_set1_epi32(j as i32)),
+                    _mm256_add_epi32(lanes, _mm256_set1_epi32(j as i32 + 8)),
+                ];
+                for r in 0..TILE_ROWS {
+                    for h in 0..2 {
+                        let d =
+                            _mm256_add_ps(_mm256_add_ps(sums[r][h], row_norms[r]), col_norms[h]);
+                        let d = _mm256_max_ps(d, _mm256_setzero_ps());
+                        let smaller = _mm256_cmp_ps::<_CMP_LT_OQ>(d, best[r][h]);
+                        best[r][h] = _mm256_blendv_ps(best[r][h], d, smaller);
+                        at[r][h] =
+                            _mm256_blendv_epi8(at[r][h], cols[h], _mm256_castps_si256(smaller));
+                    }
+                }
+            }
+            for r in 0..TILE_ROWS.min(m - i) {
+                let (mut values, mut columns) = ([0.0f32; TILE_COLS], [0u32; TILE_COLS]);
+                for h in 0..2 {
+                    _mm256_storeu_ps(values.as_mut_ptr().add(8 * h), best[r][h]);
+                    _mm256_storeu_si256(columns.as_mut_ptr().add(8 * h).cast(), at[r][h]);
+                }
+                let (mut v, mut c) = (values[0], columns[0]);
+                for (&x, &y) in values.iter().zip(&columns).skip(1) {
+                    if x < v || (x == v && y < c) {
+                        (v, c) = (x, y);
+                    }
+                }
+                out.push(c);
+            }
+        }
+    }
+}
+
 /// One tile: `alpha * (rows[r] · column j of tile)` for 6 rows and 16
 /// columns, each sum one chain of FMAs in the order of the depth, then
 /// scaled as matrixmultiply scales (an FMA onto zero: its beta is 0).
