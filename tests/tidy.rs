@@ -80,9 +80,9 @@ const FEATURES_FORBIDDEN: &[&str] = &[
 /// The modules that may name tokio.
 const KNOW_TOKIO: &[&str] = &["src/daemon/"];
 
-/// The files that may write `unsafe`: the one SGEMM wrapper, the AVX2
-/// integer products and the AVX2 build of the per-frame loops, and the
-/// three `dlopen`ed C libraries.
+/// The files that may write `unsafe`: the SGEMM wrapper and the words' FMA
+/// kernels, the AVX2 integer products and the AVX2 build of the per-frame
+/// loops, and the three `dlopen`ed C libraries.
 const UNSAFE: &[&str] = &[
     "src/capture/libopenh264.rs",
     "src/features/avx2.rs",
