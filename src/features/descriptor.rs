@@ -682,10 +682,10 @@ fn nearest_words_in_blocks(
     }
 }
 
-/// Every feature's nearest word, as [`nearest_words_in_blocks`] finds it (the same words, ties to the
-/// lower index: a proptest) but without the table of distances
-/// ([`nearest_rows`]), into `nearest`; false where the CPU has not the
-/// kernel.
+/// Every feature's nearest word, into `nearest`, as
+/// [`nearest_words_in_blocks`] finds it (the same words, ties to the lower
+/// index: a proptest) but without the table of distances
+/// ([`nearest_rows`]); false where the CPU has not the kernel.
 #[inline(always)]
 fn nearest_words_fused(
     features: &[f32],

@@ -7,9 +7,9 @@
 //! gives the bits `matrixmultiply`'s would (see [`sgemm_packed`]).
 //!
 //! Architecture invariant: this and the AVX2 files of `features` are the
-//! only `unsafe` in it (`tests/tidy.rs` keeps it so). The checks are `assert!`s, not
-//! `debug_assert!`s: they are what makes the call sound, and they cost
-//! nothing next to the m x k x n multiply-adds.
+//! only `unsafe` in it (`tests/tidy.rs` keeps it so). The checks are
+//! `assert!`s, not `debug_assert!`s: they are what makes the calls sound,
+//! and they cost nothing next to the m x k x n multiply-adds.
 
 /// A read-only view of an `f32` matrix: `rows x cols`, element `(i, j)` at
 /// `data[i * row_stride + j * col_stride]`.
@@ -120,8 +120,10 @@ const TILE_COLS: usize = 16;
 /// Rows of `a` a kernel tile takes: 6 x 2 accumulators, two values of the
 /// packed matrix and one broadcast are 15 of the 16 AVX registers.
 const TILE_ROWS: usize = 6;
-/// `matrixmultiply`'s depth block for f32 (`S_KC`): up to it, each of its
-/// sums is one chain of FMAs; past it, a block's sum is added to the last.
+/// `matrixmultiply`'s depth block for f32 (`S_KC`, its default; its build
+/// reads `MATMUL_SGEMM_KC`, and the proptest below, to depth 300, would
+/// fail if it were set smaller): up to it, each of its sums is one chain of
+/// FMAs; past it, a block's sum is added to the last.
 const ONE_BLOCK: usize = 256;
 
 /// A row-major `rows x cols` matrix `b` kept as it is and packed for
@@ -389,7 +391,7 @@ unsafe fn tile_6x16(
 ) -> [[std::arch::x86_64::__m256; 2]; TILE_ROWS] {
     use std::arch::x86_64::{_mm256_fmadd_ps, _mm256_loadu_ps, _mm256_set1_ps, _mm256_setzero_ps};
     let k = tile.len() / TILE_COLS;
-    debug_assert!(rows.iter().all(|r| r.len() == k));
+    assert!(rows.iter().all(|r| r.len() == k), "rows of {k} values");
     let t = tile.as_ptr();
     // SAFETY: AVX2 and FMA are there (the caller's promise); p < k, the
     // length of every row, and the tile holds k x 16 values.
