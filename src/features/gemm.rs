@@ -116,25 +116,30 @@ pub fn product(a: Matrix<'_>, b: Matrix<'_>) -> Vec<f32> {
 }
 
 /// Columns of [`Packed`] a kernel tile takes: two AVX registers.
+#[cfg(target_arch = "x86_64")]
 const TILE_COLS: usize = 16;
 /// Rows of `a` a kernel tile takes: 6 x 2 accumulators, two values of the
 /// packed matrix and one broadcast are 15 of the 16 AVX registers.
+#[cfg(target_arch = "x86_64")]
 const TILE_ROWS: usize = 6;
 /// `matrixmultiply`'s depth block for f32 (`S_KC`, its default; its build
 /// reads `MATMUL_SGEMM_KC`, and the proptest below, to depth 300, would
 /// fail if it were set smaller): up to it, each of its sums is one chain of
 /// FMAs; past it, a block's sum is added to the last.
+#[cfg(target_arch = "x86_64")]
 const ONE_BLOCK: usize = 256;
 
 /// A row-major `rows x cols` matrix `b` kept as it is and packed for
 /// [`sgemm_packed`], which multiplies by its transpose: in tiles of 16 of
 /// its rows (the last padded with zeros), each tile column by column, so
-/// each step of the kernel loads 16 consecutive values.
+/// each step of the kernel loads 16 consecutive values. Packed only where
+/// the kernels run (x86-64; elsewhere `matrixmultiply` packs as before).
 #[derive(Debug, Clone)]
 pub struct Packed {
     rows: usize,
     cols: usize,
     data: Vec<f32>,
+    #[cfg(target_arch = "x86_64")]
     packed: Vec<f32>,
 }
 
@@ -143,18 +148,23 @@ impl Packed {
     /// When `data` holds fewer than `rows * cols` values.
     pub fn new(data: &[f32], rows: usize, cols: usize) -> Packed {
         let b = Matrix::row_major(data, rows, cols);
-        let tiles = rows.div_ceil(TILE_COLS);
-        let mut packed = vec![0.0; tiles * cols * TILE_COLS];
-        for (r, row) in b.data.chunks_exact(cols.max(1)).take(rows).enumerate() {
-            let tile = &mut packed[(r / TILE_COLS) * cols * TILE_COLS..];
-            for (p, &v) in row.iter().enumerate() {
-                tile[p * TILE_COLS + r % TILE_COLS] = v;
+        #[cfg(target_arch = "x86_64")]
+        let packed = {
+            let tiles = rows.div_ceil(TILE_COLS);
+            let mut packed = vec![0.0; tiles * cols * TILE_COLS];
+            for (r, row) in b.data.chunks_exact(cols.max(1)).take(rows).enumerate() {
+                let tile = &mut packed[(r / TILE_COLS) * cols * TILE_COLS..];
+                for (p, &v) in row.iter().enumerate() {
+                    tile[p * TILE_COLS + r % TILE_COLS] = v;
+                }
             }
-        }
+            packed
+        };
         Packed {
             rows,
             cols,
-            data: data[..rows * cols].to_vec(),
+            data: b.data[..rows * cols].to_vec(),
+            #[cfg(target_arch = "x86_64")]
             packed,
         }
     }
