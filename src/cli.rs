@@ -453,6 +453,15 @@ pub struct EvalArgs {
     /// Sequence protocol: precision the calibration must reach.
     #[arg(long, default_value_t = roomsense::eval::sequence::TARGET_PRECISION)]
     pub target_precision: f64,
+    /// Sequence protocols: how the decision's calibration picks among the
+    /// settings that reach the target: the most coverage (best), or the
+    /// one-standard-error rule (one-se: the one that says least within one
+    /// standard error of the most coverage).
+    #[arg(long, value_enum, default_value = "best")]
+    pub selection: roomsense::eval::select::Rule,
+    /// With --pressure-sim: the same for the floor level's calibration.
+    #[arg(long, value_enum, default_value = "one-se")]
+    pub floor_selection: roomsense::eval::select::Rule,
     /// Sequence protocols with routes and second visits (sequence-all, or
     /// --scores of it): also replay walks of three floors in a row (an
     /// enrolled route, then two second visits, with lift and stair rides

@@ -241,6 +241,8 @@ fn spec_from_args(args: &EvalArgs) -> anyhow::Result<EvalSpec> {
             .as_ref()
             .map_or_else(QualitySpec::default, |c| c.capture.quality),
         target_precision: args.target_precision,
+        selection: args.selection,
+        floor_selection: args.floor_selection,
         dump_scores: args.dump_scores.clone(),
         pressure_sim: args.pressure_sim,
         window,

@@ -17,6 +17,7 @@ pub mod npy;
 pub mod plots;
 pub mod protocol;
 pub mod report;
+pub mod select;
 pub mod sequence;
 pub mod site;
 pub mod walks;
@@ -121,6 +122,10 @@ pub struct EvalSpec {
     pub decision: DecisionOptions,
     /// Precision the sequence calibration must reach.
     pub target_precision: f64,
+    /// How the decision's calibration picks among the settings that reach
+    /// it, and how the floor level's with a barometer does ([`select`]).
+    pub selection: select::Rule,
+    pub floor_selection: select::Rule,
     /// Sequence protocols with routes and second visits: also replay walks
     /// of three floors with a simulated barometer ([`walks`]).
     pub pressure_sim: bool,
@@ -234,6 +239,8 @@ pub struct SequenceResult {
     /// The same walks with the barometer, the floor level's settings
     /// calibrated leave-one-walk-out (held out).
     pub walks_calibrated: walks::WalkCalibration,
+    /// How each calibration chose (the decision's, the floor level's).
+    pub selection: (select::Rule, select::Rule),
 }
 
 /// Everything an evaluation measured.
@@ -769,7 +776,12 @@ fn sequence_result(
         nested,
         chosen,
         on_all,
-    } = sequence::calibrate(&clips, &spec.decision, spec.target_precision);
+    } = sequence::calibrate(
+        &clips,
+        &spec.decision,
+        spec.target_precision,
+        spec.selection,
+    );
     let (walks, walks_calibrated) = if spec.pressure_sim {
         let mut rows = walks::WalkRows::default();
         for run in runs {
@@ -779,7 +791,13 @@ fn sequence_result(
         }
         (
             rows,
-            walks::calibrate_pooled(runs, &spec.decision, spec.target_precision, spec.seed),
+            walks::calibrate_pooled(
+                runs,
+                &spec.decision,
+                spec.target_precision,
+                spec.floor_selection,
+                spec.seed,
+            ),
         )
     } else {
         Default::default()
@@ -793,6 +811,7 @@ fn sequence_result(
         on_all: on_all.filter(|_| keep_on_all),
         walks,
         walks_calibrated,
+        selection: (spec.selection, spec.floor_selection),
     }
 }
 

@@ -265,8 +265,9 @@ fn render_sequences(out: &EvalOutput, s: &mut String) {
         }
         let _ = writeln!(
             s,
-            "  calibrated = nested leave-one-clip-out (held out): each clip replayed with the setting under which the worst row of the\n  other clips reaches {:.0}% precision at the best mean coverage. Chosen, per held-out clip:",
-            out.target_precision * 100.0
+            "  calibrated = nested leave-one-clip-out (held out): each clip replayed with the setting under which the worst row of the\n  other clips reaches {:.0}% precision at {}. Chosen, per held-out clip:",
+            out.target_precision * 100.0,
+            chosen_by(q.selection.0, "the best mean coverage", "clips"),
         );
         for (k, v) in &q.chosen {
             let _ = writeln!(s, "    {v:>3} x {k}");
@@ -283,6 +284,18 @@ fn render_sequences(out: &EvalOutput, s: &mut String) {
             for (kind, c) in rows.present() {
                 row(s, &q.descriptor, "on all", kind, c);
             }
+        }
+    }
+}
+
+/// What a calibration maximised, by `rule`.
+fn chosen_by(rule: super::select::Rule, most: &str, over: &str) -> String {
+    match rule {
+        super::select::Rule::Best => most.to_owned(),
+        super::select::Rule::OneStandardError => {
+            format!(
+                "the fewest places and floors said within one standard error (over {over}) of {most}"
+            )
         }
     }
 }
@@ -330,7 +343,12 @@ fn render_walks(q: &super::SequenceResult, s: &mut String) {
     if !q.walks_calibrated.chosen.is_empty() {
         let _ = writeln!(
             s,
-            "  held out = with barometer, the floor level's settings chosen leave-one-walk-out (walks sharing a clip left out\n  together) for the worst row's named precision at the target and the most second-visit floor coverage. Chosen, per walk:"
+            "  held out = with barometer, the floor level's settings chosen leave-one-walk-out (walks sharing a clip left out\n  together) for the worst row's named precision at the target and {}. Chosen, per walk:",
+            chosen_by(
+                q.selection.1,
+                "the most second-visit floor coverage",
+                "walks"
+            ),
         );
         for (setting, n) in &q.walks_calibrated.chosen {
             let _ = writeln!(s, "    {n} x {setting}");

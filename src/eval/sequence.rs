@@ -32,6 +32,7 @@ use crate::recognizer::landmarks::Level;
 use crate::recognizer::matcher::{Gallery, QueryScratch, class_scores};
 
 use super::protocol::{Plan, WalkKind};
+use super::select::{self, Candidate, Rule, Spread};
 use super::window::TemporalWindow;
 
 /// Seconds between two frames of a clip.
@@ -687,27 +688,50 @@ fn grid_totals(clips: &[ClipScores], per: &[Vec<SequenceCounts>]) -> Vec<Rows> {
         .collect()
 }
 
-/// Among grid points with rows `totals`, the best mean coverage (any level,
-/// then exact) among those whose *worst* row reaches `target` precision; the
-/// one with the best worst-row precision if none does.
-fn best_index(totals: &[Rows], target: f64) -> Option<usize> {
-    let cmp_cov = |a: &Rows, b: &Rows| {
-        a.mean_coverage()
-            .total_cmp(&b.mean_coverage())
-            .then(a.mean_place_coverage().total_cmp(&b.mean_place_coverage()))
-    };
-    let ok = (0..totals.len())
-        .filter(|&i| totals[i].worst_precision() >= target)
-        .max_by(|&a, &b| cmp_cov(&totals[a], &totals[b]).then(b.cmp(&a)));
-    ok.or_else(|| {
-        (0..totals.len()).max_by(|&a, &b| {
-            totals[a]
-                .worst_precision()
-                .total_cmp(&totals[b].worst_precision())
-                .then(cmp_cov(&totals[a], &totals[b]))
-                .then(b.cmp(&a))
+/// Per grid point, each row's coverage spread over the clips, a clip held
+/// out together ([`held_out_together`]) counting as one: the same clip of
+/// four codebooks is one clip's worth of evidence, not four.
+fn grid_spreads(
+    clips: &[ClipScores],
+    per: &[Vec<SequenceCounts>],
+    groups: &[Vec<usize>],
+) -> Vec<[Spread; 3]> {
+    per.iter()
+        .map(|cs| {
+            let mut rows = [Spread::default(); 3];
+            for group in groups {
+                rows[Rows::slot(clips[group[0]].kind)].add(&group_spread(group, cs));
+            }
+            rows
         })
-    })
+        .collect()
+}
+
+/// One group of clips' coverage, as one clip.
+fn group_spread(group: &[usize], counts: &[SequenceCounts]) -> Spread {
+    let (covered, frames) = group.iter().fold((0, 0), |(c, f), &i| {
+        (c + counts[i].covered_any, f + counts[i].frames)
+    });
+    Spread::of(covered, frames)
+}
+
+/// A grid point with rows `rows` and their spreads, as [`select::choose`]
+/// reads it: the worst row's precision, the mean coverage over rows (then
+/// the exact places') and its standard error, how much it said.
+fn candidate(rows: &Rows, spreads: &[Spread; 3]) -> Candidate {
+    let present: Vec<usize> = rows.present().map(|(k, _)| Rows::slot(k)).collect();
+    let m = present.len().max(1) as f64;
+    let variance: f64 = present
+        .iter()
+        .map(|&r| spreads[r].standard_error().powi(2))
+        .sum();
+    Candidate {
+        worst_precision: rows.worst_precision(),
+        coverage: rows.mean_coverage(),
+        tie_coverage: rows.mean_place_coverage(),
+        standard_error: variance.sqrt() / m,
+        said: select::said(rows),
+    }
 }
 
 /// `total` without one clip's `part`, in its row. Delays are left out:
@@ -761,24 +785,34 @@ pub struct Calibration {
 /// precision, nested leave-one-clip-out and on all clips. Counts add up
 /// over clips, so every grid point is replayed once per clip; the others'
 /// totals are differences and the all-clip choice reads the same totals.
-pub fn calibrate(clips: &[ClipScores], base: &DecisionOptions, target: f64) -> Calibration {
+pub fn calibrate(
+    clips: &[ClipScores],
+    base: &DecisionOptions,
+    target: f64,
+    rule: Rule,
+) -> Calibration {
     let g = grid(base);
     let per = per_clip(clips, &g);
     let totals = grid_totals(clips, &per);
+    let groups = held_out_together(clips);
+    let spreads = grid_spreads(clips, &per, &groups);
     let mut nested = Rows::default();
     let mut chosen: BTreeMap<String, usize> = BTreeMap::new();
-    for group in held_out_together(clips) {
+    for group in groups {
         let kind = clips[group[0]].kind;
-        let others: Vec<Rows> = totals
+        let others: Vec<Candidate> = totals
             .iter()
+            .zip(&spreads)
             .zip(&per)
-            .map(|(t, cs)| {
+            .map(|((t, s), cs)| {
                 let mut part = SequenceCounts::default();
                 group.iter().for_each(|&i| part.merge(&cs[i]));
-                without(t, kind, &part)
+                let mut s = *s;
+                s[Rows::slot(kind)] = s[Rows::slot(kind)].without(&group_spread(&group, cs));
+                candidate(&without(t, kind, &part), &s)
             })
             .collect();
-        let k = best_index(&others, target);
+        let k = select::choose(&others, target, rule);
         let options = k.map_or_else(|| base.clone(), |k| g[k].clone());
         *chosen.entry(describe(&options)).or_default() += group.len();
         for &i in &group {
@@ -791,7 +825,12 @@ pub fn calibrate(clips: &[ClipScores], base: &DecisionOptions, target: f64) -> C
             );
         }
     }
-    let on_all = best_index(&totals, target).map(|k| (g[k].clone(), totals[k].clone()));
+    let all: Vec<Candidate> = totals
+        .iter()
+        .zip(&spreads)
+        .map(|(t, s)| candidate(t, s))
+        .collect();
+    let on_all = select::choose(&all, target, rule).map(|k| (g[k].clone(), totals[k].clone()));
     Calibration {
         nested,
         chosen,
@@ -992,7 +1031,7 @@ mod tests {
                 .collect();
             clips.push(clip(truth, frames));
         }
-        let c = calibrate(&clips, &DecisionOptions::default(), 0.95);
+        let c = calibrate(&clips, &DecisionOptions::default(), 0.95, Rule::Best);
         assert_eq!(c.nested.get(WalkKind::SecondVisit).clips, 6);
         assert!(c.nested.worst_precision() >= 0.95, "{:?}", c.nested);
         assert!(!c.chosen.is_empty());
@@ -1024,7 +1063,14 @@ mod tests {
         // ... and a setting that names no place there.
         let careful = rows(counts(20, 0, 0, 40));
         assert_eq!(eager.worst_precision(), 0.0);
-        assert_eq!(best_index(&[eager, careful], 0.95), Some(1));
+        let no_spread = [Spread::default(); 3];
+        let c = [
+            candidate(&eager, &no_spread),
+            candidate(&careful, &no_spread),
+        ];
+        for rule in [Rule::Best, Rule::OneStandardError] {
+            assert_eq!(select::choose(&c, 0.95, rule), Some(1));
+        }
     }
 
     #[test]
@@ -1109,9 +1155,16 @@ mod tests {
         clips: &[ClipScores],
         grid: &[DecisionOptions],
         target: f64,
+        rule: Rule,
     ) -> Option<DecisionOptions> {
-        let totals = grid_totals(clips, &per_clip(clips, grid));
-        best_index(&totals, target).map(|i| grid[i].clone())
+        let per = per_clip(clips, grid);
+        let totals = grid_totals(clips, &per);
+        let candidates: Vec<Candidate> = totals
+            .iter()
+            .zip(&grid_spreads(clips, &per, &held_out_together(clips)))
+            .map(|(t, s)| candidate(t, s))
+            .collect();
+        select::choose(&candidates, target, rule).map(|i| grid[i].clone())
     }
 
     #[test]
@@ -1145,36 +1198,38 @@ mod tests {
             });
         }
         let base = DecisionOptions::default();
-        let calibration = calibrate(&clips, &base, 0.9);
         let g = grid(&base);
-        let mut slow = Rows::default();
-        for i in 0..clips.len() {
-            let others: Vec<ClipScores> = (0..clips.len())
-                .filter(|&j| j != i)
-                .map(|j| clips[j].clone())
-                .collect();
-            let o = choose(&others, &g, 0.9).unwrap();
-            slow.add(clips[i].kind, &replay_clip(&clips[i], &o));
-        }
-        let sorted = |mut rows: Rows| {
-            for c in &mut rows.0 {
-                c.delays.sort_by(f64::total_cmp);
-                c.place_delays.sort_by(f64::total_cmp);
+        for rule in [Rule::Best, Rule::OneStandardError] {
+            let calibration = calibrate(&clips, &base, 0.9, rule);
+            let mut slow = Rows::default();
+            for i in 0..clips.len() {
+                let others: Vec<ClipScores> = (0..clips.len())
+                    .filter(|&j| j != i)
+                    .map(|j| clips[j].clone())
+                    .collect();
+                let o = choose(&others, &g, 0.9, rule).unwrap();
+                slow.add(clips[i].kind, &replay_clip(&clips[i], &o));
             }
-            rows
-        };
-        let named: usize = slow
-            .0
-            .iter()
-            .map(|c| c.place_announcements + c.group_announcements)
-            .sum();
-        assert!(named > 0, "{slow:?}");
-        assert_eq!(sorted(calibration.nested), sorted(slow));
-        // And the all-clip choice is what calibrating on every clip gives.
-        let o = choose(&clips, &g, 0.9).unwrap();
-        let all = replay_all(&clips, &o);
-        let (on_all, counts) = calibration.on_all.unwrap();
-        assert_eq!(on_all, o);
-        assert_eq!(counts, all);
+            let sorted = |mut rows: Rows| {
+                for c in &mut rows.0 {
+                    c.delays.sort_by(f64::total_cmp);
+                    c.place_delays.sort_by(f64::total_cmp);
+                }
+                rows
+            };
+            let named: usize = slow
+                .0
+                .iter()
+                .map(|c| c.place_announcements + c.group_announcements)
+                .sum();
+            assert!(named > 0, "{slow:?}");
+            assert_eq!(sorted(calibration.nested), sorted(slow));
+            // And the all-clip choice is what calibrating on every clip gives.
+            let o = choose(&clips, &g, 0.9, rule).unwrap();
+            let all = replay_all(&clips, &o);
+            let (on_all, counts) = calibration.on_all.unwrap();
+            assert_eq!(on_all, o);
+            assert_eq!(counts, all);
+        }
     }
 }

@@ -32,6 +32,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
 use super::protocol::WalkKind;
+use super::select::{self, Candidate, Rule, Spread};
 use super::sequence::{ClipScores, Rows, SequenceCounts};
 use crate::pressure::sim::{
     Ride, STOREY_M, SensorModel, Walk, floor_height_m, floor_level, simulate,
@@ -296,14 +297,18 @@ pub struct WalkCalibration {
 /// worst row (route parts, second-visit parts) of the walks sharing no
 /// clip with it names floors and places right in `target` of their
 /// announcements, with the most second-visit frames covered by the right
-/// floor; then that walk replayed with it.
+/// floor as `rule` reads it ([`select`]: the one-standard-error rule takes
+/// the setting naming fewest floors within a standard error of the most,
+/// the same walk of every dump counting as one walk); then that walk
+/// replayed with it.
 pub fn calibrate(
     clips: &[ClipScores],
     base: &DecisionOptions,
     target: f64,
+    rule: Rule,
     seed: u64,
 ) -> WalkCalibration {
-    calibrate_pooled(&[clips], base, target, seed)
+    calibrate_pooled(&[clips], base, target, rule, seed)
 }
 
 /// [`calibrate`] over the walks of several dumps at once (one codebook
@@ -314,6 +319,7 @@ pub fn calibrate_pooled(
     runs: &[&[ClipScores]],
     base: &DecisionOptions,
     target: f64,
+    rule: Rule,
     seed: u64,
 ) -> WalkCalibration {
     use rayon::prelude::*;
@@ -360,6 +366,15 @@ pub fn calibrate_pooled(
                 .collect()
         })
         .collect();
+    // Each walk's first twin: the walk of the first dump with the same clips.
+    let same_walk: Vec<usize> = (0..walks.len())
+        .map(|v| {
+            let names = |x| parts_of(x).map(|p| (p.kind, p.name.as_str()));
+            (0..=v)
+                .find(|&u| names(&walks[u]) == names(&walks[v]))
+                .unwrap_or(v)
+        })
+        .collect();
     for (w, walk) in walks.iter().enumerate() {
         let others: Vec<usize> = (0..walks.len())
             .filter(|&v| !shares_a_clip(&walks[v], walk))
@@ -381,23 +396,36 @@ pub fn calibrate_pooled(
                 .map(|(_, c)| c.floor_precision())
                 .fold(1.0, f64::min)
         };
-        let floor_cover = |r: &Rows| r.get(WalkKind::SecondVisit).floor_coverage();
-        let qualifying = (0..grid.len())
-            .filter(|&g| named_worst(&rows[g]) >= target)
-            .max_by(|&a, &b| {
-                floor_cover(&rows[a])
-                    .total_cmp(&floor_cover(&rows[b]))
-                    .then(b.cmp(&a))
-            });
-        let g = qualifying.unwrap_or_else(|| {
-            (0..grid.len())
-                .max_by(|&a, &b| {
-                    named_worst(&rows[a])
-                        .total_cmp(&named_worst(&rows[b]))
-                        .then(b.cmp(&a))
-                })
-                .unwrap_or(0)
-        });
+        let candidates: Vec<Candidate> = per
+            .iter()
+            .zip(&rows)
+            .map(|(counts, r)| {
+                // The second-visit parts' floor coverage, over walks (the
+                // same walk of every dump as one).
+                let mut of_walk = vec![(0, 0); walks.len()];
+                for &v in &others {
+                    for (part, c) in parts_of(&walks[v]).iter().zip(&counts[v]) {
+                        if part.kind == WalkKind::SecondVisit {
+                            let (covered, frames) = &mut of_walk[same_walk[v]];
+                            *covered += c.covered_floor;
+                            *frames += c.frames;
+                        }
+                    }
+                }
+                let mut spread = Spread::default();
+                for &(covered, frames) in of_walk.iter().filter(|w| w.1 > 0) {
+                    spread.add(&Spread::of(covered, frames));
+                }
+                Candidate {
+                    worst_precision: named_worst(r),
+                    coverage: r.get(WalkKind::SecondVisit).floor_coverage(),
+                    tie_coverage: 0.0,
+                    standard_error: spread.standard_error(),
+                    said: select::said(r),
+                }
+            })
+            .collect();
+        let g = select::choose(&candidates, target, rule).unwrap_or(0);
         *out.chosen.entry(describe_height(&grid[g])).or_default() += 1;
         for (part, c) in parts_of(walk).iter().zip(&per[g][w]) {
             out.nested.add(part.kind, c);
@@ -506,21 +534,23 @@ mod tests {
             clip(WalkKind::SecondVisit, "floor8__lift", 20, clear(4)),
         ];
         let o = DecisionOptions::default();
-        let alone = calibrate(&clips, &o, 0.95, 5);
-        let pooled = calibrate_pooled(&[&clips, &clips], &o, 0.95, 5);
-        let mut twice = alone.nested.clone();
-        twice.merge(&alone.nested);
-        assert_eq!(pooled.nested, twice);
-        let doubled: BTreeMap<String, usize> = alone
-            .chosen
-            .iter()
-            .map(|(k, v)| (k.clone(), 2 * v))
-            .collect();
-        assert_eq!(pooled.chosen, doubled);
-        assert_eq!(alone.chosen.values().sum::<usize>(), walks(&clips).len());
-        // Not an empty case: the barometer named floors.
-        let named: usize = alone.nested.0.iter().map(|c| c.floor_announcements).sum();
-        assert!(named > 0, "{:?}", alone.nested);
+        for rule in [Rule::Best, Rule::OneStandardError] {
+            let alone = calibrate(&clips, &o, 0.95, rule, 5);
+            let pooled = calibrate_pooled(&[&clips, &clips], &o, 0.95, rule, 5);
+            let mut twice = alone.nested.clone();
+            twice.merge(&alone.nested);
+            assert_eq!(pooled.nested, twice);
+            let doubled: BTreeMap<String, usize> = alone
+                .chosen
+                .iter()
+                .map(|(k, v)| (k.clone(), 2 * v))
+                .collect();
+            assert_eq!(pooled.chosen, doubled);
+            assert_eq!(alone.chosen.values().sum::<usize>(), walks(&clips).len());
+            // Not an empty case: the barometer named floors.
+            let named: usize = alone.nested.0.iter().map(|c| c.floor_announcements).sum();
+            assert!(named > 0, "{:?}", alone.nested);
+        }
     }
 
     #[test]

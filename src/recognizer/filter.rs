@@ -103,10 +103,11 @@ pub const DEFAULT_HEIGHT_MAX_FRAME_EVIDENCE: f64 = 2.0;
 /// level, one level can at most undo what another confirmed (the floor then
 /// goes unsaid), and levels that agree add up. Without a budget, gates loose
 /// enough for routes to confirm their floor let second visits name wrong
-/// floors (16 of 18 right). 0.97 is what the held-out calibration of
-/// `eval --pressure-sim` chose for all 22 walks (0.94 before the agreement
-/// rule below).
-pub const DEFAULT_HEIGHT_LEVEL_PROBABILITY: f64 = 0.97;
+/// floors (16 of 18 right). 0.94 is what the held-out calibration of
+/// `eval --pressure-sim` over four codebooks chose most with the
+/// one-standard-error rule (`eval::select`; 0.97 with the most coverage
+/// taken at face value, which named 7 wrong floors in 102 held out).
+pub const DEFAULT_HEIGHT_LEVEL_PROBABILITY: f64 = 0.94;
 /// Posterior a floor needs while a barometer is followed. A floor carried
 /// over a ride keeps 0.97-0.99 of its belief (the level prior leaks, and the
 /// enrolled heights have their error), so 0.999 never said a floor after a
@@ -123,12 +124,13 @@ pub const DEFAULT_HEIGHT_ANNOUNCE_PROBABILITY: f64 = 0.9;
 /// scatters its votes (median 0.3 over the 22 second visits, 6 of them
 /// with the right floor on top), and its summed evidence comes from a few
 /// strong frames for whichever floor. Counted anyway, such levels left 7 of
-/// the 22 second visits after a ride with no floor said. Chosen by the
-/// held-out calibration for 18 of the 22 walks (grid: off, ramps 0.3-0.6,
-/// 0.4-0.7, 0.5-0.8, step 0.7): second-visit floor coverage 45.8 % -> 71.8
-/// % with the shipped defaults, 42.1 % -> 67.6 % held out.
-pub const DEFAULT_HEIGHT_AGREEMENT_MIN: f64 = 0.7;
-pub const DEFAULT_HEIGHT_AGREEMENT_FULL: f64 = 0.7;
+/// the 22 second visits after a ride with no floor said (second-visit floor
+/// coverage 45.8 % without the rule, 71.8 % with a step at 0.7, seed 0).
+/// The ramp from 0.5 to 0.8 is what the held-out calibration over four
+/// codebooks chose most, with the level budget above (grid: off, ramps
+/// 0.3-0.6, 0.4-0.7, 0.5-0.8, step 0.7).
+pub const DEFAULT_HEIGHT_AGREEMENT_MIN: f64 = 0.5;
+pub const DEFAULT_HEIGHT_AGREEMENT_FULL: f64 = 0.8;
 /// Posterior a place or a floor must reach before it is said.
 pub const DEFAULT_ANNOUNCE_PROBABILITY: f64 = 0.999;
 /// Posterior a kind of area must reach.
