@@ -96,7 +96,7 @@ pub const DEFAULT_HEIGHT_FULL_MARGIN: f64 = 0.2;
 pub const DEFAULT_HEIGHT_MAX_FRAME_EVIDENCE: f64 = 2.0;
 /// While a barometer is followed, the frames seen on one level (between two
 /// rides) may move the floor belief by at most as much as takes a uniform
-/// belief to this posterior: `ln(p / (1 - p)) + ln(floors - 1)` nats (6.7
+/// belief to this posterior: `ln(p / (1 - p)) + ln(floors - 1)` nats (5.9
 /// for 25 floors). Frames of one stay see one place over and over, so their
 /// errors are not independent: a second visit that looks like another floor
 /// in every frame is one mistaken observation, not forty. With a budget per
