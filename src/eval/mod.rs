@@ -123,7 +123,7 @@ pub struct EvalSpec {
     /// Precision the sequence calibration must reach.
     pub target_precision: f64,
     /// How the decision's calibration picks among the settings that reach
-    /// it, and how the floor level's with a barometer does ([`select`]).
+    /// it, and how the floor level's with a barometer does ([`mod@select`]).
     pub selection: select::Rule,
     pub floor_selection: select::Rule,
     /// Sequence protocols with routes and second visits: also replay walks
