@@ -379,32 +379,22 @@ pub fn calibrate_pooled(
         let others: Vec<usize> = (0..walks.len())
             .filter(|&v| !shares_a_clip(&walks[v], walk))
             .collect();
-        let rows: Vec<Rows> = per
-            .iter()
-            .map(|counts| {
-                let mut rows = Rows::default();
-                for &v in &others {
-                    for (part, c) in parts_of(&walks[v]).iter().zip(&counts[v]) {
-                        rows.add(part.kind, c);
-                    }
-                }
-                rows
-            })
-            .collect();
         let named_worst = |r: &Rows| {
             r.present()
                 .map(|(_, c)| c.floor_precision())
                 .fold(1.0, f64::min)
         };
+        // One pass over the other walks per grid point: their rows, and the
+        // second-visit parts' floor coverage per walk (the same walk of every
+        // dump as one) for its spread.
         let candidates: Vec<Candidate> = per
             .iter()
-            .zip(&rows)
-            .map(|(counts, r)| {
-                // The second-visit parts' floor coverage, over walks (the
-                // same walk of every dump as one).
+            .map(|counts| {
+                let mut rows = Rows::default();
                 let mut of_walk = vec![(0, 0); walks.len()];
                 for &v in &others {
                     for (part, c) in parts_of(&walks[v]).iter().zip(&counts[v]) {
+                        rows.add(part.kind, c);
                         if part.kind == WalkKind::SecondVisit {
                             let (covered, frames) = &mut of_walk[same_walk[v]];
                             *covered += c.covered_floor;
@@ -417,11 +407,11 @@ pub fn calibrate_pooled(
                     spread.add(&Spread::of(covered, frames));
                 }
                 Candidate {
-                    worst_precision: named_worst(r),
-                    coverage: r.get(WalkKind::SecondVisit).floor_coverage(),
+                    worst_precision: named_worst(&rows),
+                    coverage: rows.get(WalkKind::SecondVisit).floor_coverage(),
                     tie_coverage: 0.0,
                     standard_error: spread.standard_error(),
-                    said: select::said(r),
+                    said: select::said(&rows),
                 }
             })
             .collect();
