@@ -855,7 +855,7 @@ impl DecisionFilter {
         if let Some(track) = &mut self.height {
             track.reference = settled;
         }
-        self.move_floors(change);
+        self.move_floors(t, change);
     }
 
     /// The barometer is gone (or failed): floors are vision's alone again.
@@ -898,8 +898,8 @@ impl DecisionFilter {
     }
 
     /// Move the floor belief by a settled height change of `change` metres,
-    /// and make the place belief agree with it.
-    fn move_floors(&mut self, change: f64) {
+    /// settled at time `t`, and make the place belief agree with it.
+    fn move_floors(&mut self, t: f64, change: f64) {
         // Where the wearer was: the floor belief, or the place belief's
         // floor marginal when that is the surer of the two (a place named
         // from near-duplicate views says its floor).
@@ -941,8 +941,14 @@ impl DecisionFilter {
         // A new level: its frames start a new budget.
         self.level = Some(LevelEvidence::arrive(&self.floors.posterior));
         self.places_follow_floors();
-        // A new floor: what was certain before the ride is not now.
-        self.candidate = None;
+        // A new floor: what was certain before the ride is not now. What is
+        // certain after it has been since the ride settled: the barometer's
+        // readings are observations too, so the new floor is said from the
+        // first frame that still agrees, stable_seconds after the settling,
+        // not stable_seconds after that frame (the wearer walks on from the
+        // lift with the camera running; a replay has no frames there).
+        let (best, probability, _) = self.places.top_two();
+        self.candidate = Some((self.certain_target(best, probability), t));
     }
 
     /// Rescale the place belief so that its mass per floor is the floor
@@ -1655,6 +1661,39 @@ mod tests {
             said.extend(f.update(t, Evidence::Scores(&[0.7, 0.55, 0.55])).announce);
         }
         said
+    }
+
+    /// Confirm floor 1, ride one storey up at t = 18 (settled from about 22),
+    /// walk on without frames (a replay's gap between a ride and the next
+    /// clip), then frames from `first` that tell no floor: when floor 2 is said.
+    fn floor_two_said_at(first: f64) -> Option<f64> {
+        let mut f = three_hallways(DEFAULT_HEIGHT_LEVEL_PROBABILITY);
+        assert_eq!(confirm_floor_one(&mut f), vec![Target::Floor(0)]);
+        heights(
+            &mut f,
+            15.0,
+            first - 15.0,
+            |t| if t < 18.0 { 0.0 } else { 3.5 },
+        );
+        (0..20).map(|i| first + 0.5 * f64::from(i)).find(|&t| {
+            f.observe_height(t, 3.5);
+            let d = f.update(t, Evidence::Scores(&[0.6, 0.6, 0.6]));
+            d.announce == Some(Target::Floor(1))
+        })
+    }
+
+    #[test]
+    fn the_floor_a_ride_reaches_is_certain_from_the_settling_not_from_the_next_frame() {
+        // Frames resume long after the settling: the first one says floor 2.
+        assert_eq!(floor_two_said_at(32.0), Some(32.0));
+        // Frames resume right at it: still stable_seconds from the settling.
+        let said = floor_two_said_at(22.5).expect("floor 2 said");
+        let settled = 18.0 + SETTLE_SECONDS * 0.75;
+        assert!(said >= settled + DEFAULT_STABLE_SECONDS, "{said}");
+        assert!(
+            said <= 18.0 + SETTLE_SECONDS + DEFAULT_STABLE_SECONDS + 0.5,
+            "{said}"
+        );
     }
 
     /// Confirm floor 1, ride to floor 2, where the frames look like floor 3
