@@ -149,10 +149,10 @@ pub fn choose(candidates: &[Candidate], target: f64, rule: Rule) -> Option<usize
     match rule {
         Rule::Best => Some(best),
         Rule::OneStandardError => {
-            let floor = candidates[best].coverage - candidates[best].standard_error;
+            let least = candidates[best].coverage - candidates[best].standard_error;
             qualifying
                 .into_iter()
-                .filter(|&i| candidates[i].coverage >= floor)
+                .filter(|&i| candidates[i].coverage >= least)
                 .min_by(|&a, &b| {
                     let (x, y) = (&candidates[a], &candidates[b]);
                     x.said.cmp(&y.said).then(by_coverage(y, x)).then(a.cmp(&b))

@@ -344,10 +344,13 @@ pub fn calibrate_pooled(
         let clips = runs[r];
         [&clips[w[0]], &clips[w[1]], &clips[w[2]]]
     };
+    // The same clip in every dump: its kind and name.
+    fn clip_id(c: &ClipScores) -> (WalkKind, &str) {
+        (c.kind, c.name.as_str())
+    }
     let shares_a_clip = |a: &(usize, usize, [usize; 3]), b: &(usize, usize, [usize; 3])| {
         let (a, b) = (parts_of(a), parts_of(b));
-        a.iter()
-            .any(|x| b.iter().any(|y| x.kind == y.kind && x.name == y.name))
+        a.iter().any(|x| b.iter().any(|y| clip_id(x) == clip_id(y)))
     };
     let per: Vec<Vec<[SequenceCounts; 3]>> = grid
         .par_iter()
@@ -369,21 +372,21 @@ pub fn calibrate_pooled(
     // Each walk's first twin: the walk of the first dump with the same clips.
     let same_walk: Vec<usize> = (0..walks.len())
         .map(|v| {
-            let names = |x| parts_of(x).map(|p| (p.kind, p.name.as_str()));
+            let names = |x| parts_of(x).map(clip_id);
             (0..=v)
                 .find(|&u| names(&walks[u]) == names(&walks[v]))
                 .unwrap_or(v)
         })
         .collect();
+    let named_worst = |r: &Rows| {
+        r.present()
+            .map(|(_, c)| c.floor_precision())
+            .fold(1.0, f64::min)
+    };
     for (w, walk) in walks.iter().enumerate() {
         let others: Vec<usize> = (0..walks.len())
             .filter(|&v| !shares_a_clip(&walks[v], walk))
             .collect();
-        let named_worst = |r: &Rows| {
-            r.present()
-                .map(|(_, c)| c.floor_precision())
-                .fold(1.0, f64::min)
-        };
         // One pass over the other walks per grid point: their rows, and the
         // second-visit parts' floor coverage per walk (the same walk of every
         // dump as one) for its spread.
