@@ -179,6 +179,11 @@ pub const SETTLE_BAND_M: f64 = 0.5;
 /// at 0.1-0.25 m/s of height move 0.2-0.5 m between them, a standing
 /// wearer's noise a few centimetres.
 pub const SETTLE_SLOPE_M: f64 = 0.15;
+/// A settled change that would put the wearer on a floor only from floors
+/// the belief does not hold (most of it says a landing between two floors)
+/// applies once the height has stayed there this long: a landing is crossed
+/// in a few seconds, and a belief that was on the wrong floor is not stuck.
+pub const ARRIVAL_SECONDS: f64 = 10.0;
 /// While the height is settled, the reference follows it with this time
 /// constant, so weather drift (at most about 1 hPa, 8 m, an hour) is not a
 /// floor change: it lags by at most 8 m/h x 120 s, about 0.3 m.
@@ -477,6 +482,28 @@ impl Hierarchy {
             .any(|a| known.iter().any(|b| (b - a - change).abs() <= tolerance))
     }
 
+    /// Whether a change of `change` metres from a floor at `from` metres
+    /// ends nearer a floor than a landing: the height halfway between two
+    /// floors one above the other, where a dog-leg staircase turns. Decided
+    /// by the nearer of the two, not by a tolerance, so that uneven storeys
+    /// and an enrolled height a few tenths off leave each floor the half of
+    /// its own gaps.
+    fn lands_on_a_floor(&self, from: f64, change: f64) -> bool {
+        let mut known: Vec<f64> = self.floor_heights.iter().flatten().copied().collect();
+        known.sort_by(f64::total_cmp);
+        let to = from + change;
+        let nearest_floor = known
+            .iter()
+            .map(|h| (h - to).abs())
+            .fold(f64::INFINITY, f64::min);
+        let nearest_landing = known
+            .windows(2)
+            .filter(|w| w[1] - w[0] > MIN_FLOOR_GAP_M)
+            .map(|w| ((w[0] + w[1]) / 2.0 - to).abs())
+            .fold(f64::INFINITY, f64::min);
+        nearest_floor <= nearest_landing
+    }
+
     /// Whether place `p` is the only place of its kind of area in the site.
     pub fn is_lone_kind(&self, p: usize) -> bool {
         let Some(&(_, area)) = self.of_place.get(p) else {
@@ -650,6 +677,9 @@ struct HeightTrack {
     /// Recent (time, height) readings, the last [`SETTLE_SECONDS`].
     recent: std::collections::VecDeque<(f64, f64)>,
     last_t: f64,
+    /// Since when the height has been settled at a height (the second)
+    /// whose change is no floor step from the floors the belief holds.
+    unexpected: Option<(f64, f64)>,
 }
 
 impl HeightTrack {
@@ -660,11 +690,13 @@ impl HeightTrack {
             reference: h,
             recent,
             last_t: t,
+            unexpected: None,
         }
     }
 
     /// Add a reading; the settled height if the readings of the last
-    /// [`SETTLE_SECONDS`] all lie within [`SETTLE_BAND_M`].
+    /// [`SETTLE_SECONDS`] all lie within [`SETTLE_BAND_M`] and the means of
+    /// their two halves within [`SETTLE_SLOPE_M`].
     fn push(&mut self, t: f64, h: f64) -> Option<f64> {
         self.recent.push_back((t, h));
         while self
@@ -685,7 +717,18 @@ impl HeightTrack {
         // Readings a few Hz apart: a window that spans almost all of
         // SETTLE_SECONDS is full.
         let full = span >= SETTLE_SECONDS * 0.75;
-        (full && hi - lo <= SETTLE_BAND_M)
+        if !(full && hi - lo <= SETTLE_BAND_M) {
+            return None;
+        }
+        // A slow climb stays within the band for a while; flat it is not.
+        let middle = t - span / 2.0;
+        let mut halves = [(0.0, 0.0); 2];
+        for &(ti, hi) in &self.recent {
+            let half = &mut halves[usize::from(ti >= middle)];
+            *half = (half.0 + hi, half.1 + 1.0);
+        }
+        let [first, second] = halves.map(|(sum, n): (f64, f64)| sum / n.max(1.0));
+        ((second - first).abs() <= SETTLE_SLOPE_M)
             .then(|| self.recent.iter().map(|r| r.1).sum::<f64>() / self.recent.len() as f64)
     }
 }
@@ -839,23 +882,70 @@ impl DecisionFilter {
         };
         let dt = t - track.last_t;
         let Some(settled) = track.push(t, height_m) else {
+            track.unexpected = None;
             return;
         };
         let change = settled - track.reference;
         if change.abs() < half_step {
             // No floor change: follow slow drift (weather, temperature).
             track.reference += change * (dt / DRIFT_SECONDS).min(1.0);
+            track.unexpected = None;
             return;
         }
-        // A landing halfway up the stairs settles too: a change that is no
-        // difference between two floors is a pause on the way, not arrival.
-        if !self.hierarchy.is_floor_step(change, half_step / 2.0) {
+        let since = match track.unexpected {
+            Some((since, h)) if (h - settled).abs() <= SETTLE_BAND_M => since,
+            _ => t,
+        };
+        // A landing halfway up the stairs settles too. Where the belief is,
+        // a change that ends nearer a landing than a floor is a pause on the
+        // way: measured from the floors the belief holds, not from any two
+        // floors (with enrolled heights a few tenths off, some two of 25
+        // floors are about 2.7 m apart, and a landing 1.8-2.0 m up passed for
+        // their step). Such a change still applies once it has held
+        // ARRIVAL_SECONDS, if it is a step between any two floors: a wrong
+        // belief must not keep the floor it was on.
+        let expected = self.share_landing_on_a_floor(change) >= 0.5;
+        let held =
+            t - since >= ARRIVAL_SECONDS && self.hierarchy.is_floor_step(change, half_step / 2.0);
+        let Some(track) = &mut self.height else {
+            return;
+        };
+        if !(expected || held) {
+            track.unexpected = Some((since, settled));
             return;
         }
-        if let Some(track) = &mut self.height {
-            track.reference = settled;
-        }
+        track.reference = settled;
+        track.unexpected = None;
         self.move_floors(t, change);
+    }
+
+    /// The share of the belief on floors from which a change of `change`
+    /// metres ends on a floor rather than a landing (a floor of unknown
+    /// height: anywhere, so on a floor).
+    fn share_landing_on_a_floor(&self, change: f64) -> f64 {
+        let heights = &self.hierarchy.floor_heights;
+        self.where_from()
+            .iter()
+            .zip(heights)
+            .filter(|(_, h)| h.is_none_or(|h| self.hierarchy.lands_on_a_floor(h, change)))
+            .map(|(p, _)| p)
+            .sum()
+    }
+
+    /// Where the wearer was before a ride: the floor belief, or the place
+    /// belief's floor marginal when that is the surer of the two (a place
+    /// named from near-duplicate views says its floor).
+    fn where_from(&self) -> Vec<f64> {
+        let mut marginal = vec![0.0; self.floors.posterior.len()];
+        for (p, &(f, _)) in self.places.posterior.iter().zip(&self.hierarchy.of_place) {
+            marginal[f as usize] += p;
+        }
+        let surest = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+        if surest(&marginal) > surest(&self.floors.posterior) {
+            marginal
+        } else {
+            self.floors.posterior.clone()
+        }
     }
 
     /// The barometer is gone (or failed): floors are vision's alone again.
@@ -900,17 +990,7 @@ impl DecisionFilter {
     /// Move the floor belief by a settled height change of `change` metres,
     /// settled at time `t`, and make the place belief agree with it.
     fn move_floors(&mut self, t: f64, change: f64) {
-        // Where the wearer was: the floor belief, or the place belief's
-        // floor marginal when that is the surer of the two (a place named
-        // from near-duplicate views says its floor).
-        let mut marginal = vec![0.0; self.floors.posterior.len()];
-        for (p, &(f, _)) in self.places.posterior.iter().zip(&self.hierarchy.of_place) {
-            marginal[f as usize] += p;
-        }
-        let surest = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
-        if surest(&marginal) > surest(&self.floors.posterior) {
-            self.floors.posterior = marginal;
-        }
+        self.floors.posterior = self.where_from();
         let heights = &self.hierarchy.floor_heights;
         let n = heights.len();
         let mut moved = vec![0.0; n];
@@ -1806,6 +1886,70 @@ mod tests {
                 f.floor_posterior()
             );
         }
+    }
+
+    /// One hallway per floor at `at` metres (floors f1, f2, ...), with the
+    /// gates of [`tower`], vision sure of f1 for five seconds at `start` m.
+    fn on_f1_of_floors_at(at: &[f64], start: f64) -> DecisionFilter {
+        let names: Vec<String> = (1..=at.len()).map(|i| format!("f{i}")).collect();
+        let labels: Vec<String> = names.iter().map(|f| format!("{f}__hallway")).collect();
+        let known: BTreeMap<String, f64> = names.iter().cloned().zip(at.iter().copied()).collect();
+        let h = Hierarchy::from_labels(&labels).with_floor_heights(&known);
+        let mut f = DecisionFilter::new(&tower().spec.validate().unwrap(), h);
+        let mut s = vec![0.6; at.len()];
+        s[0] = 0.9;
+        heights(&mut f, 0.0, 5.0, |_| start);
+        for i in 0..5 {
+            f.update(f64::from(i), Evidence::Scores(&s));
+        }
+        assert!(f.floor_posterior()[0] > 0.9, "{:?}", f.floor_posterior());
+        f
+    }
+
+    #[test]
+    fn a_landing_is_no_floor_where_two_other_floors_are_as_far_apart() {
+        // f3 and f4 were enrolled 2.6 m apart (a few tenths off each), so a
+        // landing 2.0 m up from f1 is within a quarter storey of their step.
+        let mut f = on_f1_of_floors_at(&[0.0, 3.6, 7.2, 9.8, 13.4], 0.0);
+        // Up the stairs to a landing, six seconds there, on to f2.
+        heights(&mut f, 5.0, 10.0, |t| 0.2 * (t - 5.0));
+        heights(&mut f, 15.0, 6.0, |_| 2.0);
+        assert!(f.floor_posterior()[0] > 0.9, "{:?}", f.floor_posterior());
+        heights(&mut f, 21.0, 8.0, |t| 2.0 + 0.2 * (t - 21.0));
+        heights(&mut f, 29.0, 10.0, |_| 3.6);
+        assert!(f.floor_posterior()[1] > 0.99, "{:?}", f.floor_posterior());
+    }
+
+    #[test]
+    fn a_ride_that_fits_no_floor_the_belief_holds_moves_it_once_it_has_held() {
+        // Vision is sure of f1, but the wearer is on f2: the lobby below
+        // is 6 m tall, so from f1 the ride's 3.6 m ends at f1 and f2's
+        // landing. It is a step between f2 and f3: once it has held
+        // ARRIVAL_SECONDS the belief leaves f1.
+        let mut f = on_f1_of_floors_at(&[0.0, 6.0, 9.6, 13.2], 6.0);
+        heights(&mut f, 5.0, 6.0, |t| 6.0 + 3.6 * (t - 5.0) / 6.0);
+        heights(&mut f, 11.0, 6.0, |_| 9.6);
+        assert!(f.floor_posterior()[0] > 0.9, "{:?}", f.floor_posterior());
+        heights(&mut f, 17.0, ARRIVAL_SECONDS, |_| 9.6);
+        assert!(f.floor_posterior()[0] < 0.5, "{:?}", f.floor_posterior());
+    }
+
+    #[test]
+    fn a_slow_climb_within_the_band_is_not_settled() {
+        // 0.1 m/s: four seconds span 0.4 m, inside SETTLE_BAND_M.
+        let mut track = HeightTrack::new(0.0, 0.0);
+        let mut t = 0.25;
+        while t < 20.0 {
+            assert_eq!(track.push(t, 0.1 * t), None, "at {t} s");
+            t += 0.25;
+        }
+        let settled = (0..20)
+            .filter_map(|i| track.push(20.0 + f64::from(i) * 0.25, 2.0))
+            .last();
+        assert!(
+            settled.is_some_and(|h| (h - 2.0).abs() < 0.05),
+            "{settled:?}"
+        );
     }
 
     #[test]
