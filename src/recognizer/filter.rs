@@ -482,18 +482,22 @@ impl Hierarchy {
             .any(|a| known.iter().any(|b| (b - a - change).abs() <= tolerance))
     }
 
-    /// Whether a change of `change` metres from a floor at `from` metres
-    /// ends nearer a floor than a landing: the height halfway between two
-    /// floors one above the other, where a dog-leg staircase turns. Decided
-    /// by the nearer of the two, not by a tolerance, so that uneven storeys
-    /// and an enrolled height a few tenths off leave each floor the half of
-    /// its own gaps.
+    /// Whether a change of `change` metres (at least half a storey) from a
+    /// floor at `from` metres ends nearer another floor than a landing: the
+    /// height halfway between two floors one above the other, where a
+    /// dog-leg staircase turns. Decided by the nearer of the two, not by a
+    /// tolerance, so that uneven storeys and an enrolled height a few tenths
+    /// off leave each floor the half of its own gaps. The floor left is no
+    /// candidate: next to floors nobody enrolled (this tower has no floors 1
+    /// and 2) the nearest landing is a gap's middle, and a landing half a
+    /// storey from the floor left is nearer that floor.
     fn lands_on_a_floor(&self, from: f64, change: f64) -> bool {
         let mut known: Vec<f64> = self.floor_heights.iter().flatten().copied().collect();
         known.sort_by(f64::total_cmp);
         let to = from + change;
         let nearest_floor = known
             .iter()
+            .filter(|h| (*h - from).abs() > MIN_FLOOR_GAP_M)
             .map(|h| (h - to).abs())
             .fold(f64::INFINITY, f64::min);
         let nearest_landing = known
@@ -1832,12 +1836,13 @@ mod tests {
         }
         let f3 = floor_of(&f, "f3");
         assert!(f.floor_posterior()[f3] > 0.9, "{:?}", f.floor_posterior());
-        // One storey above the top enrolled floor.
+        // One storey above the top enrolled floor: from f3 no floor is
+        // nearer than f2's landing, so the change applies once it has held.
         heights(&mut f, 5.0, 6.0, |t| 7.0 + 3.5 * (t - 5.0) / 6.0);
-        heights(&mut f, 11.0, 6.0, |_| 10.5);
+        heights(&mut f, 11.0, 6.0 + ARRIVAL_SECONDS, |_| 10.5);
         let surest = f.floor_posterior().iter().copied().fold(0.0, f64::max);
         assert!(surest < 0.5, "{:?}", f.floor_posterior());
-        let d = f.update(17.0, Evidence::Unusable);
+        let d = f.update(17.0 + ARRIVAL_SECONDS, Evidence::Unusable);
         assert!(
             !matches!(d.certain, Target::Floor(_) | Target::Place(_)),
             "{d:?}"
@@ -1918,6 +1923,30 @@ mod tests {
         heights(&mut f, 21.0, 8.0, |t| 2.0 + 0.2 * (t - 21.0));
         heights(&mut f, 29.0, 10.0, |_| 3.6);
         assert!(f.floor_posterior()[1] > 0.99, "{:?}", f.floor_posterior());
+    }
+
+    #[test]
+    fn a_landing_next_to_floors_nobody_enrolled_is_no_floor() {
+        // f1 at 10.8 m, f2 at 0 m: the floors between were never enrolled,
+        // so the nearest enrolled landing is the gap's middle, 5.4 m, and a
+        // landing half a storey below f1 is nearer f1 than that.
+        let mut f = on_f1_of_floors_at(&[10.8, 0.0, 14.4, 18.0], 10.8);
+        let before = f.floor_posterior()[0];
+        // Down the stairs to the first landing, 1.9 m below f1, six seconds there.
+        heights(&mut f, 5.0, 9.5, |t| 10.8 - 0.2 * (t - 5.0));
+        heights(&mut f, 14.5, 6.0, |_| 8.9);
+        let after = f.floor_posterior()[0];
+        assert!((after - before).abs() < 1e-12, "{before} -> {after}");
+        // On down to f2, three seconds at each landing.
+        let (mut t, mut from) = (20.5, 8.9);
+        for to in [7.1, 5.3, 3.5, 1.7, 0.0] {
+            let flight = (from - to) / 0.2;
+            heights(&mut f, t, flight, |u| from - 0.2 * (u - t));
+            heights(&mut f, t + flight, 3.0, |_| to);
+            (t, from) = (t + flight + 3.0, to);
+        }
+        heights(&mut f, t, 10.0, |_| 0.0);
+        assert!(f.floor_posterior()[1] > 0.9, "{:?}", f.floor_posterior());
     }
 
     #[test]
