@@ -96,22 +96,26 @@ pub const DEFAULT_HEIGHT_FULL_MARGIN: f64 = 0.2;
 pub const DEFAULT_HEIGHT_MAX_FRAME_EVIDENCE: f64 = 2.0;
 /// While a barometer is followed, the frames seen on one level (between two
 /// rides) may move the floor belief by at most as much as takes a uniform
-/// belief to this posterior: `ln(p / (1 - p)) + ln(floors - 1)` nats (5.9
+/// belief to this posterior: `ln(p / (1 - p)) + ln(floors - 1)` nats (6.7
 /// for 25 floors). Frames of one stay see one place over and over, so their
 /// errors are not independent: a second visit that looks like another floor
 /// in every frame is one mistaken observation, not forty. With a budget per
 /// level, one level can at most undo what another confirmed (the floor then
 /// goes unsaid), and levels that agree add up. Without a budget, gates loose
 /// enough for routes to confirm their floor let second visits name wrong
-/// floors (16 of 18 right). 0.94 is what the held-out calibration of
-/// `eval --pressure-sim` over four codebooks chose most with the
-/// one-standard-error rule (`eval::select`; 0.97 with the most coverage
-/// taken at face value, which named 7 wrong floors in 102 held out).
-pub const DEFAULT_HEIGHT_LEVEL_PROBABILITY: f64 = 0.94;
+/// floors (16 of 18 right). 0.97, with the agreement ramp below: of the
+/// settings the held-out calibration of `eval --pressure-sim` over four
+/// codebooks chose (the one-standard-error rule, `eval::select`), the most
+/// chosen that keeps 95 % on every row of every codebook alone (README, "A
+/// landing is no floor"; the one chosen more often, a per-frame cap of 4
+/// with 0.94 and a step at 0.7, named 7.7 % wrong floors on one codebook's
+/// second visits).
+pub const DEFAULT_HEIGHT_LEVEL_PROBABILITY: f64 = 0.97;
 /// Posterior a floor needs while a barometer is followed. A floor carried
 /// over a ride keeps 0.97-0.99 of its belief (the level prior leaks, and the
 /// enrolled heights have their error), so 0.999 never said a floor after a
-/// ride; with the level budget at 0.94, one level alone can just reach 0.9.
+/// ride; with the level budget at 0.97 (0.94 before), one level alone can
+/// reach 0.9.
 /// Measured with the gates above on the 22 walks (not held out): 0.9 names
 /// 21/21 floors right on second visits, 0.95 only 9 (one level cannot get
 /// there, and later levels add little).
@@ -126,9 +130,8 @@ pub const DEFAULT_HEIGHT_ANNOUNCE_PROBABILITY: f64 = 0.9;
 /// strong frames for whichever floor. Counted anyway, such levels left 7 of
 /// the 22 second visits after a ride with no floor said (second-visit floor
 /// coverage 45.8 % without the rule, 71.8 % with a step at 0.7, seed 0).
-/// The ramp from 0.5 to 0.8 is what the held-out calibration over four
-/// codebooks chose most, with the level budget above (grid: off, ramps
-/// 0.3-0.6, 0.4-0.7, 0.5-0.8, step 0.7).
+/// The ramp from 0.5 to 0.8 is chosen with the level budget above, by its
+/// rule (grid: off, ramps 0.3-0.6, 0.4-0.7, 0.5-0.8, step 0.7).
 pub const DEFAULT_HEIGHT_AGREEMENT_MIN: f64 = 0.5;
 pub const DEFAULT_HEIGHT_AGREEMENT_FULL: f64 = 0.8;
 /// Posterior a place or a floor must reach before it is said.
