@@ -904,9 +904,9 @@ impl DecisionFilter {
             _ => t,
         };
         // A landing halfway up the stairs settles too. Where the belief is,
-        // a change that ends nearer a landing than a floor is a pause on the
-        // way: measured from the floors the belief holds, not from any two
-        // floors (with enrolled heights a few tenths off, some two of 25
+        // a change that ends nearer a landing than another floor is a pause
+        // on the way: measured from the floors the belief holds, not from any
+        // two floors (with enrolled heights a few tenths off, some two of 25
         // floors are about 2.7 m apart, and a landing 1.8-2.0 m up passed for
         // their step). Such a change still applies once it has held
         // ARRIVAL_SECONDS, if it is a step between any two floors: a wrong
