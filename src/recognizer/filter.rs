@@ -494,9 +494,8 @@ impl Hierarchy {
     /// candidate: next to floors nobody enrolled (this tower has no floors 1
     /// and 2) the nearest landing is a gap's middle, and a landing half a
     /// storey from the floor left is nearer that floor.
-    fn lands_on_a_floor(&self, from: f64, change: f64) -> bool {
-        let mut known: Vec<f64> = self.floor_heights.iter().flatten().copied().collect();
-        known.sort_by(f64::total_cmp);
+    /// `known`: [`Hierarchy::sorted_heights`].
+    fn lands_on_a_floor(known: &[f64], from: f64, change: f64) -> bool {
         let to = from + change;
         let nearest_floor = known
             .iter()
@@ -519,12 +518,17 @@ impl Hierarchy {
         self.of_place.iter().filter(|&&(_, a)| a == area).count() == 1
     }
 
-    /// Half the smallest height difference between two floors of known,
-    /// distinct height: a vertical move shorter than this is no floor change.
-    fn half_floor_step(&self) -> Option<f64> {
+    /// The known floor heights, lowest first.
+    fn sorted_heights(&self) -> Vec<f64> {
         let mut known: Vec<f64> = self.floor_heights.iter().flatten().copied().collect();
         known.sort_by(f64::total_cmp);
         known
+    }
+
+    /// Half the smallest height difference between two floors of known,
+    /// distinct height: a vertical move shorter than this is no floor change.
+    fn half_floor_step(&self) -> Option<f64> {
+        self.sorted_heights()
             .windows(2)
             .map(|w| w[1] - w[0])
             .filter(|d| *d > MIN_FLOOR_GAP_M)
@@ -931,10 +935,11 @@ impl DecisionFilter {
     /// height: anywhere, so on a floor).
     fn share_landing_on_a_floor(&self, change: f64) -> f64 {
         let heights = &self.hierarchy.floor_heights;
+        let known = self.hierarchy.sorted_heights();
         self.where_from()
             .iter()
             .zip(heights)
-            .filter(|(_, h)| h.is_none_or(|h| self.hierarchy.lands_on_a_floor(h, change)))
+            .filter(|(_, h)| h.is_none_or(|h| Hierarchy::lands_on_a_floor(&known, h, change)))
             .map(|(p, _)| p)
             .sum()
     }
