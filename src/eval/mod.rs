@@ -827,6 +827,9 @@ fn merge_sequence(sequences: &mut Vec<SequenceResult>, r: SequenceResult) {
                 s.walks.entry(way).or_default().merge(&rows);
             }
             s.walks_calibrated.nested.merge(&r.walks_calibrated.nested);
+            s.walks_calibrated
+                .of_dump
+                .extend(r.walks_calibrated.of_dump);
             for (k, v) in r.walks_calibrated.chosen {
                 *s.walks_calibrated.chosen.entry(k).or_default() += v;
             }

@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 use serde::Serialize;
 
 use super::protocol::WalkKind;
-use super::sequence::SequenceCounts;
+use super::sequence::{Rows, SequenceCounts};
 use super::{Classifier, EvalOutput, PRECISION_AT};
 
 #[derive(Debug, Serialize)]
@@ -319,9 +319,23 @@ fn render_walks(q: &super::SequenceResult, s: &mut String) {
         "cov.floor",
         "cov"
     );
-    let held_out = ("held out", &q.walks_calibrated.nested);
-    let ways = q.walks.iter().map(|(way, rows)| (way.name(), rows));
-    for (way, rows) in ways.chain((!q.walks_calibrated.chosen.is_empty()).then_some(held_out)) {
+    let calibrated = &q.walks_calibrated;
+    let mut ways: Vec<(String, &Rows)> = q
+        .walks
+        .iter()
+        .map(|(way, rows)| (way.name().to_owned(), rows))
+        .collect();
+    if !calibrated.chosen.is_empty() {
+        ways.push(("held out".into(), &calibrated.nested));
+        // Each codebook alone too, where there are several: the target
+        // holds on the worst of them, not on their pool.
+        if calibrated.of_dump.len() > 1 {
+            for (r, rows) in calibrated.of_dump.iter().enumerate() {
+                ways.push((format!("held out, run {r}"), rows));
+            }
+        }
+    }
+    for (way, rows) in ways {
         for (kind, c) in rows.present() {
             let named = c.place_announcements + c.floor_announcements;
             let _ = writeln!(
@@ -343,7 +357,7 @@ fn render_walks(q: &super::SequenceResult, s: &mut String) {
     if !q.walks_calibrated.chosen.is_empty() {
         let _ = writeln!(
             s,
-            "  held out = with barometer, the floor level's settings chosen leave-one-walk-out (walks sharing a clip left out\n  together) for the worst row's named precision at the target and {}. Chosen, per walk:",
+            "  held out = with barometer, the floor level's settings chosen leave-one-walk-out (walks sharing a clip left out\n  together) for the worst row of every run's (codebook's) own walks reaching the target named precision and {};\n  run N = the walks of one run (dump) alone. Chosen, per walk:",
             chosen_by(
                 q.selection.1,
                 "the most second-visit floor coverage",

@@ -288,6 +288,8 @@ pub struct WalkCalibration {
     /// Each walk replayed with the barometer, with the setting chosen on the
     /// walks that share no clip with it (held out).
     pub nested: Rows,
+    /// `nested` of each dump (codebook) alone, in the order given.
+    pub of_dump: Vec<Rows>,
     /// How often each setting was chosen.
     pub chosen: BTreeMap<String, usize>,
 }
@@ -315,6 +317,8 @@ pub fn calibrate(
 /// each, `eval --pool-scores`): each dump's walks are built and simulated as
 /// alone (the same walk of every dump rides the same track), and a walk is
 /// held out with every walk that shares a clip with it, by name, in any dump.
+/// A setting qualifies when the worst row of each dump alone keeps `target`,
+/// as the shipped defaults must; coverage is the pool's.
 pub fn calibrate_pooled(
     runs: &[&[ClipScores]],
     base: &DecisionOptions,
@@ -323,7 +327,10 @@ pub fn calibrate_pooled(
     seed: u64,
 ) -> WalkCalibration {
     use rayon::prelude::*;
-    let mut out = WalkCalibration::default();
+    let mut out = WalkCalibration {
+        of_dump: vec![Rows::default(); runs.len()],
+        ..WalkCalibration::default()
+    };
     // (dump, walk within it, its clips)
     let walks: Vec<(usize, usize, [usize; 3])> = runs
         .iter()
@@ -378,26 +385,23 @@ pub fn calibrate_pooled(
                 .unwrap_or(v)
         })
         .collect();
-    let named_worst = |r: &Rows| {
-        r.present()
-            .map(|(_, c)| c.floor_precision())
-            .fold(1.0, f64::min)
-    };
     for (w, walk) in walks.iter().enumerate() {
         let others: Vec<usize> = (0..walks.len())
             .filter(|&v| !shares_a_clip(&walks[v], walk))
             .collect();
-        // One pass over the other walks per grid point: their rows, and the
-        // second-visit parts' floor coverage per walk (the same walk of every
-        // dump as one) for its spread.
+        // One pass over the other walks per grid point: their rows, each
+        // dump's rows, and the second-visit parts' floor coverage per walk
+        // (the same walk of every dump as one) for its spread.
         let candidates: Vec<Candidate> = per
             .iter()
             .map(|counts| {
                 let mut rows = Rows::default();
+                let mut of_dump = vec![Rows::default(); runs.len()];
                 let mut of_walk = vec![(0, 0); walks.len()];
                 for &v in &others {
                     for (part, c) in parts_of(&walks[v]).iter().zip(&counts[v]) {
                         rows.add(part.kind, c);
+                        of_dump[walks[v].0].add(part.kind, c);
                         if part.kind == WalkKind::SecondVisit {
                             let (covered, frames) = &mut of_walk[same_walk[v]];
                             *covered += c.covered_floor;
@@ -410,7 +414,7 @@ pub fn calibrate_pooled(
                     spread.add(&Spread::of(covered, frames));
                 }
                 Candidate {
-                    worst_precision: named_worst(&rows),
+                    worst_precision: worst_of_any_dump(&of_dump),
                     coverage: rows.get(WalkKind::SecondVisit).floor_coverage(),
                     tie_coverage: 0.0,
                     standard_error: spread.standard_error(),
@@ -422,9 +426,21 @@ pub fn calibrate_pooled(
         *out.chosen.entry(describe_height(&grid[g])).or_default() += 1;
         for (part, c) in parts_of(walk).iter().zip(&per[g][w]) {
             out.nested.add(part.kind, c);
+            out.of_dump[walk.0].add(part.kind, c);
         }
     }
     out
+}
+
+/// The lowest precision of floors and places named, over every row of every
+/// dump alone: the shipped defaults must keep the target on each codebook,
+/// and a pool of four hides one that names wrong floors (README, "Held out
+/// per codebook").
+fn worst_of_any_dump(of_dump: &[Rows]) -> f64 {
+    of_dump
+        .iter()
+        .flat_map(|r| r.present().map(|(_, c)| c.floor_precision()))
+        .fold(1.0, f64::min)
 }
 
 #[cfg(test)]
@@ -544,6 +560,26 @@ mod tests {
             let named: usize = alone.nested.0.iter().map(|c| c.floor_announcements).sum();
             assert!(named > 0, "{:?}", alone.nested);
         }
+    }
+
+    #[test]
+    fn a_codebook_naming_wrong_floors_is_not_hidden_by_the_pool() {
+        let visits = |named, right| {
+            let mut r = Rows::default();
+            let c = SequenceCounts {
+                clips: 1,
+                floor_announcements: named,
+                right_floors: right,
+                ..SequenceCounts::default()
+            };
+            r.add(WalkKind::SecondVisit, &c);
+            r
+        };
+        // 19 of 20 pooled would pass 95 %; the second codebook alone is 90 %.
+        let worst = worst_of_any_dump(&[visits(10, 10), visits(10, 9)]);
+        assert!((worst - 0.9).abs() < 1e-12, "{worst}");
+        assert_eq!(worst_of_any_dump(&[visits(10, 10)]), 1.0);
+        assert_eq!(worst_of_any_dump(&[]), 1.0);
     }
 
     #[test]
