@@ -103,19 +103,17 @@ pub const DEFAULT_HEIGHT_MAX_FRAME_EVIDENCE: f64 = 2.0;
 /// level, one level can at most undo what another confirmed (the floor then
 /// goes unsaid), and levels that agree add up. Without a budget, gates loose
 /// enough for routes to confirm their floor let second visits name wrong
-/// floors (16 of 18 right). 0.97, with the agreement ramp below: of the
-/// settings the held-out calibration of `eval --pressure-sim` over four
-/// codebooks chose (the one-standard-error rule, `eval::select`), the most
-/// chosen that keeps 95 % on every row of every codebook alone (README, "A
-/// landing is no floor"; the one chosen more often, a per-frame cap of 4
-/// with 0.94 and a step at 0.7, named 7.7 % wrong floors on one codebook's
-/// second visits).
-pub const DEFAULT_HEIGHT_LEVEL_PROBABILITY: f64 = 0.97;
+/// floors (16 of 18 right). 0.94, with the agreement ramp below: the
+/// setting the held-out calibration of `eval --pressure-sim` over four
+/// codebooks chose most (204 of 352 walk choices over four sensor seeds; the
+/// one-standard-error rule, `eval::select`, among settings keeping 95 % on
+/// every row of every codebook alone), which as shipped keeps 95 % on every
+/// codebook alone too (README, "Every codebook on its own").
+pub const DEFAULT_HEIGHT_LEVEL_PROBABILITY: f64 = 0.94;
 /// Posterior a floor needs while a barometer is followed. A floor carried
 /// over a ride keeps 0.97-0.99 of its belief (the level prior leaks, and the
 /// enrolled heights have their error), so 0.999 never said a floor after a
-/// ride; with the level budget at 0.97 (0.94 before), one level alone can
-/// reach 0.9.
+/// ride; with the level budget at 0.94, one level alone can reach 0.9.
 /// Measured with the gates above on the 22 walks (not held out): 0.9 names
 /// 21/21 floors right on second visits, 0.95 only 9 (one level cannot get
 /// there, and later levels add little).
@@ -130,10 +128,10 @@ pub const DEFAULT_HEIGHT_ANNOUNCE_PROBABILITY: f64 = 0.9;
 /// strong frames for whichever floor. Counted anyway, such levels left 7 of
 /// the 22 second visits after a ride with no floor said (second-visit floor
 /// coverage 45.8 % without the rule, 71.8 % with a step at 0.7, seed 0).
-/// The ramp from 0.5 to 0.8 is chosen with the level budget above, by its
+/// The ramp from 0.4 to 0.7 is chosen with the level budget above, by its
 /// rule (grid: off, ramps 0.3-0.6, 0.4-0.7, 0.5-0.8, step 0.7).
-pub const DEFAULT_HEIGHT_AGREEMENT_MIN: f64 = 0.5;
-pub const DEFAULT_HEIGHT_AGREEMENT_FULL: f64 = 0.8;
+pub const DEFAULT_HEIGHT_AGREEMENT_MIN: f64 = 0.4;
+pub const DEFAULT_HEIGHT_AGREEMENT_FULL: f64 = 0.7;
 /// Posterior a place or a floor must reach before it is said.
 pub const DEFAULT_ANNOUNCE_PROBABILITY: f64 = 0.999;
 /// Posterior a kind of area must reach.
@@ -1688,17 +1686,20 @@ mod tests {
     /// tests below from the places; the floor takes them through the
     /// barometer's looser gate.
     fn three_hallways(level_probability: f64) -> DecisionFilter {
-        three_hallways_with(DecisionOptions {
-            height_level_probability: level_probability,
-            ..DecisionOptions::default()
-        })
+        hallways_with(
+            3,
+            DecisionOptions {
+                height_level_probability: level_probability,
+                ..DecisionOptions::default()
+            },
+        )
     }
 
-    fn three_hallways_with(opts: DecisionOptions) -> DecisionFilter {
-        let labels = ["f1__hallway", "f2__hallway", "f3__hallway"];
-        let floor_heights: BTreeMap<String, f64> = [("f1", 0.0), ("f2", 3.5), ("f3", 7.0)]
-            .into_iter()
-            .map(|(f, h)| (f.to_owned(), h))
+    /// One hallway on each of `floors` floors, f1 at 0 m, a storey apart.
+    fn hallways_with(floors: usize, opts: DecisionOptions) -> DecisionFilter {
+        let labels: Vec<String> = (1..=floors).map(|f| format!("f{f}__hallway")).collect();
+        let floor_heights: BTreeMap<String, f64> = (1..=floors)
+            .map(|f| (format!("f{f}"), 3.5 * (f - 1) as f64))
             .collect();
         let h = Hierarchy::from_labels(&labels).with_floor_heights(&floor_heights);
         let opts = DecisionOptions {
@@ -1788,21 +1789,27 @@ mod tests {
         );
     }
 
-    /// Confirm floor 1, ride to floor 2, where the frames look like floor 3
-    /// and floor 1 by turns (never floor 2): what is said, and floor 2's
+    /// In four floors, confirm floor 1, ride to floor 2, where the frames
+    /// look like floors 3, 4 and 1 by turns (never floor 2; a third of them
+    /// each, under the agreement a level needs): what is said, and floor 2's
     /// posterior at the end.
     fn scattered_level_after_a_ride(opts: DecisionOptions) -> (Vec<Target>, f64) {
-        let mut f = three_hallways_with(opts);
-        let mut said = confirm_floor_one(&mut f);
+        let mut f = hallways_with(4, opts);
+        let mut said = Vec::new();
+        for i in 0..15 {
+            let t = f64::from(i);
+            f.observe_height(t, 0.0);
+            said.extend(
+                f.update(t, Evidence::Scores(&[0.7, 0.55, 0.55, 0.55]))
+                    .announce,
+            );
+        }
         heights(&mut f, 15.0, 10.0, |t| if t < 20.0 { 0.0 } else { 3.5 });
-        for i in 0..40 {
+        for i in 0..42u32 {
             let t = 25.0 + f64::from(i);
             f.observe_height(t, 3.5);
-            let s = if i % 2 == 0 {
-                [0.55, 0.5, 0.7]
-            } else {
-                [0.7, 0.5, 0.55]
-            };
+            let mut s = [0.55, 0.5, 0.55, 0.55];
+            s[[2, 3, 0][i as usize % 3]] = 0.7;
             said.extend(f.update(t, Evidence::Scores(&s)).announce);
         }
         let f2 = floor_of(&f, "f2");
@@ -1811,6 +1818,8 @@ mod tests {
 
     #[test]
     fn a_level_whose_frames_scatter_over_alike_floors_keeps_the_floor_of_the_ride() {
+        // A third of the frames each is under the agreement a level needs.
+        const { assert!(1.0 / 3.0 < DEFAULT_HEIGHT_AGREEMENT_MIN) };
         let (said, p2) = scattered_level_after_a_ride(DecisionOptions::default());
         assert_eq!(said, vec![Target::Floor(0), Target::Floor(1)]);
         assert!(p2 >= DEFAULT_HEIGHT_ANNOUNCE_PROBABILITY, "{p2}");
