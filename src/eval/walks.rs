@@ -434,8 +434,8 @@ pub fn calibrate_pooled(
 
 /// The lowest precision of floors and places named, over every row of every
 /// dump alone: the shipped defaults must keep the target on each codebook,
-/// and a pool of four hides one that names wrong floors (README, "Held out
-/// per codebook").
+/// and a pool of four hides one that names wrong floors (README, "Every
+/// codebook on its own").
 fn worst_of_any_dump(of_dump: &[Rows]) -> f64 {
     of_dump
         .iter()
