@@ -382,8 +382,11 @@ pub struct EvalArgs {
     /// With --scores of several dumps (e.g. the runs of `--runs N`, one
     /// codebook each): calibrate the decision on all of them at once, each
     /// clip held out of every dump together, so that the chosen setting holds
-    /// the worst row over every codebook (with --pressure-sim: the floor
-    /// level's settings too, each walk held out of every dump together).
+    /// the worst row of the codebooks' pooled walks (with --pressure-sim: the
+    /// floor level's settings too, each walk held out of every dump together,
+    /// a setting qualifying only where every codebook alone keeps the target
+    /// on its worst row; each codebook's held-out rows are printed beside the
+    /// pool's).
     #[arg(long, requires = "scores")]
     pub pool_scores: bool,
     /// Gallery CSV(s): every row is enrolled (split ignored).
