@@ -389,18 +389,16 @@ pub fn calibrate_pooled(
         let others: Vec<usize> = (0..walks.len())
             .filter(|&v| !shares_a_clip(&walks[v], walk))
             .collect();
-        // One pass over the other walks per grid point: their rows, each
-        // dump's rows, and the second-visit parts' floor coverage per walk
-        // (the same walk of every dump as one) for its spread.
+        // One pass over the other walks per grid point: each dump's rows
+        // (their pool is what is covered), and the second-visit parts' floor
+        // coverage per walk (the same walk of every dump as one) for its spread.
         let candidates: Vec<Candidate> = per
             .iter()
             .map(|counts| {
-                let mut rows = Rows::default();
                 let mut of_dump = vec![Rows::default(); runs.len()];
                 let mut of_walk = vec![(0, 0); walks.len()];
                 for &v in &others {
                     for (part, c) in parts_of(&walks[v]).iter().zip(&counts[v]) {
-                        rows.add(part.kind, c);
                         of_dump[walks[v].0].add(part.kind, c);
                         if part.kind == WalkKind::SecondVisit {
                             let (covered, frames) = &mut of_walk[same_walk[v]];
@@ -413,6 +411,7 @@ pub fn calibrate_pooled(
                 for &(covered, frames) in of_walk.iter().filter(|w| w.1 > 0) {
                     spread.add(&Spread::of(covered, frames));
                 }
+                let rows = pooled(&of_dump);
                 Candidate {
                     worst_precision: worst_of_any_dump(&of_dump),
                     coverage: rows.get(WalkKind::SecondVisit).floor_coverage(),
@@ -425,11 +424,18 @@ pub fn calibrate_pooled(
         let g = select::choose(&candidates, target, rule).unwrap_or(0);
         *out.chosen.entry(describe_height(&grid[g])).or_default() += 1;
         for (part, c) in parts_of(walk).iter().zip(&per[g][w]) {
-            out.nested.add(part.kind, c);
             out.of_dump[walk.0].add(part.kind, c);
         }
     }
+    out.nested = pooled(&out.of_dump);
     out
+}
+
+/// The rows of every dump together.
+fn pooled(of_dump: &[Rows]) -> Rows {
+    let mut rows = Rows::default();
+    of_dump.iter().for_each(|r| rows.merge(r));
+    rows
 }
 
 /// The lowest precision of floors and places named, over every row of every

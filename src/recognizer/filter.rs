@@ -1745,13 +1745,16 @@ mod tests {
         assert!(said.contains(&f3), "{said:?}");
     }
 
-    /// Fifteen frames at height 0 that tell floor 1 clearly: what is said.
+    /// Fifteen frames at height 0 that tell floor 1's place (the first)
+    /// clearly: what is said.
     fn confirm_floor_one(f: &mut DecisionFilter) -> Vec<Target> {
+        let mut scores = vec![0.55; f.hierarchy().labels.len()];
+        scores[0] = 0.7;
         let mut said = Vec::new();
         for i in 0..15 {
             let t = f64::from(i);
             f.observe_height(t, 0.0);
-            said.extend(f.update(t, Evidence::Scores(&[0.7, 0.55, 0.55])).announce);
+            said.extend(f.update(t, Evidence::Scores(&scores)).announce);
         }
         said
     }
@@ -1795,15 +1798,7 @@ mod tests {
     /// posterior at the end.
     fn scattered_level_after_a_ride(opts: DecisionOptions) -> (Vec<Target>, f64) {
         let mut f = hallways_with(4, opts);
-        let mut said = Vec::new();
-        for i in 0..15 {
-            let t = f64::from(i);
-            f.observe_height(t, 0.0);
-            said.extend(
-                f.update(t, Evidence::Scores(&[0.7, 0.55, 0.55, 0.55]))
-                    .announce,
-            );
-        }
+        let mut said = confirm_floor_one(&mut f);
         heights(&mut f, 15.0, 10.0, |t| if t < 20.0 { 0.0 } else { 3.5 });
         for i in 0..42u32 {
             let t = 25.0 + f64::from(i);
