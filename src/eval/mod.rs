@@ -11,6 +11,7 @@
 //! frame with each descriptor, and classify each fold's queries by k-NN on
 //! Pearson correlation and by a linear SVM.
 
+pub mod ceiling;
 pub mod confusers;
 pub mod metrics;
 pub mod npy;
@@ -241,6 +242,9 @@ pub struct SequenceResult {
     pub walks_calibrated: walks::WalkCalibration,
     /// How each calibration chose (the decision's, the floor level's).
     pub selection: (select::Rule, select::Rule),
+    /// Per run (dump, codebook): each row's ceiling at each level, what a
+    /// clairvoyant decision could say from these scores.
+    pub ceilings: Vec<Vec<ceiling::LevelCeiling>>,
 }
 
 /// Everything an evaluation measured.
@@ -812,6 +816,10 @@ fn sequence_result(
         walks,
         walks_calibrated,
         selection: (spec.selection, spec.floor_selection),
+        ceilings: runs
+            .iter()
+            .map(|run| ceiling::ceilings(run, spec.target_precision))
+            .collect(),
     }
 }
 
@@ -833,6 +841,7 @@ fn merge_sequence(sequences: &mut Vec<SequenceResult>, r: SequenceResult) {
             for (k, v) in r.walks_calibrated.chosen {
                 *s.walks_calibrated.chosen.entry(k).or_default() += v;
             }
+            s.ceilings.extend(r.ceilings);
         }
         None => sequences.push(r),
     }

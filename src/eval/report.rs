@@ -31,6 +31,8 @@ pub struct JsonSequence {
     pub calibrated: std::collections::BTreeMap<String, JsonSequenceCounts>,
     pub target_precision: f64,
     pub chosen: std::collections::BTreeMap<String, usize>,
+    /// Per run, each row's ceiling at each level (coverage as a share).
+    pub ceilings: Vec<Vec<super::ceiling::LevelCeiling>>,
 }
 
 #[derive(Debug, Serialize)]
@@ -167,6 +169,7 @@ impl JsonReport {
                     calibrated: JsonSequenceCounts::rows(&q.calibrated),
                     target_precision: out.target_precision,
                     chosen: q.chosen.clone(),
+                    ceilings: q.ceilings.clone(),
                 })
                 .collect(),
             ms_per_frame: JsonTiming {
@@ -272,6 +275,7 @@ fn render_sequences(out: &EvalOutput, s: &mut String) {
         for (k, v) in &q.chosen {
             let _ = writeln!(s, "    {v:>3} x {k}");
         }
+        render_ceilings(q, out.target_precision, s);
         if !q.walks.is_empty() {
             render_walks(q, s);
         }
@@ -296,6 +300,39 @@ fn chosen_by(rule: super::select::Rule, most: &str, over: &str) -> String {
             format!(
                 "the fewest places and floors said within one standard error (over {over}) of {most}"
             )
+        }
+    }
+}
+
+/// Each row's ceiling ([`super::ceiling`]): whether a row falls short for
+/// its decision or for its scores.
+fn render_ceilings(q: &super::SequenceResult, target: f64, s: &mut String) {
+    if q.ceilings.iter().all(Vec::is_empty) {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "  ceiling = the most a decision could cover from these scores: each walk's majority (the class its frames most often\n  rank first) said from its first frame, on the walks ranked highest by agreement (the majority's share of frames) or by\n  mean margin, as many as keep {:.0}% precision; every right = all walks whose majority is right, none wrong:",
+        target * 100.0
+    );
+    let _ = writeln!(
+        s,
+        "  {:<8}{:<18}{:<14}{:>7}{:>12}{:>13}{:>10}",
+        "run", "walks", "level", "right", "every right", "by agreement", "by margin"
+    );
+    for (run, rows) in q.ceilings.iter().enumerate() {
+        for r in rows {
+            let _ = writeln!(
+                s,
+                "  {:<8}{:<18}{:<14}{:>7}{:>12}{:>13}{:>10}",
+                run,
+                r.kind.name(),
+                r.level.name(),
+                format!("{}/{}", r.right_walks, r.walks),
+                pct(r.every_right),
+                pct(r.by_agreement),
+                pct(r.by_margin),
+            );
         }
     }
 }
