@@ -21,6 +21,7 @@
 
 use super::protocol::WalkKind;
 use super::sequence::ClipScores;
+use crate::recognizer::filter::{best_index, margin};
 
 /// A level of the place hierarchy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -125,43 +126,38 @@ fn best_prefix(ranked: &[WalkSummary], precision: f64) -> usize {
 /// statistics; None without a usable frame.
 fn summarise(clip: &ClipScores, level: Level) -> Option<WalkSummary> {
     let h = &clip.hierarchy;
-    let classes = match level {
-        Level::Place => h.of_place.len(),
-        Level::Floor => h.floors.len(),
-        Level::Area => h.areas.len(),
+    let (classes, truth) = match level {
+        Level::Place => (h.of_place.len(), clip.truth.place),
+        Level::Floor => (h.floors.len(), clip.truth.floor),
+        Level::Area => (h.areas.len(), clip.truth.area),
     };
+    // Each place's class at this level, once per walk, not per frame.
+    let class_of: Vec<usize> = h
+        .of_place
+        .iter()
+        .enumerate()
+        .map(|(place, &(floor, area))| match level {
+            Level::Place => place,
+            Level::Floor => floor as usize,
+            Level::Area => area as usize,
+        })
+        .collect();
     let mut votes = vec![0usize; classes.max(1)];
     let mut scores = vec![f32::NEG_INFINITY; classes.max(1)];
     let (mut usable, mut margins) = (0usize, 0.0f64);
     for scored in clip.frames.iter().filter_map(|(_, f)| f.as_deref()) {
         scores.iter_mut().for_each(|s| *s = f32::NEG_INFINITY);
-        for (place, &s) in scored.iter().enumerate() {
-            let Some(&(floor, area)) = h.of_place.get(place) else {
-                continue;
-            };
-            let class = match level {
-                Level::Place => place,
-                Level::Floor => floor as usize,
-                Level::Area => area as usize,
-            };
-            if let Some(c) = scores.get_mut(class) {
-                *c = c.max(s);
-            }
+        for (&class, &s) in class_of.iter().zip(scored) {
+            scores[class] = scores[class].max(s);
         }
-        let (best, margin) = best_and_margin(&scores);
-        votes[best] += 1;
-        margins += margin;
+        votes[best_index(&scores)] += 1;
+        margins += margin(&scores);
         usable += 1;
     }
     if usable == 0 {
         return None;
     }
     let count = votes.iter().copied().max().unwrap_or(0);
-    let truth = match level {
-        Level::Place => clip.truth.place,
-        Level::Floor => clip.truth.floor,
-        Level::Area => clip.truth.area,
-    };
     // A tie for the majority goes to the truth, as ties of the ranking do.
     let truth_votes = truth.and_then(|t| votes.get(t as usize)).copied();
     Some(WalkSummary {
@@ -170,25 +166,6 @@ fn summarise(clip: &ClipScores, level: Level) -> Option<WalkSummary> {
         agreement: count as f64 / usable as f64,
         mean_margin: margins / usable as f64,
     })
-}
-
-/// The index of the best score and its lead over the runner-up (1 when
-/// there is no runner-up).
-fn best_and_margin(scores: &[f32]) -> (usize, f64) {
-    let (mut best, mut first, mut second) = (0, f32::NEG_INFINITY, f32::NEG_INFINITY);
-    for (i, &s) in scores.iter().enumerate() {
-        if s > first {
-            (second, first, best) = (first, s, i);
-        } else if s > second {
-            second = s;
-        }
-    }
-    let margin = if second.is_finite() {
-        f64::from(first - second)
-    } else {
-        1.0
-    };
-    (best, margin)
 }
 
 #[cfg(test)]

@@ -648,7 +648,7 @@ fn log_likelihoods(
 }
 
 /// The index of the best score (0 if none).
-fn best_index(scores: &[f32]) -> usize {
+pub(crate) fn best_index(scores: &[f32]) -> usize {
     scores
         .iter()
         .enumerate()
@@ -660,7 +660,7 @@ fn best_index(scores: &[f32]) -> usize {
 }
 
 /// The margin between this frame's best and second-best score.
-fn margin(scores: &[f32]) -> f64 {
+pub(crate) fn margin(scores: &[f32]) -> f64 {
     let (mut best, mut second) = (f32::NEG_INFINITY, f32::NEG_INFINITY);
     for &s in scores {
         if s > best {
